@@ -1,0 +1,83 @@
+cmake_minimum_required(VERSION 3.20)
+project(nmpc VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+# Anything timed is built with -O2 (SPEC: release builds for timing).
+set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+
+option(NMPC_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(NMPC_BUILD_BENCHMARKS "Build the Google Benchmark executables" ON)
+option(NMPC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(NMPC_WERROR "Treat warnings as errors" OFF)
+
+include(cmake/nmpc_warnings.cmake)
+include(GNUInstallDirs)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+find_package(tomlplusplus REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_library(SUNDIALS_CVODES sundials_cvodes REQUIRED)
+find_library(SUNDIALS_NVECSERIAL sundials_nvecserial REQUIRED)
+find_library(SUNDIALS_SUNMATRIXDENSE sundials_sunmatrixdense REQUIRED)
+find_library(SUNDIALS_SUNLINSOLDENSE sundials_sunlinsoldense REQUIRED)
+find_path(SUNDIALS_INCLUDE_DIR cvodes/cvodes.h REQUIRED)
+
+if(NMPC_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# The library: one folder per stage of the data flow (model -> ... -> report).
+file(GLOB_RECURSE NMPC_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+add_library(nmpc ${NMPC_SOURCES})
+add_library(nmpc::nmpc ALIAS nmpc)
+target_include_directories(nmpc PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_include_directories(nmpc PRIVATE ${SUNDIALS_INCLUDE_DIR})
+target_link_libraries(nmpc PUBLIC Eigen3::Eigen
+  PRIVATE PkgConfig::IPOPT tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json
+  ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE})
+nmpc_set_warnings(nmpc)
+set_target_properties(nmpc PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+
+# The command-line program.
+file(GLOB_RECURSE NMPC_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/apps/nmpc/*.cpp)
+add_executable(nmpc_cli ${NMPC_APP_SOURCES})
+set_target_properties(nmpc_cli PROPERTIES OUTPUT_NAME nmpc)
+target_link_libraries(nmpc_cli PRIVATE nmpc CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_definitions(nmpc_cli PRIVATE NMPC_VERSION="${PROJECT_VERSION}"
+  NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+nmpc_set_warnings(nmpc_cli)
+
+if(NMPC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(NMPC_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()
+
+# Installation: headers, library, the program and a CMake package giving nmpc::nmpc.
+install(DIRECTORY include/nmpc DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS nmpc EXPORT nmpcTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/nmpcConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/nmpcConfig.cmake INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/nmpcConfigVersion.cmake
+  COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/nmpcConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/nmpcConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)

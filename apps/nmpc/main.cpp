@@ -1,0 +1,103 @@
+// The nmpc command line (SPEC.md): run, compare, paper, bench.
+#include "runner.hpp"
+
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+#include <iostream>
+
+namespace {
+
+using namespace nmpc;
+using namespace nmpc::cli;
+
+int command_run(const std::string& path, const std::string& method_word, const std::string& solver_word,
+                const std::string& out) {
+  Scenario s = load_scenario(path);
+  Method method = s.controller.method;
+  SolverKind solver = s.controller.solver;
+  try {
+    if (!method_word.empty()) method = parse_method(method_word);
+    if (!solver_word.empty()) solver = parse_solver(solver_word);
+  } catch (const SetupError& e) {
+    throw ScenarioError(std::string(method_word.empty() || solver_word.empty() ? "" : "") +
+                        (method_word.empty() ? "--solver: " : "--method/--solver: ") + e.what());
+  }
+  RunRecord r = run_scenario(s, method, solver);
+  if (!out.empty()) write_record(out, s, r);
+  std::printf("%s %s/%s: median %.3f ms, mean %.3f ms, max %.3f ms per step; cost %.6g; %d failures\n",
+              s.name.c_str(), r.method.c_str(), r.solver.c_str(), 1e3 * r.metrics.solve_time.median,
+              1e3 * r.metrics.solve_time.mean, 1e3 * r.metrics.solve_time.max, r.metrics.closed_loop_cost,
+              r.metrics.failures);
+  return kExitOk;
+}
+
+void print_medians(const std::vector<RunRecord>& records) {
+  std::printf("%-12s %-26s %-7s %12s %12s\n", "scenario", "method", "solver", "median [ms]", "mean [ms]");
+  for (const RunRecord& r : records)
+    std::printf("%-12s %-26s %-7s %12.3f %12.3f\n", r.scenario.c_str(), r.method.c_str(), r.solver.c_str(),
+                1e3 * r.metrics.solve_time.median, 1e3 * r.metrics.solve_time.mean);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"nmpc: nonlinear model predictive control, three discretization methods compared"};
+  app.set_version_flag("--version", std::string("nmpc ") + NMPC_VERSION);
+  app.require_subcommand(1);
+
+  std::string scenario, method, solver, out;
+  auto* run = app.add_subcommand("run", "Run one scenario in closed loop with one method and solver");
+  run->add_option("scenario", scenario, "Scenario file (TOML)")->required();
+  run->add_option("--method", method, "multiple-shooting (ms), collocation (dc), successive-linearization (sl)");
+  run->add_option("--solver", solver, "ipopt, sqp or qp");
+  run->add_option("--out", out, "Directory for trajectory.csv and summary.json");
+
+  auto* compare = app.add_subcommand("compare", "Every method x solver on one scenario, with a report");
+  compare->add_option("scenario", scenario, "Scenario file (TOML)")->required();
+  std::string compare_out = "compare";
+  compare->add_option("--out", compare_out, "Output directory")->capture_default_str();
+
+  auto* paper = app.add_subcommand("paper", "Both paper scenarios x every method x solver, with the report");
+  std::string paper_out = "results";
+  paper->add_option("--out", paper_out, "Output directory")->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int code = app.exit(e);
+    return code == 0 ? kExitOk : kExitBadInput;
+  }
+
+  try {
+    if (*run) return command_run(scenario, method, solver, out);
+    if (*compare) {
+      std::vector<Scenario> scenarios{load_scenario(scenario)};
+      auto records = compare_scenarios(scenarios, compare_out, false);
+      print_medians(records);
+      std::printf("report: %s\n", (std::filesystem::path(compare_out) / "report.md").c_str());
+      return kExitOk;
+    }
+    if (*paper) {
+      const auto dir = shipped_scenarios_dir();
+      std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+      auto records = compare_scenarios(scenarios, paper_out, true);
+      print_medians(records);
+      std::printf("report: %s\n", (std::filesystem::path(paper_out) / "report.md").c_str());
+      return kExitOk;
+    }
+  } catch (const ScenarioError& e) {
+    std::fprintf(stderr, "nmpc: %s\n", e.what());
+    return kExitBadInput;
+  } catch (const SetupError& e) {
+    std::fprintf(stderr, "nmpc: %s\n", e.what());
+    return kExitBadInput;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "nmpc: error: %s\n", e.what());
+    return kExitError;
+  } catch (...) {
+    std::fprintf(stderr, "nmpc: error: unknown exception\n");
+    return kExitError;
+  }
+  return kExitError;
+}

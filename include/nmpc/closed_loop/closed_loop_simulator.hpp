@@ -1,0 +1,39 @@
+// Closed-loop simulation: the controller acts on the plant (CVODES) for a number of samples and
+// every step is logged. This is the fifth link of the chain: controller -> closed loop -> report.
+//
+//     CvodesIntegrator plant(*problem.model);
+//     ClosedLoopLog log = simulate_closed_loop(problem, *controller, plant, x0, 40);
+//     log.X.row(k)   // plant state at the start of step k (row `steps` is the final state)
+//
+// Common mistakes: the plant may use a different model from the controller's (mismatch); the log
+// always uses the controller's problem for names and for the cost that the report computes.
+#pragma once
+
+#include "nmpc/closed_loop/mpc_controller.hpp"
+#include "nmpc/integrate/cvodes_integrator.hpp"
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace nmpc {
+
+struct ClosedLoopLog {
+  double Ts = 0.0;
+  Matrix X;                         ///< (steps + 1) x nx, the plant state at the start of each step
+  Matrix U;                         ///< steps x nu, the input applied during each step
+  std::vector<double> solve_time_s; ///< wall time of each controller step
+  std::vector<int> iterations;
+  std::vector<std::string> status;  ///< "ok" or the failure's word
+  std::string termination;          ///< empty when every step ran, else why the run ended early
+  int steps() const { return static_cast<int>(U.rows()); }
+};
+
+/// Runs `steps` closed-loop steps from x0 with u_{-1} = problem.us. `progress(k)` is called after
+/// step k when given. A plant integration failure ends the run early: the log then holds the steps
+/// completed (X one row more than U) and `termination` says why.
+ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,
+                                   CvodesIntegrator& plant, ConstVectorRef x0, int steps,
+                                   const std::function<void(int)>& progress = {});
+
+}  // namespace nmpc

@@ -1,0 +1,73 @@
+// MpcController: one method and one solver, turned into a feedback law u = kappa(x).
+//
+// step(x, u_prev, u) does everything a control loop does per sample: fixes the initial state,
+// builds the initial guess (warm start), solves, and writes the input to apply. It never throws
+// and never writes a non-finite or out-of-bounds input: when the solver fails, the controller falls
+// back to its previous plan shifted by one step (or, where there is none, to the input reference),
+// clipped to the input and rate bounds, and the returned ControlStep says so.
+//
+//     ControllerOptions opt;  opt.method = Method::MultipleShooting;  opt.solver = SolverKind::Ipopt;
+//     auto mpc = make_controller(problem, opt);
+//     ControlStep s = mpc->step(x, u_prev, u);   // s.status, s.iterations, s.time_s
+//
+// Common mistakes: u_prev is the input applied during the previous sample (the reference us at the
+// first step): the rate bounds of u_0 are measured from it.
+#pragma once
+
+#include "nmpc/nlp/ipopt_solver.hpp"
+#include "nmpc/ocp/ocp_problem.hpp"
+#include "nmpc/transcribe/direct_collocation.hpp"
+#include "nmpc/transcribe/multiple_shooting.hpp"
+
+#include <memory>
+#include <string>
+
+namespace nmpc {
+
+enum class Method { MultipleShooting, Collocation, SuccessiveLinearization };
+/// Accepts the names and aliases of SPEC.md (multiple-shooting/ms, collocation/dc,
+/// successive-linearization/sl); throws SetupError otherwise.
+Method parse_method(const std::string& word);
+const char* to_string(Method method);
+
+enum class SolverKind { Ipopt, Sqp, Qp };
+SolverKind parse_solver(const std::string& word);
+const char* to_string(SolverKind solver);
+
+struct ControllerOptions {
+  Method method = Method::MultipleShooting;
+  SolverKind solver = SolverKind::Ipopt;
+  InitialGuess initial_guess = InitialGuess::Shift;
+  MultipleShootingOptions multiple_shooting;
+  DirectCollocationOptions collocation;
+  IpoptOptions ipopt;
+};
+
+struct ControlStep {
+  SolveStatus status = SolveStatus::Failed;
+  std::string status_word;  ///< "ok", or what failed (trajectory.csv's status column)
+  bool fallback = false;    ///< the input is the fallback, not the solver's
+  int iterations = 0;
+  double time_s = 0.0;      ///< wall time of the whole step
+};
+
+class MpcController {
+ public:
+  virtual ~MpcController() = default;
+  /// Writes into u the input to apply at measured state x; u_prev is the input applied before.
+  virtual ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) = 0;
+  virtual const char* method_name() const = 0;
+  virtual const char* solver_name() const = 0;
+  /// The last solve's open-loop prediction: X is (N+1) x nx, U is N x nu (empty before a solve).
+  virtual void prediction(Matrix& X, Matrix& U) const = 0;
+};
+
+/// The controller for options.method x options.solver. Throws SetupError for a combination that
+/// does not exist (e.g. successive linearization with sqp).
+std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const ControllerOptions& options);
+
+/// The fallback input: `plan_next` (the previous plan's next input, may be empty) or us, clipped to
+/// the input bounds and to the rate bounds around u_prev.
+void fallback_input(const OcpProblem& problem, const Vector& plan_next, ConstVectorRef u_prev, VectorRef u);
+
+}  // namespace nmpc

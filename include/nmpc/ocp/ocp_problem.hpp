@@ -1,0 +1,54 @@
+// OcpProblem: the continuous-time optimal control problem that every method transcribes.
+//
+//     min   sum_{k<N} (x_k-xs)'Q(x_k-xs) + (u_k-us)'R(u_k-us)  +  (x_N-xs)'QN(x_N-xs)
+//     s.t.  x_0 = measured state,  x' = f(x, u) with u piecewise constant over intervals of Ts,
+//           x_min <= x_k <= x_max,  u_min <= u_k <= u_max,
+//           du_min <= u_k - u_{k-1} <= du_max   (u_{-1} = the input applied before the step)
+//
+// The cost has no factor 1/2, as in the paper. Absent bounds are +-kInf. It sits after the model and
+// before the transcription (multiple shooting, collocation, successive linearization).
+//
+//     OcpProblem p;
+//     p.model = make_builtin_model("van-der-pol");
+//     p.N = 10; p.Ts = 0.25; p.Q = Matrix::Identity(2, 2); ...
+//     p.fill_defaults();   // absent bounds become +-kInf, xs/us zero
+//     p.validate();        // throws SetupError naming the field
+//
+// Common mistakes: Q, R, QN must be symmetric positive semidefinite (R positive definite for a
+// well-posed NLP); a rate bound needs both du_min and du_max finite or infinite per input as wanted.
+#pragma once
+
+#include "nmpc/core/types.hpp"
+#include "nmpc/model/model.hpp"
+
+#include <memory>
+
+namespace nmpc {
+
+struct OcpProblem {
+  std::shared_ptr<const Model> model;
+  int N = 0;         ///< horizon, number of intervals
+  double Ts = 0.0;   ///< sampling time, in the model's time unit
+
+  Matrix Q, R, QN;   ///< nx x nx, nu x nu, nx x nx
+  Vector xs, us;     ///< state and input references
+
+  Vector x_min, x_max;    ///< state bounds (nx)
+  Vector u_min, u_max;    ///< input bounds (nu)
+  Vector du_min, du_max;  ///< input-rate bounds per sample (nu)
+
+  int nx() const { return model ? model->nx() : 0; }
+  int nu() const { return model ? model->nu() : 0; }
+
+  /// Gives every empty member its default: bounds +-kInf, xs and us zero, QN = Q.
+  void fill_defaults();
+  /// Throws SetupError if a size, sign or bound is inconsistent.
+  void validate() const;
+  /// True when some input has a finite rate bound.
+  bool has_rate_bounds() const;
+
+  double stage_cost(ConstVectorRef x, ConstVectorRef u) const;
+  double terminal_cost(ConstVectorRef x) const;
+};
+
+}  // namespace nmpc

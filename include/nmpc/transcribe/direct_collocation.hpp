@@ -1,0 +1,58 @@
+// DirectCollocation: direct collocation with a Lagrange basis (paper, 3.2). Interval k holds the
+// mesh state x_k = x_{k,0} and d collocation states x_{k,1..d}; its dynamics block is
+//     h f(x_{k,j}, u_k) - sum_r C(r, j) x_{k,r} = 0,   j = 1..d        (collocation)
+//     x_{k+1} - sum_r D(r) x_{k,r} = 0                                (continuity)
+// with h = Ts and C, D from CollocationScheme. The stage cost sits at the mesh points (the authors'
+// code) or, as an option, is the quadrature sum_j B(j) l(x_{k,j}, u_k) over the interval's points.
+// State bounds apply at the collocation points too.
+//
+//     DirectCollocation dc(problem, {.degree = 3, .points = CollocationPoints::Legendre});
+//
+// Common mistakes: the quadrature cost is an average over the interval, not an integral: it keeps
+// the same scale as the mesh-point cost, so the weights need no rescaling between the two.
+#pragma once
+
+#include "nmpc/transcribe/collocation_scheme.hpp"
+#include "nmpc/transcribe/transcription.hpp"
+
+namespace nmpc {
+
+enum class CollocationCost {
+  MeshPoints,  ///< l(x_k, u_k) per interval (the authors' code)
+  Quadrature,  ///< sum_j B(j) l(x_{k,j}, u_k) per interval
+};
+CollocationCost parse_collocation_cost(const std::string& word);
+const char* to_string(CollocationCost cost);
+
+struct DirectCollocationOptions {
+  int degree = 3;                                     ///< d, 1..9
+  CollocationPoints points = CollocationPoints::Legendre;
+  CollocationCost cost = CollocationCost::MeshPoints;
+};
+
+class DirectCollocation final : public Transcription {
+ public:
+  DirectCollocation(const OcpProblem& problem, const DirectCollocationOptions& options);
+  const char* method_name() const override { return "collocation"; }
+  const CollocationScheme& scheme() const { return scheme_; }
+  const DirectCollocationOptions& options() const { return options_; }
+  /// Offset of point j (0 = mesh state, 1..d = collocation states) of interval k.
+  Index point_offset(int k, int j) const { return j == 0 ? state_offset(k) : extra_state_offset(k, j - 1); }
+
+ protected:
+  void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const override;
+  bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) override;
+  bool eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) override;
+  void dynamics_hessian_structure(int k) override;
+  bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, VectorRef values) override;
+  double cost_weight(int j) const override;
+
+ private:
+  DirectCollocationOptions options_;
+  CollocationScheme scheme_;
+  std::vector<std::vector<Eigen::MatrixXi>> hess_tables_;  ///< [k][j - 1]
+  Vector f_;
+  Matrix J_, H_;
+};
+
+}  // namespace nmpc

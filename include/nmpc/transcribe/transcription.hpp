@@ -1,0 +1,127 @@
+// Transcription: turns an OcpProblem into a sparse NLP with stage structure (paper, section 3).
+//
+// The decision vector is laid out stage by stage,
+//     w = [x_0, c_0, u_0,  x_1, c_1, u_1,  ...,  x_{N-1}, c_{N-1}, u_{N-1},  x_N]
+// where c_k holds the method's extra states of interval k (none for multiple shooting, the d
+// collocation states for collocation). The constraints are stage by stage too: interval k's dynamics
+// block (defects), then, when the problem has rate bounds, its rate block u_k - u_{k-1}.
+// This base class owns everything the methods share (bounds, cost and its derivatives, rate
+// constraints, the initial guess, the sparsity bookkeeping); a method adds its dynamics.
+// The stage structure is public (state_offset, control_offset, ...), so that a structured solver
+// can address stage k's variables without parsing the flat NLP.
+//
+//     MultipleShooting ms(problem, {});
+//     ms.set_initial_state(x0, u_prev);
+//     ms.initial_guess(InitialGuess::Zeros, nullptr, w0);
+//     NlpResult r = ipopt.solve(ms, w0);
+//     ms.control(r.w, 0);   // the input to apply
+//
+// Common mistakes: call set_initial_state before every solve: it fixes x_0 and the rate bound of
+// u_0. The objective has no factor 1/2 (as in the paper).
+#pragma once
+
+#include "nmpc/nlp/nlp_problem.hpp"
+#include "nmpc/ocp/ocp_problem.hpp"
+
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace nmpc {
+
+/// How the NLP's initial point is chosen at each step (SPEC.md).
+enum class InitialGuess {
+  Shift,      ///< the previous solution shifted by one stage (the reference guess at the first step)
+  Zeros,      ///< zero except x_0 (the authors' VdP scripts)
+  Reference,  ///< xs and us everywhere except x_0
+};
+InitialGuess parse_initial_guess(const std::string& word);
+const char* to_string(InitialGuess guess);
+
+class Transcription : public NlpProblem {
+ public:
+  ~Transcription() override = default;
+
+  const OcpProblem& problem() const { return problem_; }
+  /// The method's name as on the command line ("multiple-shooting", "collocation").
+  virtual const char* method_name() const = 0;
+
+  /// Fixes x_0 to the measured state and the rate bound of u_0 to the previous input.
+  void set_initial_state(ConstVectorRef x0, ConstVectorRef u_prev);
+
+  /// Writes the initial point for the next solve into w0 (resized on first use).
+  /// `previous` is the last step's solution, or nullptr when there is none.
+  void initial_guess(InitialGuess guess, const Vector* previous, Vector& w0) const;
+
+  // Stage structure.
+  int nx() const { return nx_; }
+  int nu() const { return nu_; }
+  int horizon() const { return N_; }
+  Index state_offset(int k) const { return static_cast<Index>(k) * stage_size_; }
+  Index control_offset(int k) const { return state_offset(k) + nx_ + extra_; }
+  /// Offset of extra state j (0-based) of interval k; collocation only.
+  Index extra_state_offset(int k, int j) const { return state_offset(k) + nx_ + static_cast<Index>(j) * nx_; }
+  Eigen::VectorBlock<const Vector> state(const Vector& w, int k) const { return w.segment(state_offset(k), nx_); }
+  Eigen::VectorBlock<const Vector> control(const Vector& w, int k) const { return w.segment(control_offset(k), nu_); }
+
+  // NlpProblem.
+  Index num_variables() const override { return nw_; }
+  Index num_constraints() const override { return ng_; }
+  const Vector& variable_lower() const override { return w_lb_; }
+  const Vector& variable_upper() const override { return w_ub_; }
+  const Vector& constraint_lower() const override { return g_lb_; }
+  const Vector& constraint_upper() const override { return g_ub_; }
+  bool eval_objective(ConstVectorRef w, double& f) override;
+  bool eval_gradient(ConstVectorRef w, VectorRef grad) override;
+  bool eval_constraints(ConstVectorRef w, VectorRef g) override;
+  const SparsityPattern& jacobian_pattern() const override { return jac_; }
+  bool eval_jacobian(ConstVectorRef w, VectorRef values) override;
+  const SparsityPattern& hessian_pattern() const override { return hess_; }
+  bool eval_hessian(ConstVectorRef w, double obj_factor, ConstVectorRef lambda, VectorRef values) override;
+
+ protected:
+  /// `extra_states`: extra state vectors per interval; `dynamics_rows`: rows of one dynamics block.
+  Transcription(const OcpProblem& problem, int extra_states, int dynamics_rows);
+
+  /// To be called at the end of the derived constructor: builds the sparsity patterns.
+  void finish_setup();
+
+  // What a method provides. Row and value order must be the same in structure and values.
+  /// Appends the Jacobian entries of interval k's dynamics block (rows relative to the block).
+  virtual void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const = 0;
+  virtual bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) = 0;
+  virtual bool eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) = 0;
+  /// Registers the Hessian blocks the dynamics of interval k touches (via hessian_block()).
+  virtual void dynamics_hessian_structure(int k) = 0;
+  /// Adds lambda-weighted dynamics Hessians of interval k into `values`.
+  virtual bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block,
+                                     VectorRef values) = 0;
+  /// The objective's stage weights on interval k: weight of each of its point states (j = 0 is
+  /// x_k, j >= 1 the extra states). Multiple shooting and mesh-point costs return {1}.
+  virtual double cost_weight(int j) const { return j == 0 ? 1.0 : 0.0; }
+
+  /// A dense symmetric block over the variables `vars` (increasing) in the Hessian: returns its
+  /// table of indices into the Hessian values (entry (a, b) for a >= b). Setup only.
+  Eigen::MatrixXi hessian_block(const std::vector<Index>& vars);
+  /// Adds the lower triangle of H (over the variables of `table`) into values.
+  static void add_block(const Eigen::MatrixXi& table, const Matrix& H, double scale, VectorRef values);
+
+  OcpProblem problem_;
+  int nx_, nu_, N_, extra_;
+  Index stage_size_, nw_, ng_;
+  int dyn_rows_, rate_rows_;
+  Index block_rows_;  ///< dynamics + rate rows of one interval
+
+ private:
+  Vector w_lb_, w_ub_, g_lb_, g_ub_;
+  SparsityPattern jac_, hess_;
+  std::vector<Index> jac_stage_start_;   ///< first Jacobian value of interval k's dynamics block
+  std::map<std::pair<Index, Index>, int> hess_index_;
+  std::vector<std::vector<Eigen::MatrixXi>> cost_tables_;  ///< [k][j] over (point j state, u_k)
+  Eigen::MatrixXi terminal_table_;
+  Matrix cost_H_;  ///< workspace
+  Vector dx_, qx_, du_, ru_;  ///< workspaces
+};
+
+}  // namespace nmpc

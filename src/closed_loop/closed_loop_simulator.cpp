@@ -1,0 +1,44 @@
+#include "nmpc/closed_loop/closed_loop_simulator.hpp"
+
+namespace nmpc {
+
+ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,
+                                   CvodesIntegrator& plant, ConstVectorRef x0, int steps,
+                                   const std::function<void(int)>& progress) {
+  const Index nx = x0.size(), nu = problem.us.size();
+  ClosedLoopLog log;
+  log.Ts = problem.Ts;
+  log.X.resize(steps + 1, nx);
+  log.U.resize(steps, nu);
+  log.solve_time_s.reserve(steps);
+  log.iterations.reserve(steps);
+  log.status.reserve(steps);
+
+  Vector x = x0, x_next(nx), u(nu), u_prev = problem.us;
+  log.X.row(0) = x.transpose();
+  for (int k = 0; k < steps; ++k) {
+    const ControlStep s = controller.step(x, u_prev, u);
+    log.U.row(k) = u.transpose();
+    log.solve_time_s.push_back(s.time_s);
+    log.iterations.push_back(s.iterations);
+    log.status.push_back(s.status_word);
+    const IntegrationResult r = plant.integrate(x, u, problem.Ts, x_next);
+    if (!r.ok) {
+      // Step k has no successor state: drop it and keep the rows consistent.
+      log.termination = "plant integration failed at step " + std::to_string(k) + " (" + r.message + ")";
+      log.X.conservativeResize(k + 1, nx);
+      log.U.conservativeResize(k, nu);
+      log.solve_time_s.pop_back();
+      log.iterations.pop_back();
+      log.status.pop_back();
+      break;
+    }
+    x = x_next;
+    u_prev = u;
+    log.X.row(k + 1) = x.transpose();
+    if (progress) progress(k);
+  }
+  return log;
+}
+
+}  // namespace nmpc

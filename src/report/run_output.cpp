@@ -1,0 +1,78 @@
+#include "nmpc/report/run_output.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <fstream>
+#include <stdexcept>
+
+namespace nmpc {
+namespace {
+
+std::string num(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+// JSON has no infinity: absent bounds are written as null.
+nlohmann::json finite_or_null(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
+}  // namespace
+
+void write_run_output(const std::filesystem::path& dir, const RunInfo& info, const OcpProblem& problem,
+                      const ClosedLoopLog& log, const ClosedLoopMetrics& metrics) {
+  std::filesystem::create_directories(dir);
+  const ModelInfo& mi = problem.model->info();
+  const int steps = log.steps();
+
+  const auto csv_path = dir / "trajectory.csv";
+  std::ofstream csv(csv_path);
+  if (!csv) throw std::runtime_error(csv_path.string() + ": cannot open for writing");
+  csv << "step,t";
+  for (Index i = 0; i < log.X.cols(); ++i) csv << ",x" << i + 1;
+  for (Index i = 0; i < log.U.cols(); ++i) csv << ",u" << i + 1;
+  csv << ",solve_time_s,iterations,status\n";
+  for (int k = 0; k < steps; ++k) {
+    csv << k << ',' << num(k * log.Ts);
+    for (Index i = 0; i < log.X.cols(); ++i) csv << ',' << num(log.X(k, i));
+    for (Index i = 0; i < log.U.cols(); ++i) csv << ',' << num(log.U(k, i));
+    csv << ',' << num(log.solve_time_s[k]) << ',' << log.iterations[k] << ',' << log.status[k] << '\n';
+  }
+  if (!csv) throw std::runtime_error(csv_path.string() + ": write failed");
+
+  nlohmann::json j;
+  j["scenario"] = info.scenario;
+  j["method"] = info.method;
+  j["solver"] = info.solver;
+  j["model"] = mi.name;
+  j["steps"] = steps;
+  j["Ts"] = problem.Ts;
+  j["N"] = problem.N;
+  j["time_unit"] = mi.time_unit;
+  j["state_names"] = mi.state_names;
+  j["control_names"] = mi.control_names;
+  j["state_units"] = mi.state_units;
+  j["control_units"] = mi.control_units;
+  std::vector<double> final_state(log.X.cols());
+  for (Index i = 0; i < log.X.cols(); ++i) final_state[i] = log.X(log.X.rows() - 1, i);
+  j["final_state"] = final_state;
+  j["closed_loop_cost"] = metrics.closed_loop_cost;
+  j["solve_time_s"] = {{"mean", metrics.solve_time.mean},
+                       {"median", metrics.solve_time.median},
+                       {"p95", metrics.solve_time.p95},
+                       {"max", metrics.solve_time.max}};
+  j["iterations"] = {{"mean", metrics.iterations_mean}, {"max", metrics.iterations_max}};
+  j["failures"] = metrics.failures;
+  j["max_constraint_violation"] = finite_or_null(metrics.max_constraint_violation);
+  j["completed"] = log.termination.empty();
+  if (!log.termination.empty()) j["termination"] = log.termination;
+
+  const auto json_path = dir / "summary.json";
+  std::ofstream js(json_path);
+  if (!js) throw std::runtime_error(json_path.string() + ": cannot open for writing");
+  js << j.dump(2) << '\n';
+  if (!js) throw std::runtime_error(json_path.string() + ": write failed");
+}
+
+}  // namespace nmpc

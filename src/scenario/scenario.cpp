@@ -1,0 +1,335 @@
+#include "nmpc/scenario/scenario.hpp"
+
+#include <toml++/toml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+#include <vector>
+
+namespace nmpc {
+namespace {
+
+size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j)
+      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
+    std::swap(prev, cur);
+  }
+  return prev[b.size()];
+}
+
+// The keys each table may hold; "" is the top level.
+const std::map<std::string, std::vector<std::string>>& schema() {
+  static const std::map<std::string, std::vector<std::string>> s = {
+      {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
+            "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
+            "ipopt", "plant"}},
+      {"cost", {"Q", "R", "QN", "xs", "us"}},
+      {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max"}},
+      {"multiple_shooting", {"rk4_steps"}},
+      {"collocation", {"degree", "points", "cost"}},
+      {"successive_linearization", {"update", "linearization_point"}},
+      {"ipopt", {"tolerance", "max_iterations", "print_level", "max_cpu_time", "linear_solver"}},
+      {"plant", {"rtol", "atol", "max_steps"}},
+  };
+  return s;
+}
+
+class Reader {
+ public:
+  Reader(const toml::table& root, std::string source) : root_(root), source_(std::move(source)) {}
+
+  [[noreturn]] void fail(const std::string& key, const std::string& what, const toml::node* at = nullptr) const {
+    std::ostringstream msg;
+    msg << source_;
+    if (at != nullptr && at->source().begin.line > 0) msg << ':' << at->source().begin.line;
+    msg << ": " << key << ": " << what;
+    throw ScenarioError(msg.str());
+  }
+
+  void check_keys() const {
+    for (const auto& [table_name, allowed] : schema()) {
+      const toml::table* t = table_name.empty() ? &root_ : root_[table_name].as_table();
+      if (t == nullptr) {
+        if (!table_name.empty() && root_.contains(table_name))
+          fail(table_name, "must be a table ([" + table_name + "])", root_.get(table_name));
+        continue;
+      }
+      for (const auto& [k, node] : *t) {
+        const std::string key(k.str());
+        if (std::find(allowed.begin(), allowed.end(), key) != allowed.end()) continue;
+        if (table_name == "parameters") continue;
+        std::string best;
+        size_t best_d = 1000;
+        for (const auto& a : allowed)
+          if (size_t d = edit_distance(key, a); d < best_d) best_d = d, best = a;
+        const std::string full = table_name.empty() ? key : table_name + "." + key;
+        fail(full, "unknown key" + (best_d <= 3 ? " (did you mean '" + best + "'?)" : std::string()), &node);
+      }
+    }
+  }
+
+  const toml::node* node(const std::string& key) const { return root_.at_path(key).node(); }
+  bool has(const std::string& key) const { return node(key) != nullptr; }
+
+  double number(const std::string& key, const toml::node* n) const {
+    if (auto v = n->value<double>(); v && (n->is_floating_point() || n->is_integer())) {
+      if (std::isnan(*v)) fail(key, "is NaN", n);
+      return *v;
+    }
+    fail(key, "must be a number", n);
+  }
+
+  double real(const std::string& key, bool required, double fallback, bool finite = true) const {
+    const toml::node* n = node(key);
+    if (n == nullptr) {
+      if (required) fail(key, "missing required key");
+      return fallback;
+    }
+    const double v = number(key, n);
+    if (finite && !std::isfinite(v)) fail(key, "must be finite", n);
+    return v;
+  }
+
+  long long integer(const std::string& key, bool required, long long fallback) const {
+    const toml::node* n = node(key);
+    if (n == nullptr) {
+      if (required) fail(key, "missing required key");
+      return fallback;
+    }
+    if (!n->is_integer()) fail(key, "must be an integer", n);
+    return n->value<long long>().value();
+  }
+
+  std::string text(const std::string& key, bool required, const std::string& fallback) const {
+    const toml::node* n = node(key);
+    if (n == nullptr) {
+      if (required) fail(key, "missing required key");
+      return fallback;
+    }
+    if (!n->is_string()) fail(key, "must be a string", n);
+    return n->value<std::string>().value();
+  }
+
+  /// A vector of exactly `size` numbers; an absent key gives `fallback`.
+  Vector vector(const std::string& key, int size, bool required, const Vector& fallback, bool finite) const {
+    const toml::node* n = node(key);
+    if (n == nullptr) {
+      if (required) fail(key, "missing required key");
+      return fallback;
+    }
+    const toml::array* a = n->as_array();
+    if (a == nullptr) fail(key, "must be an array of " + std::to_string(size) + " numbers", n);
+    if (static_cast<int>(a->size()) != size)
+      fail(key, "expected " + std::to_string(size) + " entries, got " + std::to_string(a->size()), n);
+    Vector v(size);
+    for (int i = 0; i < size; ++i) {
+      const std::string ki = key + "[" + std::to_string(i + 1) + "]";
+      v[i] = number(ki, a->get(i));
+      if (finite && !std::isfinite(v[i])) fail(ki, "must be finite", a->get(i));
+    }
+    return v;
+  }
+
+  /// A weight: a flat array of `size` numbers (the diagonal) or a size x size array of arrays.
+  Matrix weight(const std::string& key, int size, bool required, const Matrix& fallback) const {
+    const toml::node* n = node(key);
+    if (n == nullptr) {
+      if (required) fail(key, "missing required key");
+      return fallback;
+    }
+    const toml::array* a = n->as_array();
+    if (a == nullptr) fail(key, "must be an array (diagonal) or an array of arrays (matrix)", n);
+    if (!a->empty() && a->get(0)->is_array()) {
+      if (static_cast<int>(a->size()) != size)
+        fail(key, "expected a " + std::to_string(size) + "x" + std::to_string(size) + " matrix, got " +
+                      std::to_string(a->size()) + " rows", n);
+      Matrix W(size, size);
+      for (int r = 0; r < size; ++r) {
+        const toml::array* row = a->get(r)->as_array();
+        const std::string kr = key + "[" + std::to_string(r + 1) + "]";
+        if (row == nullptr || static_cast<int>(row->size()) != size)
+          fail(kr, "expected a row of " + std::to_string(size) + " numbers", a->get(r));
+        for (int c = 0; c < size; ++c) {
+          W(r, c) = number(kr + "[" + std::to_string(c + 1) + "]", row->get(c));
+          if (!std::isfinite(W(r, c))) fail(kr, "must be finite", row->get(c));
+        }
+      }
+      return W;
+    }
+    return vector(key, size, true, Vector(), true).asDiagonal();
+  }
+
+ private:
+  const toml::table& root_;
+  std::string source_;
+};
+
+}  // namespace
+
+Scenario parse_scenario(const std::string& content, const std::string& source, const ScenarioLimits& limits) {
+  toml::table root;
+  try {
+    root = toml::parse(content, source);
+  } catch (const toml::parse_error& e) {
+    std::ostringstream msg;
+    msg << source;
+    if (e.source().begin.line > 0) msg << ':' << e.source().begin.line;
+    msg << ": not valid TOML: " << e.description();
+    throw ScenarioError(msg.str());
+  }
+  Reader in(root, source);
+  in.check_keys();
+
+  Scenario s;
+  s.name = in.text("name", false, std::filesystem::path(source).stem().string());
+  const std::string model_name = in.text("model", true, "");
+  std::unique_ptr<Model> model;
+  try {
+    model = make_builtin_model(model_name);
+  } catch (const SetupError& e) {
+    in.fail("model", e.what(), in.node("model"));
+  }
+  if (const toml::table* params = root["parameters"].as_table()) {
+    for (const auto& [k, node] : *params) {
+      const std::string key = "parameters." + std::string(k.str());
+      const double v = in.number(key, &node);
+      if (!std::isfinite(v)) in.fail(key, "must be finite", &node);
+      try {
+        model->set_parameter(std::string(k.str()), v);
+      } catch (const SetupError& e) {
+        in.fail(key, e.what(), &node);
+      }
+    }
+  }
+  const int nx = model->nx(), nu = model->nu();
+
+  OcpProblem& p = s.problem;
+  p.Ts = in.real("Ts", true, 0.0);
+  if (!(p.Ts > 0.0)) in.fail("Ts", "must be positive", in.node("Ts"));
+  const long long N = in.integer("N", true, 0);
+  if (N <= 0) in.fail("N", "must be a positive integer", in.node("N"));
+  if (N > limits.max_horizon) in.fail("N", "exceeds the limit of " + std::to_string(limits.max_horizon), in.node("N"));
+  p.N = static_cast<int>(N);
+  const long long steps = in.integer("steps", true, 0);
+  if (steps <= 0) in.fail("steps", "must be a positive integer", in.node("steps"));
+  if (steps > limits.max_steps)
+    in.fail("steps", "exceeds the limit of " + std::to_string(limits.max_steps), in.node("steps"));
+  s.steps = static_cast<int>(steps);
+  s.x0 = in.vector("x0", nx, true, Vector(), true);
+
+  p.Q = in.weight("cost.Q", nx, true, Matrix());
+  p.R = in.weight("cost.R", nu, true, Matrix());
+  p.QN = in.weight("cost.QN", nx, false, p.Q);
+  p.xs = in.vector("cost.xs", nx, false, Vector::Zero(nx), true);
+  p.us = in.vector("cost.us", nu, false, Vector::Zero(nu), true);
+  p.x_min = in.vector("constraints.x_min", nx, false, Vector::Constant(nx, -kInf), false);
+  p.x_max = in.vector("constraints.x_max", nx, false, Vector::Constant(nx, kInf), false);
+  p.u_min = in.vector("constraints.u_min", nu, false, Vector::Constant(nu, -kInf), false);
+  p.u_max = in.vector("constraints.u_max", nu, false, Vector::Constant(nu, kInf), false);
+  p.du_min = in.vector("constraints.du_min", nu, false, Vector::Constant(nu, -kInf), false);
+  p.du_max = in.vector("constraints.du_max", nu, false, Vector::Constant(nu, kInf), false);
+  const auto check_pair = [&](const char* lo_key, const Vector& lo, const char* hi_key, const Vector& hi) {
+    for (Index i = 0; i < lo.size(); ++i)
+      if (lo[i] > hi[i])
+        in.fail(std::string(lo_key) + "[" + std::to_string(i + 1) + "]",
+                "lower bound " + std::to_string(lo[i]) + " exceeds " + hi_key + "[" + std::to_string(i + 1) +
+                    "] = " + std::to_string(hi[i]),
+                in.node(lo_key));
+  };
+  check_pair("constraints.x_min", p.x_min, "constraints.x_max", p.x_max);
+  check_pair("constraints.u_min", p.u_min, "constraints.u_max", p.u_max);
+  check_pair("constraints.du_min", p.du_min, "constraints.du_max", p.du_max);
+  p.model = std::shared_ptr<const Model>(std::move(model));
+  try {
+    p.validate();
+  } catch (const SetupError& e) {
+    const std::string what = e.what();
+    const std::string key = what.substr(0, what.find(':'));
+    const bool is_cost = key == "Q" || key == "R" || key == "QN";
+    in.fail(is_cost ? "cost." + key : key, what.substr(what.find(':') + 2), in.node(is_cost ? "cost." + key : key));
+  }
+
+  ControllerOptions& c = s.controller;
+  const auto word = [&](const std::string& key, const std::string& fallback, auto parse) {
+    const std::string w = in.text(key, false, fallback);
+    try {
+      return parse(w);
+    } catch (const SetupError& e) {
+      in.fail(key, e.what(), in.node(key));
+    }
+  };
+  s.method_given = in.has("method");
+  s.solver_given = in.has("solver");
+  c.method = word("method", "multiple-shooting", parse_method);
+  c.solver = word("solver", "ipopt", parse_solver);
+  c.initial_guess = word("initial_guess", "shift", parse_initial_guess);
+
+  const long long rk4 = in.integer("multiple_shooting.rk4_steps", false, 1);
+  if (rk4 < 1 || rk4 > 1000)
+    in.fail("multiple_shooting.rk4_steps", "must be in 1..1000", in.node("multiple_shooting.rk4_steps"));
+  c.multiple_shooting.rk4_steps = static_cast<int>(rk4);
+  const long long degree = in.integer("collocation.degree", false, 3);
+  if (degree < 1 || degree > 9) in.fail("collocation.degree", "must be in 1..9", in.node("collocation.degree"));
+  c.collocation.degree = static_cast<int>(degree);
+  c.collocation.points = word("collocation.points", "legendre", parse_collocation_points);
+  c.collocation.cost = word("collocation.cost", "mesh-points", parse_collocation_cost);
+
+  // Successive linearization's options are read here so that a file written for it is valid; the
+  // method itself checks their values.
+  const std::string update = in.text("successive_linearization.update", false, "full");
+  if (update != "full" && update != "shift")
+    in.fail("successive_linearization.update", "must be \"full\" or \"shift\", got \"" + update + "\"",
+            in.node("successive_linearization.update"));
+  const std::string lin_point = in.text("successive_linearization.linearization_point", false, "same-index");
+  if (lin_point != "same-index" && lin_point != "time-shifted")
+    in.fail("successive_linearization.linearization_point",
+            "must be \"same-index\" or \"time-shifted\", got \"" + lin_point + "\"",
+            in.node("successive_linearization.linearization_point"));
+
+  IpoptOptions& ip = c.ipopt;
+  ip.tolerance = in.real("ipopt.tolerance", false, ip.tolerance);
+  ip.max_iterations = static_cast<int>(in.integer("ipopt.max_iterations", false, ip.max_iterations));
+  ip.print_level = static_cast<int>(in.integer("ipopt.print_level", false, ip.print_level));
+  ip.max_cpu_time = in.real("ipopt.max_cpu_time", false, ip.max_cpu_time);
+  ip.linear_solver = in.text("ipopt.linear_solver", false, ip.linear_solver);
+  if (std::string err = ip.validate(); !err.empty()) {
+    const std::string field = err.substr(0, err.find(' '));
+    in.fail("ipopt." + field, err.substr(err.find(' ') + 1), in.node("ipopt." + field));
+  }
+  s.plant.rtol = in.real("plant.rtol", false, s.plant.rtol);
+  s.plant.atol = in.real("plant.atol", false, s.plant.atol);
+  s.plant.max_steps = static_cast<long>(in.integer("plant.max_steps", false, s.plant.max_steps));
+  if (std::string err = s.plant.validate(); !err.empty()) {
+    const std::string field = err.substr(0, err.find(' '));
+    in.fail("plant." + field, err.substr(err.find(' ') + 1), in.node("plant." + field));
+  }
+  return s;
+}
+
+Scenario load_scenario(const std::filesystem::path& path, const ScenarioLimits& limits) {
+  const std::string source = path.string();
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) throw ScenarioError(source + ": not a readable file");
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) throw ScenarioError(source + ": cannot read file size");
+  if (size > limits.max_file_bytes)
+    throw ScenarioError(source + ": file of " + std::to_string(size) + " bytes exceeds the limit of " +
+                        std::to_string(limits.max_file_bytes));
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw ScenarioError(source + ": cannot open");
+  std::stringstream buf;
+  buf << f.rdbuf();
+  Scenario s = parse_scenario(buf.str(), source, limits);
+  s.path = path;
+  return s;
+}
+
+}  // namespace nmpc

@@ -1,0 +1,107 @@
+#include "nmpc/transcribe/direct_collocation.hpp"
+
+namespace nmpc {
+
+CollocationCost parse_collocation_cost(const std::string& word) {
+  if (word == "mesh-points") return CollocationCost::MeshPoints;
+  if (word == "quadrature") return CollocationCost::Quadrature;
+  throw SetupError("collocation cost must be \"mesh-points\" or \"quadrature\", got \"" + word + "\"");
+}
+
+const char* to_string(CollocationCost cost) {
+  return cost == CollocationCost::MeshPoints ? "mesh-points" : "quadrature";
+}
+
+DirectCollocation::DirectCollocation(const OcpProblem& problem, const DirectCollocationOptions& options)
+    : Transcription(problem, options.degree, (options.degree + 1) * problem.nx()),
+      options_(options),
+      scheme_(options.degree, options.points) {
+  f_.resize(nx_);
+  J_.resize(nx_, nx_ + nu_);
+  H_.resize(nx_ + nu_, nx_ + nu_);
+  hess_tables_.assign(N_, std::vector<Eigen::MatrixXi>(scheme_.d));
+  finish_setup();
+}
+
+double DirectCollocation::cost_weight(int j) const {
+  if (options_.cost == CollocationCost::MeshPoints) return j == 0 ? 1.0 : 0.0;
+  return scheme_.B[j];
+}
+
+void DirectCollocation::dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const {
+  const int d = scheme_.d;
+  for (int j = 1; j <= d; ++j) {
+    const int row0 = (j - 1) * nx_;
+    for (int i = 0; i < nx_; ++i) {
+      // h df/dx - C(j, j) I on x_kj, h df/du on u_k, then -C(r, j) I on the other points.
+      for (int c = 0; c < nx_; ++c) entries.emplace_back(row0 + i, point_offset(k, j) + c);
+      for (int c = 0; c < nu_; ++c) entries.emplace_back(row0 + i, control_offset(k) + c);
+      for (int r = 0; r <= d; ++r)
+        if (r != j) entries.emplace_back(row0 + i, point_offset(k, r) + i);
+    }
+  }
+  const int row0 = d * nx_;
+  for (int i = 0; i < nx_; ++i) {
+    entries.emplace_back(row0 + i, state_offset(k + 1) + i);
+    for (int r = 0; r <= d; ++r) entries.emplace_back(row0 + i, point_offset(k, r) + i);
+  }
+}
+
+bool DirectCollocation::eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) {
+  const int d = scheme_.d;
+  const double h = problem_.Ts;
+  bool ok = true;
+  for (int j = 1; j <= d; ++j) {
+    ok = problem_.model->eval(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_), f_) && ok;
+    auto row = g_block.segment((j - 1) * nx_, nx_);
+    row = h * f_;
+    for (int r = 0; r <= d; ++r) row -= scheme_.C(r, j) * w.segment(point_offset(k, r), nx_);
+  }
+  auto cont = g_block.segment(d * nx_, nx_);
+  cont = w.segment(state_offset(k + 1), nx_);
+  for (int r = 0; r <= d; ++r) cont -= scheme_.D[r] * w.segment(point_offset(k, r), nx_);
+  return ok;
+}
+
+bool DirectCollocation::eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) {
+  const int d = scheme_.d;
+  const double h = problem_.Ts;
+  bool ok = true;
+  for (int j = 1; j <= d; ++j) {
+    ok = problem_.model->jacobian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
+                                  f_, J_) && ok;
+    for (int i = 0; i < nx_; ++i) {
+      for (int c = 0; c < nx_; ++c) *values++ = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
+      for (int c = 0; c < nu_; ++c) *values++ = h * J_(i, nx_ + c);
+      for (int r = 0; r <= d; ++r)
+        if (r != j) *values++ = -scheme_.C(r, j);
+    }
+  }
+  for (int i = 0; i < nx_; ++i) {
+    *values++ = 1.0;
+    for (int r = 0; r <= d; ++r) *values++ = -scheme_.D[r];
+  }
+  return ok;
+}
+
+void DirectCollocation::dynamics_hessian_structure(int k) {
+  for (int j = 1; j <= scheme_.d; ++j) {
+    std::vector<Index> vars;
+    for (int i = 0; i < nx_; ++i) vars.push_back(point_offset(k, j) + i);
+    for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
+    hess_tables_[k][j - 1] = hessian_block(vars);
+  }
+}
+
+bool DirectCollocation::eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block,
+                                              VectorRef values) {
+  bool ok = true;
+  for (int j = 1; j <= scheme_.d; ++j) {
+    ok = problem_.model->hessian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
+                                 lambda_block.segment((j - 1) * nx_, nx_), H_) && ok;
+    add_block(hess_tables_[k][j - 1], H_, problem_.Ts, values);
+  }
+  return ok;
+}
+
+}  // namespace nmpc

@@ -1,0 +1,244 @@
+#include "nmpc/transcribe/transcription.hpp"
+
+namespace nmpc {
+
+InitialGuess parse_initial_guess(const std::string& word) {
+  if (word == "shift") return InitialGuess::Shift;
+  if (word == "zeros") return InitialGuess::Zeros;
+  if (word == "reference") return InitialGuess::Reference;
+  throw SetupError("initial guess must be \"shift\", \"zeros\" or \"reference\", got \"" + word + "\"");
+}
+
+const char* to_string(InitialGuess guess) {
+  switch (guess) {
+    case InitialGuess::Shift: return "shift";
+    case InitialGuess::Zeros: return "zeros";
+    case InitialGuess::Reference: return "reference";
+  }
+  return "shift";
+}
+
+Transcription::Transcription(const OcpProblem& problem, int extra_states, int dynamics_rows)
+    : problem_(problem) {
+  problem_.fill_defaults();
+  problem_.validate();
+  nx_ = problem_.nx();
+  nu_ = problem_.nu();
+  N_ = problem_.N;
+  extra_ = extra_states * nx_;
+  stage_size_ = nx_ + extra_ + nu_;
+  nw_ = static_cast<Index>(N_) * stage_size_ + nx_;
+  dyn_rows_ = dynamics_rows;
+  rate_rows_ = problem_.has_rate_bounds() ? nu_ : 0;
+  block_rows_ = dyn_rows_ + rate_rows_;
+  ng_ = static_cast<Index>(N_) * block_rows_;
+  dx_.resize(nx_);
+  qx_.resize(nx_);
+  du_.resize(nu_);
+  ru_.resize(nu_);
+
+  // Variable bounds: every state (mesh and extra) has the state bounds, every input the input bounds.
+  w_lb_.resize(nw_);
+  w_ub_.resize(nw_);
+  for (int k = 0; k <= N_; ++k) {
+    const int points = k < N_ ? 1 + extra_states : 1;
+    for (int j = 0; j < points; ++j) {
+      w_lb_.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.x_min;
+      w_ub_.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.x_max;
+    }
+    if (k < N_) {
+      w_lb_.segment(control_offset(k), nu_) = problem_.u_min;
+      w_ub_.segment(control_offset(k), nu_) = problem_.u_max;
+    }
+  }
+  // Constraint bounds: dynamics are equalities; rate rows of k >= 1 hold u_k - u_{k-1}.
+  g_lb_.setZero(ng_);
+  g_ub_.setZero(ng_);
+  for (int k = 1; k < N_ && rate_rows_ > 0; ++k) {
+    g_lb_.segment(k * block_rows_ + dyn_rows_, nu_) = problem_.du_min;
+    g_ub_.segment(k * block_rows_ + dyn_rows_, nu_) = problem_.du_max;
+  }
+  set_initial_state(Vector::Zero(nx_), problem_.us);
+}
+
+void Transcription::finish_setup() {
+  // Jacobian: interval by interval, the method's dynamics entries, then the rate entries.
+  std::vector<std::pair<int, Index>> entries;
+  jac_stage_start_.resize(N_);
+  for (int k = 0; k < N_; ++k) {
+    const int row0 = k * static_cast<int>(block_rows_);
+    jac_stage_start_[k] = jac_.nnz();
+    entries.clear();
+    dynamics_jacobian_structure(k, entries);
+    for (const auto& [r, c] : entries) jac_.push(row0 + r, static_cast<int>(c));
+    for (int i = 0; i < rate_rows_; ++i) {
+      jac_.push(row0 + dyn_rows_ + i, static_cast<int>(control_offset(k) + i));
+      if (k > 0) jac_.push(row0 + dyn_rows_ + i, static_cast<int>(control_offset(k - 1) + i));
+    }
+  }
+  // Hessian: the cost's blocks, then the method's.
+  cost_tables_.assign(N_, {});
+  const int points = 1 + extra_ / nx_;
+  for (int k = 0; k < N_; ++k) {
+    cost_tables_[k].resize(points);
+    for (int j = 0; j < points; ++j) {
+      if (cost_weight(j) == 0.0) continue;
+      std::vector<Index> vars;
+      const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
+      for (int i = 0; i < nx_; ++i) vars.push_back(xo + i);
+      for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
+      cost_tables_[k][j] = hessian_block(vars);
+    }
+  }
+  std::vector<Index> terminal;
+  for (int i = 0; i < nx_; ++i) terminal.push_back(state_offset(N_) + i);
+  terminal_table_ = hessian_block(terminal);
+  for (int k = 0; k < N_; ++k) dynamics_hessian_structure(k);
+
+  const int nz = nx_ + nu_;
+  cost_H_.setZero(nz, nz);
+}
+
+Eigen::MatrixXi Transcription::hessian_block(const std::vector<Index>& vars) {
+  const int n = static_cast<int>(vars.size());
+  Eigen::MatrixXi table = Eigen::MatrixXi::Constant(n, n, -1);
+  for (int a = 0; a < n; ++a) {
+    for (int b = 0; b <= a; ++b) {
+      const auto key = std::make_pair(vars[a], vars[b]);  // vars increase, so row >= col
+      auto it = hess_index_.find(key);
+      if (it == hess_index_.end()) {
+        it = hess_index_.emplace(key, static_cast<int>(hess_.nnz())).first;
+        hess_.push(static_cast<int>(vars[a]), static_cast<int>(vars[b]));
+      }
+      table(a, b) = it->second;
+    }
+  }
+  return table;
+}
+
+void Transcription::add_block(const Eigen::MatrixXi& table, const Matrix& H, double scale,
+                              VectorRef values) {
+  for (Index a = 0; a < table.rows(); ++a)
+    for (Index b = 0; b <= a; ++b) values[table(a, b)] += scale * H(a, b);
+}
+
+void Transcription::set_initial_state(ConstVectorRef x0, ConstVectorRef u_prev) {
+  w_lb_.head(nx_) = x0;
+  w_ub_.head(nx_) = x0;
+  if (rate_rows_ > 0) {
+    g_lb_.segment(dyn_rows_, nu_) = u_prev + problem_.du_min;
+    g_ub_.segment(dyn_rows_, nu_) = u_prev + problem_.du_max;
+  }
+}
+
+void Transcription::initial_guess(InitialGuess guess, const Vector* previous, Vector& w0) const {
+  w0.resize(nw_);
+  const bool can_shift = guess == InitialGuess::Shift && previous != nullptr && previous->size() == nw_;
+  if (can_shift) {
+    // Stage k takes stage k+1's block; the last interval and x_N keep their values.
+    for (int k = 0; k + 1 < N_; ++k)
+      w0.segment(state_offset(k), stage_size_) = previous->segment(state_offset(k + 1), stage_size_);
+    w0.segment(state_offset(N_ - 1), stage_size_ + nx_) =
+        previous->segment(state_offset(N_ - 1), stage_size_ + nx_);
+  } else if (guess == InitialGuess::Zeros) {
+    w0.setZero();
+  } else {
+    const int points = 1 + extra_ / nx_;
+    for (int k = 0; k <= N_; ++k) {
+      for (int j = 0; j < (k < N_ ? points : 1); ++j)
+        w0.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.xs;
+      if (k < N_) w0.segment(control_offset(k), nu_) = problem_.us;
+    }
+  }
+  w0.head(nx_) = w_lb_.head(nx_);
+}
+
+bool Transcription::eval_objective(ConstVectorRef w, double& f) {
+  const int points = 1 + extra_ / nx_;
+  f = 0.0;
+  for (int k = 0; k < N_; ++k) {
+    du_ = w.segment(control_offset(k), nu_) - problem_.us;
+    ru_.noalias() = problem_.R * du_;
+    const double input_cost = du_.dot(ru_);
+    for (int j = 0; j < points; ++j) {
+      const double weight = cost_weight(j);
+      if (weight == 0.0) continue;
+      const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
+      dx_ = w.segment(xo, nx_) - problem_.xs;
+      qx_.noalias() = problem_.Q * dx_;
+      f += weight * (dx_.dot(qx_) + input_cost);
+    }
+  }
+  dx_ = w.segment(state_offset(N_), nx_) - problem_.xs;
+  qx_.noalias() = problem_.QN * dx_;
+  f += dx_.dot(qx_);
+  return std::isfinite(f);
+}
+
+bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
+  const int points = 1 + extra_ / nx_;
+  grad.setZero();
+  for (int k = 0; k < N_; ++k) {
+    du_ = w.segment(control_offset(k), nu_) - problem_.us;
+    for (int j = 0; j < points; ++j) {
+      const double weight = cost_weight(j);
+      if (weight == 0.0) continue;
+      const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
+      dx_ = w.segment(xo, nx_) - problem_.xs;
+      grad.segment(xo, nx_).noalias() += (2.0 * weight) * (problem_.Q * dx_);
+      grad.segment(control_offset(k), nu_).noalias() += (2.0 * weight) * (problem_.R * du_);
+    }
+  }
+  dx_ = w.segment(state_offset(N_), nx_) - problem_.xs;
+  grad.segment(state_offset(N_), nx_).noalias() += 2.0 * (problem_.QN * dx_);
+  return grad.allFinite();
+}
+
+bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
+  bool ok = true;
+  for (int k = 0; k < N_; ++k) {
+    const Index row0 = k * block_rows_;
+    ok = eval_dynamics(k, w, g.segment(row0, dyn_rows_)) && ok;
+    if (rate_rows_ > 0) {
+      g.segment(row0 + dyn_rows_, nu_) = w.segment(control_offset(k), nu_);
+      if (k > 0) g.segment(row0 + dyn_rows_, nu_) -= w.segment(control_offset(k - 1), nu_);
+    }
+  }
+  return ok;
+}
+
+bool Transcription::eval_jacobian(ConstVectorRef w, VectorRef values) {
+  bool ok = true;
+  for (int k = 0; k < N_; ++k) {
+    ok = eval_dynamics_jacobian(k, w, values.data() + jac_stage_start_[k]) && ok;
+    const Index end = k + 1 < N_ ? jac_stage_start_[k + 1] : jac_.nnz();
+    Index pos = end - (k > 0 ? 2 : 1) * rate_rows_;
+    for (int i = 0; i < rate_rows_; ++i) {
+      values[pos++] = 1.0;
+      if (k > 0) values[pos++] = -1.0;
+    }
+  }
+  return ok;
+}
+
+bool Transcription::eval_hessian(ConstVectorRef w, double obj_factor, ConstVectorRef lambda,
+                                 VectorRef values) {
+  values.setZero();
+  const int points = 1 + extra_ / nx_;
+  for (int k = 0; k < N_; ++k) {
+    for (int j = 0; j < points; ++j) {
+      const double weight = cost_weight(j);
+      if (weight == 0.0) continue;
+      cost_H_.topLeftCorner(nx_, nx_) = problem_.Q;
+      cost_H_.bottomRightCorner(nu_, nu_) = problem_.R;
+      add_block(cost_tables_[k][j], cost_H_, 2.0 * weight * obj_factor, values);
+    }
+  }
+  add_block(terminal_table_, problem_.QN, 2.0 * obj_factor, values);
+  bool ok = true;
+  for (int k = 0; k < N_; ++k)
+    ok = eval_dynamics_hessian(k, w, lambda.segment(k * block_rows_, dyn_rows_), values) && ok;
+  return ok && values.allFinite();
+}
+
+}  // namespace nmpc

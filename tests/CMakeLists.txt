@@ -1,0 +1,21 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One executable per test tree; ctest labels follow the tree (unit, crosscheck, regression).
+function(nmpc_add_test_tree name label)
+  file(GLOB_RECURSE sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${label}/*.cpp)
+  if(NOT sources)
+    return()
+  endif()
+  add_executable(${name} ${sources})
+  target_link_libraries(${name} PRIVATE nmpc GTest::gtest_main PkgConfig::IPOPT)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE NMPC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_CLI="$<TARGET_FILE:nmpc_cli>")
+  nmpc_set_warnings(${name})
+  gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+nmpc_add_test_tree(nmpc_unit_tests unit)
+nmpc_add_test_tree(nmpc_crosscheck_tests crosscheck)
+nmpc_add_test_tree(nmpc_regression_tests regression)
