@@ -1,5 +1,6 @@
 // The only file that includes IPOPT: a TNLP that forwards to an NlpProblem.
 #include "nmpc/nlp/ipopt_solver.hpp"
+#include "nmpc/nlp/ipopt_solver_detail.hpp"
 
 #include <IpIpoptApplication.hpp>
 #include <IpIpoptData.hpp>
@@ -138,6 +139,29 @@ class TnlpAdapter final : public Ipopt::TNLP {
 };
 
 }  // namespace
+
+namespace detail {
+
+IpoptSparsity ipopt_sparsity(NlpProblem& problem) {
+  Ipopt::SmartPtr<TnlpAdapter> tnlp = new TnlpAdapter();
+  tnlp->problem = &problem;
+  IpoptSparsity out;
+  Ipopt::Index n = 0, m = 0, nj = 0, nh = 0;
+  Ipopt::TNLP::IndexStyleEnum style;
+  tnlp->get_nlp_info(n, m, nj, nh, style);
+  out.n = n;
+  out.m = m;
+  out.jacobian.rows.resize(nj);
+  out.jacobian.cols.resize(nj);
+  out.hessian.rows.resize(nh);
+  out.hessian.cols.resize(nh);
+  tnlp->eval_jac_g(n, nullptr, false, m, nj, out.jacobian.rows.data(), out.jacobian.cols.data(), nullptr);
+  tnlp->eval_h(n, nullptr, false, 1.0, m, nullptr, false, nh, out.hessian.rows.data(), out.hessian.cols.data(),
+               nullptr);
+  return out;
+}
+
+}  // namespace detail
 
 std::string IpoptOptions::validate() const {
   if (!(tolerance > 0.0) || !std::isfinite(tolerance)) return "tolerance must be a positive number";

@@ -1,0 +1,215 @@
+// Every transcription: the NLP's gradient, sparse Jacobian and sparse Hessian of the Lagrangian
+// against finite differences of its own function values (so a missing pattern entry shows as a
+// mismatch), and the sparsity IPOPT receives equal to the transcription's, without dense blocks.
+#include "nmpc/nlp/ipopt_solver_detail.hpp"
+#include "nmpc/transcribe/direct_collocation.hpp"
+#include "nmpc/transcribe/multiple_shooting.hpp"
+
+#include <gtest/gtest.h>
+
+#include <functional>
+#include <memory>
+#include <random>
+#include <set>
+
+namespace nmpc {
+namespace {
+
+OcpProblem vdp_problem(int N) {
+  OcpProblem p;
+  p.model = make_builtin_model("van-der-pol");
+  p.N = N;
+  p.Ts = 0.25;
+  p.Q = Matrix::Identity(2, 2);
+  p.R = Matrix::Identity(1, 1);
+  p.QN = 3.0 * Matrix::Identity(2, 2);
+  p.u_min = Vector::Constant(1, -0.75);
+  p.u_max = Vector::Constant(1, 1.0);
+  p.fill_defaults();
+  return p;
+}
+
+OcpProblem cstr_problem(int N) {
+  OcpProblem p;
+  p.model = make_builtin_model("cstr");
+  p.N = N;
+  p.Ts = 0.25;
+  p.xs = (Vector(3) << 0.8778, 324.5, 0.659).finished();
+  p.us = (Vector(2) << 300.0, 0.1).finished();
+  p.Q = (Vector(3) << 6.48869e-1, 4.74840e-6, 1.15132).finished().asDiagonal();
+  p.R = (Vector(2) << 2.22222e-5, 200.0).finished().asDiagonal();
+  p.Q(0, 2) = p.Q(2, 0) = 0.1;  // a full (non-diagonal) weight exercises the cross terms
+  p.QN = 10.0 * p.Q;
+  p.u_min = (Vector(2) << 285.0, 0.085).finished();
+  p.u_max = (Vector(2) << 315.0, 0.115).finished();
+  p.du_min = (Vector(2) << -3.0, -0.03).finished();
+  p.du_max = (Vector(2) << 3.0, 0.03).finished();
+  p.fill_defaults();
+  return p;
+}
+
+struct Case {
+  std::string name;
+  std::function<std::unique_ptr<Transcription>(int N)> make;
+};
+
+std::vector<Case> cases() {
+  return {
+      {"ms_vdp", [](int N) { return std::make_unique<MultipleShooting>(vdp_problem(N), MultipleShootingOptions{}); }},
+      {"ms_vdp_m3", [](int N) { return std::make_unique<MultipleShooting>(vdp_problem(N), MultipleShootingOptions{3}); }},
+      {"ms_cstr", [](int N) { return std::make_unique<MultipleShooting>(cstr_problem(N), MultipleShootingOptions{}); }},
+      {"dc_vdp_legendre", [](int N) {
+         return std::make_unique<DirectCollocation>(vdp_problem(N), DirectCollocationOptions{});
+       }},
+      {"dc_vdp_radau_quadrature", [](int N) {
+         return std::make_unique<DirectCollocation>(
+             vdp_problem(N), DirectCollocationOptions{2, CollocationPoints::Radau, CollocationCost::Quadrature});
+       }},
+      {"dc_cstr_legendre_quadrature", [](int N) {
+         return std::make_unique<DirectCollocation>(
+             cstr_problem(N), DirectCollocationOptions{3, CollocationPoints::Legendre, CollocationCost::Quadrature});
+       }},
+      {"dc_cstr_radau", [](int N) {
+         return std::make_unique<DirectCollocation>(cstr_problem(N),
+                                                    DirectCollocationOptions{4, CollocationPoints::Radau});
+       }},
+  };
+}
+
+Matrix dense(const SparsityPattern& p, const Vector& values, Index rows, Index cols, bool symmetric) {
+  Matrix M = Matrix::Zero(rows, cols);
+  for (Index i = 0; i < p.nnz(); ++i) {
+    M(p.rows[i], p.cols[i]) += values[i];
+    if (symmetric && p.rows[i] != p.cols[i]) M(p.cols[i], p.rows[i]) += values[i];
+  }
+  return M;
+}
+
+// A random point near the reference, with each variable's own scale for the differences.
+void random_point(const Transcription& t, std::mt19937& rng, Vector& w, Vector& scale) {
+  const OcpProblem& p = t.problem();
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  t.initial_guess(InitialGuess::Reference, nullptr, w);
+  scale.resize(w.size());
+  const Index stage = t.control_offset(0) + t.nu();
+  for (Index i = 0; i < w.size(); ++i) {
+    const Index in_stage = i % stage;
+    const bool is_control = i < t.num_variables() - t.nx() && in_stage >= t.control_offset(0);
+    const double ref = is_control ? p.us[in_stage - t.control_offset(0)] : p.xs[in_stage % t.nx()];
+    scale[i] = std::max(0.1, 0.05 * std::abs(ref));
+    w[i] = ref + scale[i] * U(rng);
+  }
+}
+
+class TranscriptionDerivatives : public ::testing::TestWithParam<Case> {};
+
+TEST_P(TranscriptionDerivatives, GradientJacobianAndHessianMatchFiniteDifferences) {
+  auto t = GetParam().make(4);
+  std::mt19937 rng(3);
+  const Index n = t->num_variables(), m = t->num_constraints();
+  for (int trial = 0; trial < 3; ++trial) {
+    Vector w, scale;
+    random_point(*t, rng, w, scale);
+    Vector lambda(m);
+    std::uniform_real_distribution<double> U(-1.0, 1.0);
+    for (Index i = 0; i < m; ++i) lambda[i] = U(rng);
+    const double sigma = 0.7;
+
+    Vector grad(n), g(m), jac(t->jacobian_pattern().nnz()), hess(t->hessian_pattern().nnz());
+    ASSERT_TRUE(t->eval_gradient(w, grad));
+    ASSERT_TRUE(t->eval_jacobian(w, jac));
+    ASSERT_TRUE(t->eval_hessian(w, sigma, lambda, hess));
+    const Matrix J = dense(t->jacobian_pattern(), jac, m, n, false);
+    const Matrix H = dense(t->hessian_pattern(), hess, n, n, true);
+
+    Vector fd_grad(n);
+    Matrix fd_J(m, n), fd_H(n, n);
+    // Gradient of the Lagrangian, from the AD gradient and Jacobian: differences give the Hessian.
+    auto lagrangian_gradient = [&](const Vector& ww) {
+      Vector gr(n), jv(t->jacobian_pattern().nnz());
+      EXPECT_TRUE(t->eval_gradient(ww, gr));
+      EXPECT_TRUE(t->eval_jacobian(ww, jv));
+      return Vector(sigma * gr + dense(t->jacobian_pattern(), jv, m, n, false).transpose() * lambda);
+    };
+    for (Index c = 0; c < n; ++c) {
+      const double h = 1e-6 * scale[c];
+      Vector wp = w, wm = w;
+      wp[c] += h;
+      wm[c] -= h;
+      double fp, fm;
+      Vector gp(m), gm(m);
+      ASSERT_TRUE(t->eval_objective(wp, fp) && t->eval_objective(wm, fm));
+      ASSERT_TRUE(t->eval_constraints(wp, gp) && t->eval_constraints(wm, gm));
+      fd_grad[c] = (fp - fm) / (2 * h);
+      fd_J.col(c) = (gp - gm) / (2 * h);
+      fd_H.col(c) = (lagrangian_gradient(wp) - lagrangian_gradient(wm)) / (2 * h);
+    }
+    auto rel = [](const auto& a, const auto& b) {
+      return (a - b).cwiseAbs().maxCoeff() / std::max(1.0, b.cwiseAbs().maxCoeff());
+    };
+    EXPECT_LT(rel(grad, fd_grad), 1e-6);
+    EXPECT_LT(rel(J, fd_J), 1e-6);
+    EXPECT_LT(rel(H, fd_H), 1e-6);
+  }
+}
+
+TEST_P(TranscriptionDerivatives, IpoptReceivesTheTranscriptionsSparsityWithoutDenseBlocks) {
+  for (int N : {5, 10}) {
+    auto t = GetParam().make(N);
+    const detail::IpoptSparsity ip = detail::ipopt_sparsity(*t);
+    EXPECT_EQ(ip.n, t->num_variables());
+    EXPECT_EQ(ip.m, t->num_constraints());
+    EXPECT_EQ(ip.jacobian.rows, t->jacobian_pattern().rows);
+    EXPECT_EQ(ip.jacobian.cols, t->jacobian_pattern().cols);
+    EXPECT_EQ(ip.hessian.rows, t->hessian_pattern().rows);
+    EXPECT_EQ(ip.hessian.cols, t->hessian_pattern().cols);
+    std::set<std::pair<int, int>> jac, hess;
+    for (Index i = 0; i < ip.jacobian.nnz(); ++i) {
+      EXPECT_TRUE(jac.emplace(ip.jacobian.rows[i], ip.jacobian.cols[i]).second) << "duplicate Jacobian entry";
+      EXPECT_LT(ip.jacobian.rows[i], ip.m);
+      EXPECT_LT(ip.jacobian.cols[i], ip.n);
+    }
+    for (Index i = 0; i < ip.hessian.nnz(); ++i) {
+      EXPECT_TRUE(hess.emplace(ip.hessian.rows[i], ip.hessian.cols[i]).second) << "duplicate Hessian entry";
+      EXPECT_GE(ip.hessian.rows[i], ip.hessian.cols[i]) << "Hessian entries must be in the lower triangle";
+    }
+    // No entry couples variables more than one stage apart: a dense block spanning the horizon
+    // would. (Stage size = distance between consecutive x_k.)
+    const Index stage = t->state_offset(1);
+    for (Index i = 0; i < ip.hessian.nnz(); ++i)
+      EXPECT_LT(ip.hessian.rows[i] - ip.hessian.cols[i], stage);
+  }
+  // Linear growth: the nonzeros per added stage are the same from N = 5 to 10 and 10 to 20.
+  auto nnz = [&](int N) {
+    auto t = GetParam().make(N);
+    return std::make_pair(t->jacobian_pattern().nnz(), t->hessian_pattern().nnz());
+  };
+  const auto a = nnz(5), b = nnz(10), c = nnz(20);
+  EXPECT_EQ(2 * (b.first - a.first), c.first - b.first);
+  EXPECT_EQ(2 * (b.second - a.second), c.second - b.second);
+}
+
+INSTANTIATE_TEST_SUITE_P(AllTranscriptions, TranscriptionDerivatives, ::testing::ValuesIn(cases()),
+                         [](const auto& param_info) { return param_info.param.name; });
+
+TEST(Transcription, ShiftGuessMovesEveryStageUpByOne) {
+  MultipleShooting ms(vdp_problem(4), {});
+  Vector prev(ms.num_variables());
+  for (Index i = 0; i < prev.size(); ++i) prev[i] = static_cast<double>(i);
+  Vector x0(2);
+  x0 << 7.0, 8.0;
+  ms.set_initial_state(x0, Vector::Zero(1));
+  Vector w0;
+  ms.initial_guess(InitialGuess::Shift, &prev, w0);
+  EXPECT_EQ(ms.state(w0, 0), x0);
+  EXPECT_EQ(ms.control(w0, 0), ms.control(prev, 1));
+  EXPECT_EQ(ms.state(w0, 2), ms.state(prev, 3));
+  EXPECT_EQ(ms.control(w0, 3), ms.control(prev, 3));  // the last interval is kept
+  EXPECT_EQ(ms.state(w0, 4), ms.state(prev, 4));
+  ms.initial_guess(InitialGuess::Zeros, nullptr, w0);
+  EXPECT_EQ(w0.tail(w0.size() - 2).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ(ms.state(w0, 0), x0);
+}
+
+}  // namespace
+}  // namespace nmpc
