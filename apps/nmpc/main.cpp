@@ -16,12 +16,16 @@ int command_run(const std::string& path, const std::string& method_word, const s
   Scenario s = load_scenario(path);
   Method method = s.controller.method;
   SolverKind solver = s.controller.solver;
+  // Command-line choices override the scenario's; their errors name the option.
   try {
     if (!method_word.empty()) method = parse_method(method_word);
+  } catch (const SetupError& e) {
+    throw ScenarioError(std::string("--method: ") + e.what());
+  }
+  try {
     if (!solver_word.empty()) solver = parse_solver(solver_word);
   } catch (const SetupError& e) {
-    throw ScenarioError(std::string(method_word.empty() || solver_word.empty() ? "" : "") +
-                        (method_word.empty() ? "--solver: " : "--method/--solver: ") + e.what());
+    throw ScenarioError(std::string("--solver: ") + e.what());
   }
   RunRecord r = run_scenario(s, method, solver);
   if (!out.empty()) write_record(out, s, r);

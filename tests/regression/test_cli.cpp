@@ -1,0 +1,131 @@
+// The command-line contract of SPEC.md, exercised on the real `nmpc` program.
+#include "support/reference_csv.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <sys/wait.h>
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Outcome {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+// Runs the program with arguments (a shell-quoted string), capturing stdout and stderr.
+Outcome nmpc(const std::string& args) {
+  const fs::path err_file = fs::temp_directory_path() / ("nmpc_cli_test_" + std::to_string(::getpid()) + ".err");
+  const std::string cmd = std::string(NMPC_CLI) + " " + args + " 2>" + err_file.string() + " </dev/null";
+  Outcome o;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (p == nullptr) return o;
+  std::array<char, 4096> buf;
+  for (size_t n; (n = std::fread(buf.data(), 1, buf.size(), p)) > 0;) o.out.append(buf.data(), n);
+  const int status = ::pclose(p);
+  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  std::ifstream e(err_file);
+  o.err.assign(std::istreambuf_iterator<char>(e), {});
+  fs::remove(err_file);
+  return o;
+}
+
+std::string example(const std::string& name) { return std::string(NMPC_SOURCE_DIR) + "/examples/" + name; }
+
+fs::path fresh_dir(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("nmpc_cli_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  return d;
+}
+
+TEST(Cli, VersionAndHelpExitZero) {
+  const Outcome v = nmpc("--version");
+  EXPECT_EQ(v.exit_code, 0);
+  EXPECT_NE(v.out.find("nmpc 0."), std::string::npos) << v.out;
+  const Outcome h = nmpc("--help");
+  EXPECT_EQ(h.exit_code, 0);
+  EXPECT_NE(h.out.find("run"), std::string::npos);
+  EXPECT_NE(h.out.find("paper"), std::string::npos);
+}
+
+TEST(Cli, RunWritesTrajectoryAndSummaryAsSpecified) {
+  const fs::path out = fresh_dir("run");
+  const Outcome o = nmpc("run " + example("vdp.toml") + " --method collocation --solver ipopt --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  const auto t = nmpc::test::read_csv((out / "trajectory.csv").string());
+  const std::vector<std::string> header{"step", "t", "x1", "x2", "u1", "solve_time_s", "iterations", "status"};
+  EXPECT_EQ(t.header, header);
+  ASSERT_EQ(t.rows, 40u);
+  EXPECT_EQ(t.columns.at("step").back(), "39");
+  EXPECT_DOUBLE_EQ(t.numbers("t").back(), 39 * 0.25);
+  for (const auto& s : t.columns.at("status")) EXPECT_EQ(s, "ok");
+  for (double s : t.numbers("solve_time_s")) EXPECT_GT(s, 0.0);
+
+  std::ifstream js(out / "summary.json");
+  const nlohmann::json j = nlohmann::json::parse(js);
+  EXPECT_EQ(j.at("scenario"), "vdp");
+  EXPECT_EQ(j.at("method"), "collocation");
+  EXPECT_EQ(j.at("solver"), "ipopt");
+  EXPECT_EQ(j.at("steps"), 40);
+  EXPECT_EQ(j.at("state_names"), nlohmann::json({"x1", "x2"}));
+  EXPECT_EQ(j.at("control_names"), nlohmann::json({"u"}));
+  EXPECT_EQ(j.at("final_state").size(), 2u);
+  EXPECT_EQ(j.at("failures"), 0);
+  EXPECT_EQ(j.at("max_constraint_violation"), 0.0);
+  for (const char* k : {"mean", "median", "p95", "max"}) EXPECT_GT(j.at("solve_time_s").at(k).get<double>(), 0.0);
+  EXPECT_GE(j.at("iterations").at("max").get<int>(), 1);
+  // closed_loop_cost = sum over k < 40 of x'x + u'u at the applied (x_k, u_k).
+  double cost = 0.0;
+  const auto x1 = t.numbers("x1"), x2 = t.numbers("x2"), u = t.numbers("u1");
+  for (size_t k = 0; k < 40; ++k) cost += x1[k] * x1[k] + x2[k] * x2[k] + u[k] * u[k];
+  EXPECT_NEAR(j.at("closed_loop_cost").get<double>(), cost, 1e-12 * cost);
+  fs::remove_all(out);
+}
+
+TEST(Cli, AliasesSelectTheMethod) {
+  const fs::path out = fresh_dir("alias");
+  const Outcome o = nmpc("run " + example("vdp.toml") + " --method ms --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  std::ifstream js(out / "summary.json");
+  EXPECT_EQ(nlohmann::json::parse(js).at("method"), "multiple-shooting");
+  fs::remove_all(out);
+}
+
+struct BadCommand {
+  std::string args;
+  std::string expected_stderr;  // substring
+};
+
+TEST(Cli, BadInputExitsTwoWithOneLineAndWritesNothing) {
+  const fs::path bad = fs::temp_directory_path() / ("nmpc_bad_" + std::to_string(::getpid()) + ".toml");
+  std::ofstream(bad) << "model = \"van-der-pol\"\nTs = -1\n";
+  const fs::path out = fresh_dir("bad");
+  const std::vector<BadCommand> cases = {
+      {"", "A subcommand is required"},
+      {"run", "scenario is required"},
+      {"frobnicate", ""},
+      {"run " + example("vdp.toml") + " --bogus 1", "--bogus"},
+      {"run /nonexistent.toml --out " + out.string(), "/nonexistent.toml: not a readable file"},
+      {"run " + bad.string() + " --out " + out.string(), bad.string() + ":2: Ts: must be positive"},
+      {"run " + example("vdp.toml") + " --method single-shooting --out " + out.string(), "unknown method 'single-shooting'"},
+      {"run " + example("vdp.toml") + " --solver cplex --out " + out.string(), "unknown solver 'cplex'"},
+      {"run " + example("vdp.toml") + " --method ms --solver qp --out " + out.string(), "solver qp is not available"},
+  };
+  for (const auto& c : cases) {
+    const Outcome o = nmpc(c.args);
+    EXPECT_EQ(o.exit_code, 2) << c.args << "\n" << o.err;
+    EXPECT_NE(o.err.find(c.expected_stderr), std::string::npos) << c.args << "\nstderr: " << o.err;
+    EXPECT_FALSE(o.err.empty()) << c.args;
+    EXPECT_FALSE(fs::exists(out)) << c.args << " wrote " << out;
+  }
+  fs::remove(bad);
+}
+
+}  // namespace

@@ -1,0 +1,105 @@
+// The closed loops of issue 2 against independent truth: the authors' CasADi runs of the VdP
+// (tests/data/reference) and, for the CSTR, the setpoint, the bounds and the two methods' agreement.
+#include "nmpc/report/metrics.hpp"
+#include "nmpc/scenario/scenario.hpp"
+#include "support/reference_csv.hpp"
+#include "support/tolerances.hpp"
+
+#include <gtest/gtest.h>
+
+namespace nmpc {
+namespace {
+
+std::string example(const std::string& name) { return std::string(NMPC_SOURCE_DIR) + "/examples/" + name; }
+
+ClosedLoopLog run(const Scenario& s, Method method, InitialGuess guess) {
+  ControllerOptions options = s.controller;
+  options.method = method;
+  options.initial_guess = guess;
+  auto controller = make_controller(s.problem, options);
+  CvodesIntegrator plant(*s.problem.model, s.plant);
+  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+}
+
+struct VdpCase {
+  Method method;
+  InitialGuess guess;
+  const char* reference;
+};
+
+class VdpReference : public ::testing::TestWithParam<VdpCase> {};
+
+TEST_P(VdpReference, ClosedLoopEqualsTheAuthorsCasadiRun) {
+  const VdpCase& c = GetParam();
+  const Scenario s = load_scenario(example("vdp.toml"));
+  const ClosedLoopLog log = run(s, c.method, c.guess);
+  ASSERT_EQ(log.steps(), 40);
+  ASSERT_TRUE(log.termination.empty()) << log.termination;
+  for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+
+  const test::CsvTable ref = test::read_csv(std::string(NMPC_TEST_DATA_DIR) + "/reference/" + c.reference);
+  ASSERT_EQ(ref.rows, 41u);  // 40 steps and the final state
+  for (int i = 0; i < 2; ++i) {
+    const std::vector<double> rx = ref.numbers("x" + std::to_string(i + 1));
+    std::vector<double> ours(log.X.rows());
+    for (Index k = 0; k < log.X.rows(); ++k) ours[k] = log.X(k, i);
+    EXPECT_LT(test::scaled_max_difference(rx, ours, 41), test::kReferenceClosedLoop) << "x" << i + 1;
+  }
+  const std::vector<double> ru = ref.numbers("u1");
+  ASSERT_EQ(ru.size(), 40u);
+  std::vector<double> ours(40);
+  for (int k = 0; k < 40; ++k) ours[k] = log.U(k, 0);
+  EXPECT_LT(test::scaled_max_difference(ru, ours, 40), test::kReferenceClosedLoop) << "u1";
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    MethodsAndGuesses, VdpReference,
+    ::testing::Values(VdpCase{Method::MultipleShooting, InitialGuess::Zeros, "vdp_ms.csv"},
+                      VdpCase{Method::MultipleShooting, InitialGuess::Shift, "vdp_ms.csv"},
+                      VdpCase{Method::Collocation, InitialGuess::Zeros, "vdp_dc.csv"},
+                      VdpCase{Method::Collocation, InitialGuess::Shift, "vdp_dc.csv"}),
+    [](const auto& param_info) {
+      return std::string(param_info.param.method == Method::MultipleShooting ? "ms" : "dc") + "_" +
+             to_string(param_info.param.guess);
+    });
+
+TEST(CstrClosedLoop, BothMethodsReachTheSetpointWithinBoundsAndAgree) {
+  const Scenario s = load_scenario(example("cstr.toml"));
+  std::vector<ClosedLoopLog> logs;
+  for (Method m : {Method::MultipleShooting, Method::Collocation}) {
+    logs.push_back(run(s, m, InitialGuess::Shift));
+    const ClosedLoopLog& log = logs.back();
+    ASSERT_EQ(log.steps(), 100);
+    for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+    const Vector x_last = log.X.row(log.steps() - 1).transpose();
+    for (int i = 0; i < 3; ++i)
+      EXPECT_LT(std::abs(x_last[i] - s.problem.xs[i]) / std::abs(s.problem.xs[i]), test::kCstrSetpoint)
+          << to_string(m) << " state " << i;
+    const ClosedLoopMetrics metrics = compute_metrics(s.problem, log);
+    EXPECT_LT(metrics.max_constraint_violation, test::kBoundViolation) << to_string(m);
+    // The bounds are active on the way (the run is not trivially inside them).
+    EXPECT_NEAR(log.U.col(1).minCoeff(), s.problem.u_min[1], 1e-6);  // F starts on its lower bound
+  }
+  for (int i = 0; i < 3; ++i) {
+    const double scale = logs[0].X.col(i).cwiseAbs().maxCoeff();
+    EXPECT_LT((logs[0].X.col(i) - logs[1].X.col(i)).cwiseAbs().maxCoeff() / scale, test::kCstrMethodsAgree);
+  }
+  for (int i = 0; i < 2; ++i) {
+    const double scale = logs[0].U.col(i).cwiseAbs().maxCoeff();
+    EXPECT_LT((logs[0].U.col(i) - logs[1].U.col(i)).cwiseAbs().maxCoeff() / scale, test::kCstrMethodsAgree);
+  }
+}
+
+TEST(CstrClosedLoop, ReferenceGuessAndShiftGiveTheSameClosedLoop) {
+  Scenario s = load_scenario(example("cstr.toml"));
+  s.steps = 20;
+  const ClosedLoopLog a = run(s, Method::MultipleShooting, InitialGuess::Reference);
+  const ClosedLoopLog b = run(s, Method::MultipleShooting, InitialGuess::Shift);
+  for (int i = 0; i < 2; ++i) {
+    const double scale = a.U.col(i).cwiseAbs().maxCoeff();
+    EXPECT_LT((a.U.col(i) - b.U.col(i)).cwiseAbs().maxCoeff() / scale, 1e-6);
+  }
+}
+
+}  // namespace
+}  // namespace nmpc
