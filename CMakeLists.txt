@@ -18,6 +18,7 @@ option(NMPC_WERROR "Treat warnings as errors" OFF)
 
 include(cmake/nmpc_warnings.cmake)
 include(GNUInstallDirs)
+set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PkgConfig REQUIRED)
@@ -38,7 +39,8 @@ endif()
 
 # The library: one folder per stage of the data flow (model -> ... -> report).
 file(GLOB_RECURSE NMPC_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
-add_library(nmpc ${NMPC_SOURCES})
+# Shared, so that IPOPT, SUNDIALS and the parsers stay private dependencies of the installed package.
+add_library(nmpc SHARED ${NMPC_SOURCES})
 add_library(nmpc::nmpc ALIAS nmpc)
 target_include_directories(nmpc PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
@@ -73,6 +75,7 @@ install(TARGETS nmpc EXPORT nmpcTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES examples/vdp.toml examples/cstr.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
 include(CMakePackageConfigHelpers)
 configure_package_config_file(cmake/nmpcConfig.cmake.in
