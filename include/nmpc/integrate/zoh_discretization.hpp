@@ -1,0 +1,44 @@
+// ZohDiscretization: the exact zero-order-hold discretization of an affine model
+//     x' = A x + B u + e   over a sampling interval Ts, u held constant:
+//     x+ = Ad x + Bd u + fd,   [[Ad, Id], [0, I]] = expm(Ts [[A, I], [0, 0]]),   Bd = Id B,  fd = Id e
+// (Id = int_0^Ts expm(A s) ds). This is what successive linearization does at every stage.
+//
+// The matrix exponential is computed by scaling and squaring with a [6/6] Pade approximant, in
+// workspaces sized at construction: discretize() allocates nothing.
+//
+//     ZohDiscretization zoh(nx, nu);
+//     zoh.discretize(A, B, e, Ts, Ad, Bd, fd);
+//
+// Common mistakes: A, B, e are the continuous-time Jacobians and affine term of f at the
+// linearization point, e = f(xb, ub) - A xb - B ub, not f itself.
+#pragma once
+
+#include "nmpc/core/types.hpp"
+
+#include <Eigen/LU>
+
+namespace nmpc {
+
+class ZohDiscretization {
+ public:
+  ZohDiscretization(int nx, int nu);
+  int nx() const { return nx_; }
+  int nu() const { return nu_; }
+
+  /// Writes Ad (nx x nx), Bd (nx x nu) and fd (nx); the outputs must have those sizes.
+  /// Returns false if an input or the result is not finite.
+  bool discretize(const Eigen::Ref<const Matrix>& A, const Eigen::Ref<const Matrix>& B,
+                  const Eigen::Ref<const Vector>& e, double Ts, Eigen::Ref<Matrix> Ad, Eigen::Ref<Matrix> Bd,
+                  Eigen::Ref<Vector> fd);
+
+  /// expm(M) for a square M of the size given by `size` (2 nx for discretize()); into E.
+  /// Exposed for tests.
+  bool expm(const Matrix& M, Matrix& E);
+
+ private:
+  int nx_, nu_;
+  Matrix M_, X_, P_, Q_, T_, E_, R_;  ///< 2nx x 2nx workspaces (R_: discretize's exponential)
+  Eigen::PartialPivLU<Matrix> lu_;
+};
+
+}  // namespace nmpc
