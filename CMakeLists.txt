@@ -50,6 +50,7 @@ target_link_libraries(nmpc PUBLIC Eigen3::Eigen
   PRIVATE PkgConfig::IPOPT tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json
   ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE})
 nmpc_set_warnings(nmpc)
+target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 set_target_properties(nmpc PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 # The command-line program.
@@ -76,6 +77,7 @@ install(TARGETS nmpc EXPORT nmpcTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES examples/vdp.toml examples/cstr.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
+install(PROGRAMS scripts/plot_runs.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
 include(CMakePackageConfigHelpers)
 configure_package_config_file(cmake/nmpcConfig.cmake.in

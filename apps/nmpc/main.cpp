@@ -36,11 +36,12 @@ int command_run(const std::string& path, const std::string& method_word, const s
   return kExitOk;
 }
 
-void print_medians(const std::vector<RunRecord>& records) {
+void print_medians(const std::vector<ScenarioRuns>& all) {
   std::printf("%-12s %-26s %-7s %12s %12s\n", "scenario", "method", "solver", "median [ms]", "mean [ms]");
-  for (const RunRecord& r : records)
-    std::printf("%-12s %-26s %-7s %12.3f %12.3f\n", r.scenario.c_str(), r.method.c_str(), r.solver.c_str(),
-                1e3 * r.metrics.solve_time.median, 1e3 * r.metrics.solve_time.mean);
+  for (const ScenarioRuns& sr : all)
+    for (const RunRecord& r : sr.runs)
+      std::printf("%-12s %-26s %-7s %12.4f %12.4f\n", r.scenario.c_str(), r.method.c_str(), r.solver.c_str(),
+                  1e3 * r.metrics.solve_time.median, 1e3 * r.metrics.solve_time.mean);
 }
 
 }  // namespace
@@ -77,16 +78,19 @@ int main(int argc, char** argv) {
     if (*run) return command_run(scenario, method, solver, out);
     if (*compare) {
       std::vector<Scenario> scenarios{load_scenario(scenario)};
-      auto records = compare_scenarios(scenarios, compare_out, false);
-      print_medians(records);
+      ReportOptions options;
+      options.title = "nmpc compare: " + scenarios[0].name;
+      print_medians(compare_scenarios(scenarios, compare_out, options));
       std::printf("report: %s\n", (std::filesystem::path(compare_out) / "report.md").c_str());
       return kExitOk;
     }
     if (*paper) {
-      const auto dir = shipped_scenarios_dir();
+      const auto dir = shipped_dir("examples");
       std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
-      auto records = compare_scenarios(scenarios, paper_out, true);
-      print_medians(records);
+      ReportOptions options;
+      options.title = "nmpc paper: the comparison of Sanchez et al. (2017), reproduced";
+      options.paper_baselines = true;
+      print_medians(compare_scenarios(scenarios, paper_out, options));
       std::printf("report: %s\n", (std::filesystem::path(paper_out) / "report.md").c_str());
       return kExitOk;
     }

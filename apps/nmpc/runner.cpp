@@ -1,10 +1,11 @@
 #include "runner.hpp"
 
 #include <chrono>
-#include <cstdio>
 #include <fstream>
-#include <map>
+#include <cstdio>
+#include <cstdlib>
 #include <sstream>
+#include <sys/wait.h>
 #include <unistd.h>
 
 namespace nmpc::cli {
@@ -25,8 +26,13 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
   const auto start = std::chrono::steady_clock::now();
   const auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
   const std::string label = "[" + r.scenario + "] " + r.method + "/" + r.solver;
+  // Live progress: rewritten in place on a terminal, a line every quarter of the run otherwise.
+  const int quarter = std::max(1, scenario.steps / 4);
   r.log = simulate_closed_loop(scenario.problem, *controller, plant, scenario.x0, scenario.steps, [&](int k) {
-    if (tty) std::fprintf(stderr, "\r%s: step %d/%d, %.1f s", label.c_str(), k + 1, scenario.steps, elapsed());
+    if (tty)
+      std::fprintf(stderr, "\r%s: step %d/%d, %.1f s", label.c_str(), k + 1, scenario.steps, elapsed());
+    else if ((k + 1) % quarter == 0 && k + 1 < scenario.steps)
+      std::fprintf(stderr, "%s: step %d/%d, %.1f s\n", label.c_str(), k + 1, scenario.steps, elapsed());
   });
   r.metrics = compute_metrics(scenario.problem, r.log);
   std::fprintf(stderr, "%s%s: %d steps in %.2f s, median step %.3f ms, %d failures%s\n", tty ? "\r" : "",
@@ -40,110 +46,66 @@ void write_record(const std::filesystem::path& dir, const Scenario& scenario, co
                    record.metrics);
 }
 
-std::filesystem::path shipped_scenarios_dir() {
+std::filesystem::path shipped_dir(const std::string& sub) {
   namespace fs = std::filesystem;
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   if (!ec) {
-    for (const fs::path& candidate : {exe.parent_path().parent_path() / "share" / "nmpc" / "examples",
-                                      fs::path(NMPC_SOURCE_DIR) / "examples"}) {
-      if (fs::exists(candidate / "vdp.toml", ec)) return candidate;
-    }
+    const fs::path installed = exe.parent_path().parent_path() / "share" / "nmpc" / sub;
+    if (fs::is_directory(installed, ec)) return installed;
   }
-  return fs::path(NMPC_SOURCE_DIR) / "examples";
+  return fs::path(NMPC_SOURCE_DIR) / sub;
 }
 
 namespace {
 
-// The paper's mean times (2017, Python + CasADi) and the authors' code on a machine like ours
-// (SPEC.md), per scenario and method, in ms.
-struct Baseline {
-  double paper_mean_ms;
-  double authors_mean_ms;
-  double authors_median_ms;
-};
-const std::map<std::pair<std::string, std::string>, Baseline>& baselines() {
-  static const std::map<std::pair<std::string, std::string>, Baseline> b = {
-      {{"van-der-pol", "multiple-shooting"}, {2.05, 3.15, 2.58}},
-      {{"van-der-pol", "collocation"}, {2.90, 4.11, 3.36}},
-      {{"van-der-pol", "successive-linearization"}, {1.95, 1.41, 1.23}},
-      {{"cstr", "multiple-shooting"}, {15.17, 5.11, 4.43}},
-      {{"cstr", "collocation"}, {12.36, 7.65, 6.82}},
-      {{"cstr", "successive-linearization"}, {18.96, 6.83, 6.73}},
-  };
-  return b;
-}
-
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
+// Runs the plotting script; returns the figure stems it wrote, or a note saying why there are none.
+std::vector<std::string> draw_figures(const std::filesystem::path& out, std::string& note) {
+  const auto script = shipped_dir("scripts") / "plot_runs.py";
+  const auto list = out / "figures" / ".written";
+  std::filesystem::create_directories(out / "figures");
+  // Debian's interpreter, which has Debian's matplotlib; another python3 on PATH may not.
+  const std::string python = std::filesystem::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  const std::string cmd = python + " '" + script.string() + "' '" + out.string() + "' > '" + list.string() + "'";
+  std::fprintf(stderr, "drawing figures with %s\n", script.c_str());
+  const int rc = std::system(cmd.c_str());
+  const int code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  std::vector<std::string> stems;
+  if (code == 0) {
+    std::ifstream f(list);
+    for (std::string line; std::getline(f, line);) {
+      if (line.rfind("figures/", 0) == 0 && line.size() > 12) stems.push_back(line.substr(8, line.size() - 12));
+    }
+  } else if (code == 3) {
+    note = "matplotlib is not installed, so no figures were drawn; install it (Debian: `apt-get install "
+           "python3-matplotlib`) and run `" + python + " " + script.string() + " " + out.string() + "`.";
+  } else {
+    note = "the plotting script failed (exit " + std::to_string(code) + "); run `" + python + " " + script.string() +
+           " " + out.string() + "` to see why.";
+  }
+  std::filesystem::remove(list);
+  return stems;
 }
 
 }  // namespace
 
-std::vector<RunRecord> compare_scenarios(const std::vector<Scenario>& scenarios, const std::filesystem::path& out,
-                                         bool paper_baselines) {
-  std::vector<RunRecord> records;
-  std::ostringstream md;
-  md << "# nmpc comparison report\n\n";
-  md << "Closed-loop runs of every method x solver; time per step is the wall time of the controller's whole "
-        "step (Release build).\n\n";
+std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenarios, const std::filesystem::path& out,
+                                            const ReportOptions& base_options) {
+  std::vector<ScenarioRuns> all;
+  const auto pairs = available_pairs();
   for (const Scenario& s : scenarios) {
-    const ModelInfo& mi = s.problem.model->info();
-    md << "## " << s.name << " (model `" << mi.name << "`)\n\n";
-    md << "N = " << s.problem.N << ", Ts = " << s.problem.Ts << ' ' << mi.time_unit << ", " << s.steps
-       << " closed-loop steps.\n\n";
-    md << "| method | solver | mean [ms] | median [ms] | p95 [ms] | max [ms] | iterations (mean/max) | "
-          "closed-loop cost | failures |";
-    if (paper_baselines) md << " paper mean [ms] | authors' code here, mean [ms] | speed-up vs authors (mean) |";
-    md << "\n|---|---|---|---|---|---|---|---|---|";
-    if (paper_baselines) md << "---|---|---|";
-    md << '\n';
-    std::vector<const RunRecord*> runs;
-    for (const auto& [method, solver] : available_pairs()) {
-      records.push_back(run_scenario(s, method, solver));
-      const RunRecord& r = records.back();
-      write_record(out / s.name / (r.method + "-" + r.solver), s, r);
-      const ClosedLoopMetrics& m = r.metrics;
-      md << "| " << r.method << " | " << r.solver << " | " << fmt("%.3f", 1e3 * m.solve_time.mean) << " | "
-         << fmt("%.3f", 1e3 * m.solve_time.median) << " | " << fmt("%.3f", 1e3 * m.solve_time.p95) << " | "
-         << fmt("%.3f", 1e3 * m.solve_time.max) << " | " << fmt("%.1f", m.iterations_mean) << " / "
-         << m.iterations_max << " | " << fmt("%.6g", m.closed_loop_cost) << " | " << m.failures << " |";
-      if (paper_baselines) {
-        auto it = baselines().find({mi.name, r.method});
-        if (it != baselines().end()) {
-          md << ' ' << fmt("%.2f", it->second.paper_mean_ms) << " | " << fmt("%.2f", it->second.authors_mean_ms)
-             << " | " << fmt("%.1fx", it->second.authors_mean_ms / (1e3 * m.solve_time.mean)) << " |";
-        } else {
-          md << " - | - | - |";
-        }
-      }
-      md << '\n';
-    }
-    // The paper: the inputs of the methods are "almost equal". Largest difference, each input
-    // scaled by its largest magnitude over the runs.
-    const size_t first = records.size() - available_pairs().size();
-    double max_diff = 0.0;
-    for (size_t a = first; a < records.size(); ++a) {
-      for (size_t b = a + 1; b < records.size(); ++b) {
-        const Matrix& Ua = records[a].log.U;
-        const Matrix& Ub = records[b].log.U;
-        const Index rows = std::min(Ua.rows(), Ub.rows());
-        for (Index i = 0; i < Ua.cols(); ++i) {
-          const double scale = std::max(Ua.col(i).cwiseAbs().maxCoeff(), 1e-300);
-          max_diff = std::max(max_diff, (Ua.col(i).head(rows) - Ub.col(i).head(rows)).cwiseAbs().maxCoeff() / scale);
-        }
-      }
-    }
-    md << "\nLargest difference between the methods' inputs (scaled by each input's largest magnitude): "
-       << fmt("%.3g", max_diff) << ".\n\n";
+    ScenarioRuns sr;
+    sr.scenario = &s;
+    for (const auto& [method, solver] : pairs) sr.runs.push_back(run_scenario(s, method, solver));
+    all.push_back(std::move(sr));
   }
-  std::filesystem::create_directories(out);
-  std::ofstream f(out / "report.md");
-  f << md.str();
-  if (!f) throw std::runtime_error((out / "report.md").string() + ": write failed");
-  return records;
+  // Files only once every run completed: an error above leaves `out` untouched.
+  for (const ScenarioRuns& sr : all)
+    for (const RunRecord& r : sr.runs) write_record(out / sr.scenario->name / (r.method + "-" + r.solver), *sr.scenario, r);
+  ReportOptions options = base_options;
+  options.figures = draw_figures(out, options.figures_note);
+  write_comparison_report(out / "report.md", all, options);
+  return all;
 }
 
 }  // namespace nmpc::cli

@@ -1,8 +1,8 @@
-// What the commands share: running one scenario with one method x solver, and finding the
-// scenarios shipped with nmpc.
+// What the commands share: running one scenario with one method x solver, finding the files
+// shipped with nmpc, and the compare/paper pipeline (runs -> files -> figures -> report).
 #pragma once
 
-#include "nmpc/report/metrics.hpp"
+#include "nmpc/report/comparison_report.hpp"
 #include "nmpc/report/run_output.hpp"
 #include "nmpc/scenario/scenario.hpp"
 
@@ -17,12 +17,6 @@ inline constexpr int kExitOk = 0;
 inline constexpr int kExitError = 1;
 inline constexpr int kExitBadInput = 2;
 
-struct RunRecord {
-  std::string scenario, method, solver;
-  ClosedLoopLog log;
-  ClosedLoopMetrics metrics;
-};
-
 /// The method x solver pairs that exist in this build.
 std::vector<std::pair<Method, SolverKind>> available_pairs();
 
@@ -32,12 +26,13 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
 /// Writes the run's trajectory.csv and summary.json into dir.
 void write_record(const std::filesystem::path& dir, const Scenario& scenario, const RunRecord& record);
 
-/// The folder holding the shipped scenarios (examples/vdp.toml, examples/cstr.toml).
-std::filesystem::path shipped_scenarios_dir();
+/// The folder holding a shipped file: share/nmpc/<sub> next to the installed program, else the
+/// source tree's <sub>.
+std::filesystem::path shipped_dir(const std::string& sub);
 
 /// Runs every available method x solver on each scenario, writes each run under
-/// out/<scenario>/<method>-<solver>/ and out/report.md. Returns the records.
-std::vector<RunRecord> compare_scenarios(const std::vector<Scenario>& scenarios, const std::filesystem::path& out,
-                                         bool paper_baselines);
+/// out/<scenario>/<method>-<solver>/, the figures under out/figures/ and out/report.md.
+std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenarios, const std::filesystem::path& out,
+                                            const ReportOptions& base_options);
 
 }  // namespace nmpc::cli

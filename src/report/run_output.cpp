@@ -65,6 +65,14 @@ void write_run_output(const std::filesystem::path& dir, const RunInfo& info, con
   j["iterations"] = {{"mean", metrics.iterations_mean}, {"max", metrics.iterations_max}};
   j["failures"] = metrics.failures;
   j["max_constraint_violation"] = finite_or_null(metrics.max_constraint_violation);
+  const auto bound_list = [](const Vector& v) {
+    nlohmann::json a = nlohmann::json::array();
+    for (Index i = 0; i < v.size(); ++i) a.push_back(finite_or_null(v[i]));
+    return a;
+  };
+  j["bounds"] = {{"x_min", bound_list(problem.x_min)}, {"x_max", bound_list(problem.x_max)},
+                 {"u_min", bound_list(problem.u_min)}, {"u_max", bound_list(problem.u_max)},
+                 {"du_min", bound_list(problem.du_min)}, {"du_max", bound_list(problem.du_max)}};
   j["completed"] = log.termination.empty();
   if (!log.termination.empty()) j["termination"] = log.termination;
 
