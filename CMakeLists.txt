@@ -15,6 +15,7 @@ option(NMPC_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(NMPC_BUILD_BENCHMARKS "Build the Google Benchmark executables" ON)
 option(NMPC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(NMPC_WERROR "Treat warnings as errors" OFF)
+option(NMPC_FUZZ "Build the libFuzzer targets (clang only)" OFF)
 
 include(cmake/nmpc_warnings.cmake)
 include(GNUInstallDirs)
@@ -34,6 +35,14 @@ find_path(SUNDIALS_INCLUDE_DIR cvodes/cvodes.h REQUIRED)
 
 if(NMPC_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(NMPC_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "NMPC_FUZZ needs clang (libFuzzer)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
@@ -68,6 +77,9 @@ if(NMPC_BUILD_TESTS)
 endif()
 if(NMPC_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
+endif()
+if(NMPC_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
 
 # Installation: headers, library, the program and a CMake package giving nmpc::nmpc.

@@ -19,10 +19,11 @@
 
 namespace nmpc {
 
-/// A scenario file that cannot be used; what() is the one-line message.
+/// A scenario file that cannot be used; what() is the one-line message (control characters
+/// from the file, such as a newline quoted by the TOML parser, are escaped).
 class ScenarioError : public SetupError {
  public:
-  using SetupError::SetupError;
+  explicit ScenarioError(const std::string& message);
 };
 
 /// Sizes beyond which a scenario is refused rather than attempted.

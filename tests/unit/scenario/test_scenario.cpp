@@ -94,6 +94,8 @@ std::string with(const std::string& from, const std::string& to) {
 std::vector<BadCase> bad_cases() {
   return {
       {"not_toml", "model = [unclosed", "bad.toml:1: not valid TOML"},
+      // Found by the fuzzer: the parser quotes the offending newline; it is escaped.
+      {"newline_in_parser_message", "a = n\n", "saw 'n\\n'"},
       {"missing_model", with("model = \"van-der-pol\"\n", ""), "bad.toml: model: missing required key"},
       {"unknown_model", with("van-der-pol", "pendulum"), "model: unknown model 'pendulum'"},
       {"missing_N", with("N = 10\n", ""), "N: missing required key"},
