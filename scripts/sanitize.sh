@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Builds the test suite with AddressSanitizer and UndefinedBehaviorSanitizer (gcc) into
+# build-asan/ and runs it under ctest. Any sanitizer report fails the run.
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+build="${NMPC_ASAN_BUILD_DIR:-$root/build-asan}"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNMPC_SANITIZE=ON -DNMPC_BUILD_BENCHMARKS=OFF > /dev/null
+cmake --build "$build" -j "$(nproc)"
+# IPOPT, MUMPS and the Fortran runtime are not instrumented; their allocations are not ours to
+# report as leaks, so leak detection stays off; every other ASan and UBSan check is on.
+export ASAN_OPTIONS="detect_leaks=0:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+cd "$build"
+ctest --output-on-failure -j 2 -E install_consumer
