@@ -1,0 +1,195 @@
+// Faults in the closed loop (issue 5): the model turning non-finite, the solver hitting its limits.
+// The controller must never apply a non-finite or out-of-bounds input, must fall back to its
+// previous plan (or the reference) clipped to the bounds, must say so in the status, and the run
+// must go on.
+#include "nmpc/closed_loop/closed_loop_simulator.hpp"
+#include "nmpc/report/metrics.hpp"
+#include "nmpc/scenario/scenario.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <atomic>
+#include <map>
+#include <memory>
+#include <random>
+
+namespace nmpc {
+namespace {
+
+// Wraps a model and, while `fault` is set, makes every evaluation return NaN.
+class FaultInjectingModel final : public Model {
+ public:
+  FaultInjectingModel(std::shared_ptr<const Model> inner, std::shared_ptr<std::atomic<bool>> fault)
+      : Model(inner->info()), inner_(std::move(inner)), fault_(std::move(fault)) {}
+  int nx() const override { return inner_->nx(); }
+  int nu() const override { return inner_->nu(); }
+  bool eval(ConstVectorRef x, ConstVectorRef u, VectorRef y) const override {
+    return poison(inner_->eval(x, u, y), y);
+  }
+  bool jacobian(ConstVectorRef x, ConstVectorRef u, VectorRef y, MatrixRef J) const override {
+    return poison(inner_->jacobian(x, u, y, J), y);
+  }
+  bool hessian(ConstVectorRef x, ConstVectorRef u, ConstVectorRef l, MatrixRef H) const override {
+    const bool ok = inner_->hessian(x, u, l, H);
+    if (*fault_) H.setConstant(std::nan(""));
+    return ok && !*fault_;
+  }
+  bool rk4(ConstVectorRef x, ConstVectorRef u, double h, int M, VectorRef y) const override {
+    return poison(inner_->rk4(x, u, h, M, y), y);
+  }
+  bool rk4_jacobian(ConstVectorRef x, ConstVectorRef u, double h, int M, VectorRef y, MatrixRef J) const override {
+    return poison(inner_->rk4_jacobian(x, u, h, M, y, J), y);
+  }
+  bool rk4_hessian(ConstVectorRef x, ConstVectorRef u, double h, int M, ConstVectorRef l, MatrixRef H) const override {
+    const bool ok = inner_->rk4_hessian(x, u, h, M, l, H);
+    if (*fault_) H.setConstant(std::nan(""));
+    return ok && !*fault_;
+  }
+  std::unique_ptr<Model> clone() const override { return std::make_unique<FaultInjectingModel>(inner_, fault_); }
+
+ private:
+  bool poison(bool ok, VectorRef y) const {
+    if (*fault_) y.setConstant(std::nan(""));
+    return ok && !*fault_;
+  }
+  std::shared_ptr<const Model> inner_;
+  std::shared_ptr<std::atomic<bool>> fault_;
+};
+
+Scenario vdp() { return load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml"); }
+
+void expect_inputs_admissible(const OcpProblem& p, const ClosedLoopLog& log) {
+  Vector u_prev = p.us;
+  for (int k = 0; k < log.steps(); ++k) {
+    for (Index i = 0; i < log.U.cols(); ++i) {
+      const double u = log.U(k, i);
+      ASSERT_TRUE(std::isfinite(u)) << "step " << k;
+      EXPECT_GE(u, p.u_min[i] - 1e-9) << "step " << k;
+      EXPECT_LE(u, p.u_max[i] + 1e-9) << "step " << k;
+      EXPECT_GE(u - u_prev[i], p.du_min[i] - 1e-9) << "step " << k;
+      EXPECT_LE(u - u_prev[i], p.du_max[i] + 1e-9) << "step " << k;
+    }
+    u_prev = log.U.row(k).transpose();
+  }
+}
+
+class Faults : public ::testing::TestWithParam<Method> {};
+
+TEST_P(Faults, NonFiniteModelFallsBackToThePreviousPlanShifted) {
+  Scenario s = vdp();
+  s.steps = 12;
+  auto fault = std::make_shared<std::atomic<bool>>(false);
+  const auto healthy = s.problem.model;
+  OcpProblem faulty = s.problem;
+  faulty.model = std::make_shared<FaultInjectingModel>(healthy, fault);
+  ControllerOptions options = s.controller;
+  options.method = GetParam();
+  auto controller = make_controller(faulty, options);
+
+  // Drive the loop by hand to switch the fault on for steps 4..6 and to compare with the plan.
+  CvodesIntegrator plant(*healthy, s.plant);
+  Vector x = s.x0, u(1), u_prev = s.problem.us, x_next(2);
+  Matrix X_plan, U_plan;
+  for (int k = 0; k < s.steps; ++k) {
+    *fault = (k >= 4 && k <= 6);
+    if (k == 4) controller->prediction(X_plan, U_plan);  // the last good plan, from step 3
+    const ControlStep st = controller->step(x, u_prev, u);
+    ASSERT_TRUE(u.allFinite());
+    if (*fault) {
+      EXPECT_TRUE(st.fallback) << "step " << k;
+      EXPECT_NE(st.status_word, "ok") << "step " << k;
+      // Step 4 applies the plan's input 1, step 5 its input 2, ... (clipped to the bounds).
+      const double planned = U_plan(k - 3, 0);
+      EXPECT_NEAR(u[0], std::clamp(planned, s.problem.u_min[0], s.problem.u_max[0]), 1e-12) << "step " << k;
+    } else {
+      EXPECT_EQ(st.status_word, "ok") << "step " << k;
+      EXPECT_FALSE(st.fallback);
+    }
+    ASSERT_TRUE(plant.integrate(x, u, s.problem.Ts, x_next).ok);
+    x = x_next;
+    u_prev = u;
+  }
+  // After the fault the controller recovers and drives the state towards the origin.
+  EXPECT_LT(x.norm(), 0.5);
+}
+
+TEST_P(Faults, NoPlanYetFallsBackToTheReferenceClippedToRateBounds) {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/cstr.toml");
+  auto fault = std::make_shared<std::atomic<bool>>(true);
+  OcpProblem faulty = s.problem;
+  faulty.model = std::make_shared<FaultInjectingModel>(s.problem.model, fault);
+  ControllerOptions options = s.controller;
+  options.method = GetParam();
+  auto controller = make_controller(faulty, options);
+  Vector u(2), u_prev(2);
+  u_prev << 310.0, 0.1;  // the reference Tc = 300 is 10 K away: the rate bound allows 3 K
+  const ControlStep st = controller->step(s.x0, u_prev, u);
+  EXPECT_TRUE(st.fallback);
+  EXPECT_NE(st.status_word, "ok");
+  EXPECT_DOUBLE_EQ(u[0], 307.0);
+  EXPECT_DOUBLE_EQ(u[1], 0.1);
+}
+
+TEST_P(Faults, IterationLimitIsReportedAndTheRunGoesOn) {
+  Scenario s = vdp();
+  s.steps = 10;
+  ControllerOptions options = s.controller;
+  options.method = GetParam();
+  options.ipopt.max_iterations = 2;
+  auto controller = make_controller(s.problem, options);
+  CvodesIntegrator plant(*s.problem.model, s.plant);
+  const ClosedLoopLog log = simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+  ASSERT_EQ(log.steps(), 10);
+  int limited = 0;
+  for (const auto& st : log.status) limited += st == "max_iterations";
+  EXPECT_GT(limited, 0);
+  EXPECT_EQ(compute_metrics(s.problem, log).failures, limited);
+  expect_inputs_admissible(s.problem, log);
+}
+
+INSTANTIATE_TEST_SUITE_P(NlpMethods, Faults, ::testing::Values(Method::MultipleShooting, Method::Collocation),
+                         [](const auto& param_info) {
+                           return param_info.param == Method::MultipleShooting ? "ms" : "dc";
+                         });
+
+// 1000 seeded random VdP initial states, some far outside what the input bound can recover from,
+// in closed loop: no crash, no non-finite or inadmissible input, every failure reported.
+TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
+  Scenario s = vdp();
+  s.steps = 3;
+  std::mt19937 rng(2026);
+  std::uniform_real_distribution<double> U(-6.0, 6.0);
+  std::map<std::string, int> statuses;
+  for (Method m : {Method::MultipleShooting, Method::Collocation}) {
+    ControllerOptions options = s.controller;
+    options.method = m;
+    options.initial_guess = InitialGuess::Shift;
+    options.ipopt.max_iterations = 30;  // hopeless states then fail fast; the statuses are what is tested
+    CvodesIntegrator plant(*s.problem.model, s.plant);
+    for (int trial = 0; trial < 500; ++trial) {
+      Vector x0(2);
+      x0 << U(rng), U(rng);
+      auto fresh = make_controller(s.problem, options);  // no warm start across trials
+      const ClosedLoopLog log = simulate_closed_loop(s.problem, *fresh, plant, x0, s.steps);
+      ASSERT_EQ(log.status.size(), static_cast<size_t>(log.steps()));
+      expect_inputs_admissible(s.problem, log);
+      for (const auto& st : log.status) {
+        EXPECT_FALSE(st.empty());
+        ++statuses[st];
+      }
+      EXPECT_EQ(compute_metrics(s.problem, log).failures,
+                std::count_if(log.status.begin(), log.status.end(), [](const auto& st) { return st != "ok"; }));
+      if (!log.termination.empty()) {
+        EXPECT_LT(log.steps(), s.steps);
+      }
+    }
+  }
+  std::printf("Monte Carlo, 1000 runs of 3 steps:");
+  for (const auto& [st, n] : statuses) std::printf(" %s %d", st.c_str(), n);
+  std::printf("\n");
+  EXPECT_GT(statuses["ok"], 0);
+}
+
+}  // namespace
+}  // namespace nmpc
