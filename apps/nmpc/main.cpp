@@ -3,9 +3,10 @@
 
 #include <CLI/CLI.hpp>
 
+#include "nmpc/core/process_tuning.hpp"
+
 #include <cstdio>
 #include <iostream>
-#include <malloc.h>
 
 namespace {
 
@@ -48,12 +49,7 @@ void print_medians(const std::vector<ScenarioRuns>& all) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  // IPOPT and MUMPS allocate and free megabytes at every solve; glibc would return that memory to
-  // the system each time and fault it back in at the next solve (a third of an IPOPT step here).
-  // Keeping it mapped is what a long-running control process wants anyway.
-  mallopt(M_TRIM_THRESHOLD, 256 << 20);
-  mallopt(M_TOP_PAD, 16 << 20);
-  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  nmpc::keep_heap_mapped();  // IPOPT's per-solve allocations, see process_tuning.hpp
   CLI::App app{"nmpc: nonlinear model predictive control, three discretization methods compared"};
   app.set_version_flag("--version", std::string("nmpc ") + NMPC_VERSION);
   app.require_subcommand(1);
