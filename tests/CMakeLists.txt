@@ -21,8 +21,9 @@ nmpc_add_test_tree(nmpc_unit_tests unit)
 nmpc_add_test_tree(nmpc_crosscheck_tests crosscheck)
 nmpc_add_test_tree(nmpc_regression_tests regression)
 
-# The installed package, used from a separate project through find_package(nmpc).
+# The installed package, used from a separate project through find_package(nmpc): the worked
+# example of a plant that is not built in (examples/custom_model).
 add_test(NAME install_consumer
-  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer/run.sh ${PROJECT_BINARY_DIR}
+  COMMAND bash ${PROJECT_SOURCE_DIR}/examples/custom_model/run.sh ${PROJECT_BINARY_DIR}
           ${PROJECT_BINARY_DIR}/install_consumer_scratch)
 set_tests_properties(install_consumer PROPERTIES LABELS regression TIMEOUT 300)
