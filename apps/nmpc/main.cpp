@@ -24,6 +24,8 @@ int command_run(const std::string& path, const std::string& method_word, const s
   } catch (const SetupError& e) {
     throw ScenarioError(std::string("--method: ") + e.what());
   }
+  // Without a solver from the command line or the file, the method's own default.
+  if (!s.solver_given) solver = default_solver(method);
   try {
     if (!solver_word.empty()) solver = parse_solver(solver_word);
   } catch (const SetupError& e) {

@@ -11,7 +11,10 @@
 namespace nmpc::cli {
 
 std::vector<std::pair<Method, SolverKind>> available_pairs() {
-  return {{Method::MultipleShooting, SolverKind::Ipopt}, {Method::Collocation, SolverKind::Ipopt}};
+  return {{Method::MultipleShooting, SolverKind::Ipopt},
+          {Method::Collocation, SolverKind::Ipopt},
+          {Method::SuccessiveLinearization, SolverKind::Qp},
+          {Method::SuccessiveLinearization, SolverKind::Ipopt}};
 }
 
 RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver) {

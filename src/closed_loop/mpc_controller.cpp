@@ -1,5 +1,7 @@
 #include "nmpc/closed_loop/mpc_controller.hpp"
 
+#include "nmpc/qp/ocp_qp_nlp.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -28,6 +30,10 @@ SolverKind parse_solver(const std::string& word) {
   if (word == "sqp") return SolverKind::Sqp;
   if (word == "qp") return SolverKind::Qp;
   throw SetupError("unknown solver '" + word + "' (solvers: ipopt, sqp, qp)");
+}
+
+SolverKind default_solver(Method method) {
+  return method == Method::SuccessiveLinearization ? SolverKind::Qp : SolverKind::Ipopt;
 }
 
 const char* to_string(SolverKind solver) {
@@ -61,11 +67,47 @@ void fallback_input(const OcpProblem& problem, const Vector& plan_next, ConstVec
 
 namespace {
 
+// The last successful plan, for the fallback: each failed step moves one sample further along it.
+class PlanMemory {
+ public:
+  void remember_row(int k, ConstVectorRef u) { plan_.row(k) = u.transpose(); }
+  void resize(Index N, Index nu) {
+    plan_.resize(N, nu);
+    age_ = 0;
+    valid_ = false;
+  }
+  void mark_valid() {
+    age_ = 0;
+    valid_ = true;
+  }
+  /// Fallback input after a failure, clipped to the input and rate bounds.
+  void fallback(const OcpProblem& problem, ConstVectorRef u_prev, VectorRef u) {
+    ++age_;
+    if (valid_ && plan_.rows() > 0)
+      next_ = plan_.row(std::min<Index>(age_, plan_.rows() - 1)).transpose();
+    else
+      next_.resize(0);
+    fallback_input(problem, next_, u_prev, u);
+  }
+
+ private:
+  Matrix plan_;
+  Vector next_;
+  Index age_ = 0;
+  bool valid_ = false;
+};
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
 // A transcription (multiple shooting or collocation) solved by IPOPT.
 class NlpIpoptController final : public MpcController {
  public:
   NlpIpoptController(std::unique_ptr<Transcription> transcription, const ControllerOptions& options)
-      : nlp_(std::move(transcription)), options_(options), ipopt_(options.ipopt) {}
+      : nlp_(std::move(transcription)), options_(options), ipopt_(options.ipopt) {
+    plan_.resize(nlp_->horizon(), nlp_->nu());
+  }
 
   ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
     const auto start = std::chrono::steady_clock::now();
@@ -83,23 +125,17 @@ class NlpIpoptController final : public MpcController {
       const OcpProblem& p = nlp_->problem();
       u = u.cwiseMax(p.u_min).cwiseMin(p.u_max);
       have_solution_ = true;
-      prediction(last_X_, last_plan_);
-      plan_age_ = 0;
+      for (int k = 0; k < nlp_->horizon(); ++k) plan_.remember_row(k, nlp_->control(result_.w, k));
+      plan_.mark_valid();
       out.status_word = "ok";
     } else {
-      // The last good plan, moved on by one sample per step since it was computed.
-      ++plan_age_;
-      if (last_plan_.rows() > 0)
-        plan_next_ = last_plan_.row(std::min<Index>(plan_age_, last_plan_.rows() - 1)).transpose();
-      else
-        plan_next_.resize(0);
-      fallback_input(nlp_->problem(), plan_next_, u_prev, u);
+      plan_.fallback(nlp_->problem(), u_prev, u);
       have_solution_ = false;  // an invalid iterate is not a warm start
       out.fallback = true;
       out.status_word = to_string(result_.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed
                                                                         : result_.status);
     }
-    out.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    out.time_s = seconds_since(start);
     return out;
   }
 
@@ -124,17 +160,108 @@ class NlpIpoptController final : public MpcController {
   ControllerOptions options_;
   IpoptSolver ipopt_;
   NlpResult result_;
-  Vector w0_, plan_next_;
-  Matrix last_X_, last_plan_;  ///< the last successful prediction
-  Index plan_age_ = 0;
+  Vector w0_;
+  PlanMemory plan_;
+  bool have_solution_ = false;
+};
+
+// Successive linearization: one QP per step, solved by our Riccati interior point (`qp`) or by
+// IPOPT (`ipopt`, the authors' isQP=False variant).
+class SuccessiveLinearizationController final : public MpcController {
+ public:
+  SuccessiveLinearizationController(const OcpProblem& problem, const ControllerOptions& options)
+      : sl_(problem, options.successive_linearization),
+        options_(options),
+        qp_(sl_.dims()),
+        solution_(sl_.dims()),
+        ipm_(options.qp) {
+    ipm_.setup(sl_.dims());
+    plan_.resize(sl_.problem().N, sl_.problem().nu());
+    if (options_.solver == SolverKind::Ipopt) {
+      sl_.prepare(Vector::Zero(sl_.problem().nx()), sl_.problem().us, qp_);
+      nlp_ = std::make_unique<OcpQpNlp>(qp_);
+      ipopt_ = std::make_unique<IpoptSolver>(options_.ipopt);
+      sl_.reject();
+    }
+  }
+
+  ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
+    const auto start = std::chrono::steady_clock::now();
+    ControlStep out;
+    const OcpProblem& p = sl_.problem();
+    if (!sl_.prepare(x, u_prev, qp_)) {
+      out.status = SolveStatus::EvaluationFailed;
+    } else if (options_.solver == SolverKind::Qp) {
+      const RiccatiIpmResult r = (options_.qp_warm_start && have_solution_) ? ipm_.solve_warm(qp_, solution_)
+                                                                             : ipm_.solve(qp_, solution_);
+      out.status = r.status;
+      out.iterations = r.iterations;
+    } else {
+      nlp_->update(qp_);
+      w0_ = nlp_->pack(solution_);
+      ipopt_->solve(*nlp_, w0_, nlp_result_);
+      out.status = nlp_result_.status;
+      out.iterations = nlp_result_.iterations;
+      if (nlp_result_.status == SolveStatus::Solved && nlp_result_.w.allFinite())
+        nlp_->solution_from_nlp(nlp_result_.w, nlp_result_.lambda, solution_);
+    }
+    const bool usable = out.status == SolveStatus::Solved && solution_.u[0].allFinite();
+    if (usable) {
+      u = solution_.u[0].cwiseMax(p.u_min).cwiseMin(p.u_max);
+      sl_.accept(solution_);
+      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, solution_.u[k]);
+      plan_.mark_valid();
+      have_solution_ = true;
+      out.status_word = "ok";
+    } else {
+      plan_.fallback(p, u_prev, u);
+      sl_.reject();
+      have_solution_ = false;
+      out.fallback = true;
+      out.status_word = to_string(out.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed : out.status);
+    }
+    out.time_s = seconds_since(start);
+    return out;
+  }
+
+  const char* method_name() const override { return "successive-linearization"; }
+  const char* solver_name() const override { return to_string(options_.solver); }
+
+  void prediction(Matrix& X, Matrix& U) const override {
+    if (!have_solution_) {
+      X.resize(0, 0);
+      U.resize(0, 0);
+      return;
+    }
+    const OcpProblem& p = sl_.problem();
+    X.resize(p.N + 1, p.nx());
+    U.resize(p.N, p.nu());
+    for (int k = 0; k <= p.N; ++k) X.row(k) = sl_.state(solution_, k).transpose();
+    for (int k = 0; k < p.N; ++k) U.row(k) = solution_.u[k].transpose();
+  }
+
+ private:
+  SuccessiveLinearization sl_;
+  ControllerOptions options_;
+  OcpQp qp_;
+  OcpQpSolution solution_;
+  RiccatiIpm ipm_;
+  std::unique_ptr<OcpQpNlp> nlp_;
+  std::unique_ptr<IpoptSolver> ipopt_;
+  NlpResult nlp_result_;
+  Vector w0_;
+  PlanMemory plan_;
   bool have_solution_ = false;
 };
 
 }  // namespace
 
 std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const ControllerOptions& options) {
-  if (options.method == Method::SuccessiveLinearization)
-    throw SetupError("method successive-linearization is not available in this build yet");
+  if (options.method == Method::SuccessiveLinearization) {
+    if (options.solver == SolverKind::Sqp)
+      throw SetupError("solver sqp is not available for method successive-linearization (use qp or ipopt)");
+    return std::make_unique<SuccessiveLinearizationController>(problem, options);
+  }
   if (options.solver != SolverKind::Ipopt)
     throw SetupError(std::string("solver ") + to_string(options.solver) + " is not available for method " +
                      to_string(options.method) + " (use ipopt)");

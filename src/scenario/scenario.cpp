@@ -47,7 +47,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "ipopt", "plant"}},
+            "ipopt", "qp", "plant"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
       {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max"}},
       {"multiple_shooting", {"rk4_steps"}},
@@ -55,6 +55,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"successive_linearization", {"update", "linearization_point"}},
       {"ipopt", {"tolerance", "max_iterations", "print_level", "max_cpu_time", "linear_solver"}},
       {"plant", {"rtol", "atol", "max_steps"}},
+      {"qp", {"tolerance", "max_iterations", "warm_start"}},
   };
   return s;
 }
@@ -123,6 +124,16 @@ class Reader {
     }
     if (!n->is_integer()) fail(key, "must be an integer", n);
     return n->value<long long>().value();
+  }
+
+  bool boolean(const std::string& key, bool required, bool fallback) const {
+    const toml::node* n = node(key);
+    if (n == nullptr) {
+      if (required) fail(key, "missing required key");
+      return fallback;
+    }
+    if (!n->is_boolean()) fail(key, "must be true or false", n);
+    return n->value<bool>().value();
   }
 
   std::string text(const std::string& key, bool required, const std::string& fallback) const {
@@ -288,7 +299,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   s.method_given = in.has("method");
   s.solver_given = in.has("solver");
   c.method = word("method", "multiple-shooting", parse_method);
-  c.solver = word("solver", "ipopt", parse_solver);
+  c.solver = word("solver", to_string(default_solver(c.method)), parse_solver);
   c.initial_guess = word("initial_guess", "shift", parse_initial_guess);
 
   const long long rk4 = in.integer("multiple_shooting.rk4_steps", false, 1);
@@ -301,17 +312,16 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   c.collocation.points = word("collocation.points", "legendre", parse_collocation_points);
   c.collocation.cost = word("collocation.cost", "mesh-points", parse_collocation_cost);
 
-  // Successive linearization's options are read here so that a file written for it is valid; the
-  // method itself checks their values.
-  const std::string update = in.text("successive_linearization.update", false, "full");
-  if (update != "full" && update != "shift")
-    in.fail("successive_linearization.update", "must be \"full\" or \"shift\", got \"" + update + "\"",
-            in.node("successive_linearization.update"));
-  const std::string lin_point = in.text("successive_linearization.linearization_point", false, "same-index");
-  if (lin_point != "same-index" && lin_point != "time-shifted")
-    in.fail("successive_linearization.linearization_point",
-            "must be \"same-index\" or \"time-shifted\", got \"" + lin_point + "\"",
-            in.node("successive_linearization.linearization_point"));
+  c.successive_linearization.update =
+      word("successive_linearization.update", "full", parse_linearization_update);
+  c.successive_linearization.point =
+      word("successive_linearization.linearization_point", "same-index", parse_linearization_point);
+  c.qp_warm_start = in.boolean("qp.warm_start", false, c.qp_warm_start);
+  RiccatiIpmOptions& qpo = c.qp;
+  qpo.max_iterations = static_cast<int>(in.integer("qp.max_iterations", false, qpo.max_iterations));
+  const double qp_tol = in.real("qp.tolerance", false, qpo.tol_stationarity);
+  qpo.tol_stationarity = qpo.tol_equality = qpo.tol_inequality = qpo.tol_complementarity = qp_tol;
+  if (std::string err = qpo.validate(); !err.empty()) in.fail("qp", err, in.node("qp"));
 
   IpoptOptions& ip = c.ipopt;
   ip.tolerance = in.real("ipopt.tolerance", false, ip.tolerance);

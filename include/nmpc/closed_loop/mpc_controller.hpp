@@ -16,8 +16,10 @@
 
 #include "nmpc/nlp/ipopt_solver.hpp"
 #include "nmpc/ocp/ocp_problem.hpp"
+#include "nmpc/qp/riccati_ipm.hpp"
 #include "nmpc/transcribe/direct_collocation.hpp"
 #include "nmpc/transcribe/multiple_shooting.hpp"
+#include "nmpc/transcribe/successive_linearization.hpp"
 
 #include <memory>
 #include <string>
@@ -33,6 +35,8 @@ const char* to_string(Method method);
 enum class SolverKind { Ipopt, Sqp, Qp };
 SolverKind parse_solver(const std::string& word);
 const char* to_string(SolverKind solver);
+/// The solver a method uses when none is chosen: qp for successive linearization, else ipopt.
+SolverKind default_solver(Method method);
 
 struct ControllerOptions {
   Method method = Method::MultipleShooting;
@@ -40,7 +44,10 @@ struct ControllerOptions {
   InitialGuess initial_guess = InitialGuess::Shift;
   MultipleShootingOptions multiple_shooting;
   DirectCollocationOptions collocation;
+  SuccessiveLinearizationOptions successive_linearization;
   IpoptOptions ipopt;
+  RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
+  bool qp_warm_start = false;      ///< start the QP solver from the previous step's solution, shifted
 };
 
 struct ControlStep {

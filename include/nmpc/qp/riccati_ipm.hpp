@@ -1,0 +1,165 @@
+// RiccatiIpm: a primal-dual interior-point solver for OcpQp, the structure-exploiting method of
+// HPIPM (Frison & Diehl 2020), written with Eigen.
+//
+// Each iteration is one Mehrotra predictor-corrector step. The inequality constraints are
+// condensed into the stage Hessians (Q, S, R gain G' W G with W = lam / t) and gradients; the
+// Newton system is then an equality-constrained LQ problem, solved by a backward Riccati recursion
+// over the stages and a forward substitution: O(N (nx + nu)^3) per iteration, with one
+// factorization shared by predictor and corrector. The notation is docs/formulation.md's.
+//
+//     RiccatiIpm ipm(options);
+//     ipm.setup(qp.dims);                        // allocates everything, once
+//     OcpQpSolution sol(qp.dims);
+//     RiccatiIpmResult res = ipm.solve(qp, sol); // allocates nothing
+//     ... next MPC step: shift sol, change qp's data ...
+//     res = ipm.solve_warm(qp, sol);             // sol is the initial guess and the answer
+//
+// Outcomes: Solved (all four KKT residuals below their tolerances), MaxIterations, Infeasible
+// (the dual iterate is a Farkas certificate: E'pi - G'(lam_l - lam_u) ~ 0 with a positive value),
+// Unbounded (the step is a recession direction with H d ~ 0, E d ~ 0, G d in the recession cone and
+// a negative slope), NumericalFailure (non-finite iterates, or a Riccati factor that stays
+// indefinite after regularization up to max_regularization).
+//
+// Common mistakes:
+//  - solve() needs setup() with the same dims (sizes are compared; a mismatch gives
+//    NumericalFailure with message "dims differ from setup", never a reallocation).
+//  - The tolerances are absolute max-norms (stationarity: relative to the cost's scale when that
+//    exceeds 1); scale a badly scaled problem (temperatures in K next to concentrations) first.
+//  - Warm starting an interior-point method helps less than warm starting an active-set method:
+//    the guess is pushed warm_start_push into the interior; a far-off guess can cost iterations.
+#pragma once
+
+#include "nmpc/core/types.hpp"
+#include "nmpc/qp/ocp_qp.hpp"
+
+#include <Eigen/Cholesky>
+
+#include <string>
+#include <vector>
+
+namespace nmpc {
+
+struct RiccatiIpmOptions {
+  /// max |grad_z L| <= tol_stationarity * max(1, largest |entry| of Q, S, R, q, r): absolute for a
+  /// cost of unit scale; relative for larger costs, whose rounding floor is proportionally higher.
+  double tol_stationarity = 1e-8;
+  double tol_equality = 1e-8;        ///< max |A x + B u + b - x_next|
+  double tol_inequality = 1e-8;      ///< max violation of lb <= g(x,u) <= ub (slack residual)
+  double tol_complementarity = 1e-8; ///< max lam_i t_i
+  int max_iterations = 50;           ///< iteration cap (MaxIterations when reached)
+  double mu0 = 1.0;                  ///< cold start: lam_i t_i = mu0
+  double initial_slack = 1.0;        ///< cold start: smallest slack t_i
+  double step_fraction = 0.995;      ///< fraction-to-the-boundary factor tau in (0, 1)
+  double centrality = 1e-3;          ///< keep every lam_i t_i >= centrality * mean (0: off)
+  double warm_start_push = 1e-2;     ///< warm start: slacks and multipliers at least this
+  /// First diagonal shift tried on a Riccati factor that is not positive definite, relative to
+  /// max(1, its largest diagonal entry); multiplied by 10 until the Cholesky succeeds.
+  double regularization = 1e-12;
+  double max_regularization = 1e-2;  ///< largest relative shift before NumericalFailure
+  /// Farkas certificate test (normalized by max |pi|, |lam|): |E'pi - G'(lam_l - lam_u)| and the
+  /// negative parts of lam at most this, the certificate's value at least this.
+  double infeasibility_tolerance = 1e-6;
+  /// Recession direction test (normalized by max |d|): |H d|, |E d| and the recession cone
+  /// violation at most this, the slope below -sqrt(this).
+  double unboundedness_tolerance = 1e-9;
+  int extra_refinement_steps = 4;    ///< iterative refinements added when a factor was regularized
+  double divergence_limit = 1e20;    ///< |iterate| beyond this without a certificate: failure
+
+  /// Empty when the options are usable, otherwise a message naming the bad field.
+  std::string validate() const;
+};
+
+struct RiccatiIpmResult {
+  SolveStatus status = SolveStatus::Failed;
+  const char* message = "";       ///< a static string; solve() allocates nothing
+  int iterations = 0;             ///< Newton (predictor-corrector) steps taken
+  double res_stationarity = 0.0;  ///< final residuals, as in the options' tolerances
+  double res_equality = 0.0;
+  double res_inequality = 0.0;
+  double res_complementarity = 0.0;
+  double objective = 0.0;         ///< the cost at the returned point
+  double max_regularization = 0.0;///< largest diagonal shift the Riccati factors needed
+};
+
+namespace detail {
+/// One stage's preallocated workspace (private to the solver; in the header so that RiccatiIpm
+/// can hold them by value).
+struct RiccatiStage {
+  Index nx = 0, nu = 0, nx1 = 0, nbx = 0, nbu = 0, nb = 0, ng = 0, ni = 0;
+  // Iterate: primal, dynamics multiplier, and per inequality side [lower (ni); upper (ni)].
+  Vector x, u, pi, lam, t;
+  // Problem-side data of the inequalities: mask (1 active, 0 absent side) and bound d.
+  Vector mask, d;
+  // Residuals.
+  Vector res_x, res_u, res_pi, res_t, res_c;
+  // Step.
+  Vector dx, du, dpi, dlam, dt, dlam_aff, dt_aff;
+  // g(z), g(dz), barrier weight W = lam_l/t_l + lam_u/t_u and its right-hand side v.
+  Vector gz, dgz, w, v;
+  // Condensed stage Hessian / gradient and the Riccati quantities.
+  Matrix Rt, St, Qt;   // nu x nu, nu x nx, nx x nx
+  Vector rt, qt;       // nu, nx
+  Matrix CW, DW;       // ng x nx, ng x nu: diag(w_g) C, diag(w_g) D
+  Matrix BtP, AtP;     // nu x nx1, nx x nx1
+  Matrix Ru, Sk, P;    // nu x nu, nu x nx (becomes L^{-1} Sk), nx x nx
+  Vector p, lsu, Pbp;  // nx, nu, nx1
+  Eigen::LLT<Matrix> llt;
+  Eigen::LLT<Matrix> llt_p;  // stage 0 with free x_0 only
+  Matrix P0;                 // nx x nx, stage 0 with free x_0 only
+  // Iterative refinement: residual of the Newton system and the saved first solution.
+  Vector rho_x, rho_u, rho_pi, sdx, sdu, sdpi, sdlam, sdt;
+  // Scratch for the certificates.
+  Vector sx, su, hx, hu;
+};
+}  // namespace detail
+
+class RiccatiIpm {
+ public:
+  /// Throws SetupError if options.validate() is not empty.
+  explicit RiccatiIpm(const RiccatiIpmOptions& options = {});
+
+  /// Allocates every workspace for problems of size `dims`. Throws SetupError on invalid dims.
+  void setup(const OcpQpDims& dims);
+
+  /// Cold-start solve. `qp.dims` must equal the dims given to setup(); `solution` must match them
+  /// (OcpQpSolution(dims)); it is overwritten with the final iterate. Never throws, never allocates.
+  RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution);
+
+  /// Warm-start solve: `solution` holds the initial guess on entry (primal x, u, dual pi and the
+  /// lam_*; slacks are recomputed from the primal guess) and the answer on exit. With x0 fixed,
+  /// x[0] of the guess is replaced by qp.x0.
+  RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
+
+  const RiccatiIpmOptions& options() const { return options_; }
+  const OcpQpDims& dims() const { return dims_; }
+
+ private:
+  RiccatiIpmResult run(const OcpQp& qp, OcpQpSolution& solution, bool warm);
+  bool same_dims(const OcpQpDims& d) const;
+  void load_data(const OcpQp& qp);
+  void init_cold(const OcpQp& qp);
+  void init_warm(const OcpQp& qp, const OcpQpSolution& guess);
+  void compute_gz(const OcpQp& qp, Index k, const Vector& x, const Vector& u, Vector& out) const;
+  void add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_x, Vector& out_u) const;
+  void compute_residuals(const OcpQp& qp);
+  bool factorize(const OcpQp& qp, double& reg_used);
+  void solve_newton(const OcpQp& qp, bool correction);
+  void refine(const OcpQp& qp);
+  double max_step() const;
+  double centred_step(double alpha) const;
+  bool infeasibility_certificate(const OcpQp& qp, bool use_step);
+  bool unboundedness_certificate(const OcpQp& qp);
+  double objective_value(const OcpQp& qp);
+  void store(const OcpQp& qp, OcpQpSolution& solution) const;
+
+  RiccatiIpmOptions options_;
+  OcpQpDims dims_;
+  bool is_setup_ = false;
+  std::vector<detail::RiccatiStage> st_;
+  Index n_active_ = 0;  // number of finite inequality sides
+  double cost_scale_ = 1.0;  // max(1, largest |entry| of Q, S, R, q, r)
+  double mu_ = 0.0;
+  double res_stat_ = 0.0, res_eq_ = 0.0, res_ineq_ = 0.0, res_comp_ = 0.0;
+};
+
+}  // namespace nmpc

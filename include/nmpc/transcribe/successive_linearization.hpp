@@ -1,0 +1,91 @@
+// SuccessiveLinearization: the paper's third method (section 3.3). At every MPC step the model is
+// linearized along a trajectory, each stage is discretized exactly (zero-order hold, see
+// zoh_discretization.hpp) into an affine LTV model  x_{k+1} = Ad_k x_k + Bd_k u_k + fd_k,  and the
+// MPC problem becomes one OCP-structured QP (qp/ocp_qp.hpp).
+//
+// Linearization points, as the authors' code chooses them (SPEC.md):
+//   - the first QP: every stage at (x0, us);
+//   - afterwards stage k at the last solution's (x*_k, u*_k) (same index), or, as an option,
+//     at the time-shifted (x*_{k+1}, u*_{k+1}) (the last stage at (x*_N, u*_{N-1}));
+//   - update Full relinearizes every stage after every solve; update Shift does so after the
+//     first solve only, then moves the stages' matrices up by one and relinearizes the last one.
+// Rate bounds make the QP's state [x_k; u_{k-1}] (so that u_k - u_{k-1} is a stagewise constraint);
+// without rate bounds the QP's state is x_k.
+//
+//     SuccessiveLinearization sl(problem, {.update = LinearizationUpdate::Shift});
+//     OcpQp qp(sl.dims());
+//     sl.prepare(x, u_prev, qp);      // linearize, discretize, fill the QP
+//     ... solve qp into sol ...
+//     sl.accept(sol);                  // remember the trajectory for the next linearization
+//
+// Common mistakes: call accept() only with a solution the solver reported as solved; after a
+// failure call reject(), and the next step starts again from (x, us) at every stage.
+#pragma once
+
+#include "nmpc/integrate/zoh_discretization.hpp"
+#include "nmpc/ocp/ocp_problem.hpp"
+#include "nmpc/qp/ocp_qp.hpp"
+
+#include <string>
+#include <vector>
+
+namespace nmpc {
+
+enum class LinearizationUpdate { Full, Shift };
+enum class LinearizationPoint { SameIndex, TimeShifted };
+LinearizationUpdate parse_linearization_update(const std::string& word);
+LinearizationPoint parse_linearization_point(const std::string& word);
+const char* to_string(LinearizationUpdate update);
+const char* to_string(LinearizationPoint point);
+
+struct SuccessiveLinearizationOptions {
+  LinearizationUpdate update = LinearizationUpdate::Full;
+  LinearizationPoint point = LinearizationPoint::SameIndex;
+};
+
+class SuccessiveLinearization {
+ public:
+  SuccessiveLinearization(const OcpProblem& problem, const SuccessiveLinearizationOptions& options);
+
+  const OcpProblem& problem() const { return problem_; }
+  const OcpQpDims& dims() const { return dims_; }
+  const SuccessiveLinearizationOptions& options() const { return options_; }
+  bool augmented() const { return augmented_; }
+
+  /// Linearizes per the update rule, discretizes, and writes the step's QP into qp (sized by
+  /// dims()). Returns false, leaving the QP unusable, if the model is not finite at a point.
+  bool prepare(ConstVectorRef x0, ConstVectorRef u_prev, OcpQp& qp);
+  /// Records a solved QP's trajectory as the next linearization's reference.
+  void accept(const OcpQpSolution& solution);
+  /// Forgets the trajectory: the next prepare() linearizes every stage at (x0, us).
+  void reject();
+
+  /// The model's state x_k and input u_k inside a QP solution (dropping the augmented part).
+  Eigen::VectorBlock<const Vector> state(const OcpQpSolution& s, int k) const { return s.x[k].head(nx_); }
+  const Vector& control(const OcpQpSolution& s, int k) const { return s.u[k]; }
+
+  /// The stage-k discretized model of the last prepare() (for tests and reports).
+  const Matrix& Ad(int k) const { return Ad_[k]; }
+  const Matrix& Bd(int k) const { return Bd_[k]; }
+  const Vector& fd(int k) const { return fd_[k]; }
+
+ private:
+  bool linearize(int k, ConstVectorRef xb, ConstVectorRef ub);
+  void fill_stage_dynamics(int k, OcpQp& qp) const;
+
+  OcpProblem problem_;
+  SuccessiveLinearizationOptions options_;
+  int nx_, nu_, N_;
+  bool augmented_;
+  OcpQpDims dims_;
+  ZohDiscretization zoh_;
+  std::vector<Matrix> Ad_, Bd_;
+  std::vector<Vector> fd_;
+  Matrix X_star_, U_star_;  ///< last accepted trajectory: (N+1) x nx, N x nu
+  bool have_solution_ = false;
+  int solves_since_reset_ = 0;
+  Vector xdot_, xb_, ub_;
+  Matrix J_;
+};
+
+}  // namespace nmpc

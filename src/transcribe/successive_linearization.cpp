@@ -1,0 +1,156 @@
+#include "nmpc/transcribe/successive_linearization.hpp"
+
+namespace nmpc {
+
+LinearizationUpdate parse_linearization_update(const std::string& word) {
+  if (word == "full") return LinearizationUpdate::Full;
+  if (word == "shift") return LinearizationUpdate::Shift;
+  throw SetupError("must be \"full\" or \"shift\", got \"" + word + "\"");
+}
+
+LinearizationPoint parse_linearization_point(const std::string& word) {
+  if (word == "same-index") return LinearizationPoint::SameIndex;
+  if (word == "time-shifted") return LinearizationPoint::TimeShifted;
+  throw SetupError("must be \"same-index\" or \"time-shifted\", got \"" + word + "\"");
+}
+
+const char* to_string(LinearizationUpdate update) { return update == LinearizationUpdate::Full ? "full" : "shift"; }
+const char* to_string(LinearizationPoint point) {
+  return point == LinearizationPoint::SameIndex ? "same-index" : "time-shifted";
+}
+
+namespace {
+
+OcpProblem completed(OcpProblem p) {
+  p.fill_defaults();
+  p.validate();
+  return p;
+}
+
+}  // namespace
+
+SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
+                                                 const SuccessiveLinearizationOptions& options)
+    : problem_(completed(problem)),
+      options_(options),
+      nx_(problem_.nx()),
+      nu_(problem_.nu()),
+      N_(problem_.N),
+      augmented_(problem_.has_rate_bounds()),
+      zoh_(problem_.nx(), problem_.nu()) {
+  const Index nxa = nx_ + (augmented_ ? nu_ : 0);
+  dims_ = OcpQpDims::uniform(N_, nxa, nu_, true);
+  for (int k = 0; k <= N_; ++k) {
+    dims_.nbx[k] = k == 0 ? 0 : nx_;  // x_0 is data; the augmented part is never bounded
+    dims_.nbu[k] = k < N_ ? nu_ : 0;
+    dims_.ng[k] = augmented_ && k < N_ ? nu_ : 0;
+  }
+  dims_.validate();
+  Ad_.assign(N_, Matrix::Zero(nx_, nx_));
+  Bd_.assign(N_, Matrix::Zero(nx_, nu_));
+  fd_.assign(N_, Vector::Zero(nx_));
+  X_star_.setZero(N_ + 1, nx_);
+  U_star_.setZero(N_, nu_);
+  xdot_.setZero(nx_);
+  xb_.setZero(nx_);
+  ub_.setZero(nu_);
+  J_.setZero(nx_, nx_ + nu_);
+}
+
+bool SuccessiveLinearization::linearize(int k, ConstVectorRef xb, ConstVectorRef ub) {
+  if (!problem_.model->jacobian(xb, ub, xdot_, J_)) return false;
+  // Affine term e = f(xb, ub) - A xb - B ub, kept in xdot_.
+  xdot_.noalias() -= J_.leftCols(nx_) * xb;
+  xdot_.noalias() -= J_.rightCols(nu_) * ub;
+  return zoh_.discretize(J_.leftCols(nx_), J_.rightCols(nu_), xdot_, problem_.Ts, Ad_[k], Bd_[k], fd_[k]);
+}
+
+bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, OcpQp& qp) {
+  bool ok = true;
+  if (!have_solution_) {
+    for (int k = 0; k < N_; ++k) ok = linearize(k, x0, problem_.us) && ok;
+  } else if (options_.update == LinearizationUpdate::Full || solves_since_reset_ == 1) {
+    for (int k = 0; k < N_; ++k) {
+      if (options_.point == LinearizationPoint::SameIndex) {
+        xb_ = X_star_.row(k).transpose();
+        ub_ = U_star_.row(k).transpose();
+      } else {
+        xb_ = X_star_.row(k + 1).transpose();
+        ub_ = U_star_.row(std::min(k + 1, N_ - 1)).transpose();
+      }
+      ok = linearize(k, xb_, ub_) && ok;
+    }
+  } else {
+    // Shift: stage k takes stage k+1's model, the last stage is linearized anew.
+    for (int k = 0; k + 1 < N_; ++k) {
+      Ad_[k].swap(Ad_[k + 1]);
+      Bd_[k].swap(Bd_[k + 1]);
+      fd_[k].swap(fd_[k + 1]);
+    }
+    const int row = options_.point == LinearizationPoint::SameIndex ? N_ - 1 : N_;
+    xb_ = X_star_.row(row).transpose();
+    ub_ = U_star_.row(N_ - 1).transpose();
+    ok = linearize(N_ - 1, xb_, ub_);
+  }
+
+  // The QP: cost 1/2 z'Hz + h'z equal to the problem's quadratic cost up to a constant.
+  const Matrix& Q = problem_.Q;
+  const Matrix& R = problem_.R;
+  for (int k = 0; k <= N_; ++k) {
+    const Matrix& W = k < N_ ? Q : problem_.QN;
+    qp.Q[k].setZero();
+    qp.Q[k].topLeftCorner(nx_, nx_) = 2.0 * W;
+    qp.q[k].setZero();
+    qp.q[k].head(nx_).noalias() = -2.0 * (W * problem_.xs);
+    qp.S[k].setZero();
+    if (k < N_) {
+      qp.R[k] = 2.0 * R;
+      qp.r[k].noalias() = -2.0 * (R * problem_.us);
+      for (int i = 0; i < nu_; ++i) qp.idxbu[k][i] = i;
+      qp.lbu[k] = problem_.u_min;
+      qp.ubu[k] = problem_.u_max;
+      fill_stage_dynamics(k, qp);
+    }
+    if (k > 0) {
+      for (int i = 0; i < nx_; ++i) qp.idxbx[k][i] = i;
+      qp.lbx[k] = problem_.x_min;
+      qp.ubx[k] = problem_.x_max;
+    }
+    if (augmented_ && k < N_) {
+      // u_k - u_{k-1}: D = I on u_k, C = -I on the state's copy of u_{k-1}.
+      qp.C[k].setZero();
+      qp.C[k].rightCols(nu_).setIdentity();
+      qp.C[k].rightCols(nu_) *= -1.0;
+      qp.D[k].setIdentity();
+      qp.lg[k] = problem_.du_min;
+      qp.ug[k] = problem_.du_max;
+    }
+  }
+  qp.x0.head(nx_) = x0;
+  if (augmented_) qp.x0.tail(nu_) = u_prev;
+  return ok;
+}
+
+void SuccessiveLinearization::fill_stage_dynamics(int k, OcpQp& qp) const {
+  qp.A[k].setZero();
+  qp.A[k].topLeftCorner(nx_, nx_) = Ad_[k];
+  qp.B[k].setZero();
+  qp.B[k].topRows(nx_) = Bd_[k];
+  qp.b[k].setZero();
+  qp.b[k].head(nx_) = fd_[k];
+  if (augmented_) qp.B[k].bottomRows(nu_).setIdentity();  // the state carries u_k to stage k+1
+}
+
+void SuccessiveLinearization::accept(const OcpQpSolution& solution) {
+  for (int k = 0; k <= N_; ++k) X_star_.row(k) = solution.x[k].head(nx_).transpose();
+  for (int k = 0; k < N_; ++k) U_star_.row(k) = solution.u[k].transpose();
+  have_solution_ = true;
+  ++solves_since_reset_;
+}
+
+void SuccessiveLinearization::reject() {
+  have_solution_ = false;
+  solves_since_reset_ = 0;
+}
+
+}  // namespace nmpc

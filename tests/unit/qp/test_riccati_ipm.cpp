@@ -1,0 +1,468 @@
+// RiccatiIpm: KKT conditions on random families, infeasibility / unboundedness detection,
+// ill-conditioned and degenerate families, warm start, and zero heap allocation in solve().
+// The IPOPT comparison lives in tests/crosscheck/test_qp_vs_ipopt.cpp.
+#include "nmpc/qp/riccati_ipm.hpp"
+#include "support/no_alloc_guard.hpp"
+#include "unit/qp/qp_test_problems.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/LU>
+
+namespace nmpc {
+namespace {
+
+using test::RandomQpSpec;
+
+// KKT at the returned point, relative to the data scale (and multiplier scale for
+// complementarity), at the default tolerances 1e-8 with room for the solver-vs-checker slack.
+void expect_kkt(const OcpQp& qp, const OcpQpSolution& sol, double rel = 1e-7) {
+  const test::KktErrors e = test::kkt_errors(qp, sol);
+  const double scale = test::data_scale(qp);
+  EXPECT_LE(e.stationarity, rel * scale);
+  EXPECT_LE(e.dynamics, rel * scale);
+  EXPECT_LE(e.primal, rel * scale);
+  EXPECT_EQ(e.dual, 0.0);
+  EXPECT_LE(e.complementarity, rel * std::max(1.0, e.max_multiplier));
+}
+
+RiccatiIpmResult solve_cold(const OcpQp& qp, OcpQpSolution& sol,
+                            const RiccatiIpmOptions& o = {}) {
+  RiccatiIpm ipm(o);
+  ipm.setup(qp.dims);
+  sol.resize(qp.dims);
+  return ipm.solve(qp, sol);
+}
+
+TEST(RiccatiIpmOptions, DefaultsAreValidAndBadValuesAreNamed) {
+  EXPECT_EQ(RiccatiIpmOptions{}.validate(), "");
+  RiccatiIpmOptions o;
+  o.tol_complementarity = 0.0;
+  EXPECT_NE(o.validate().find("tol_complementarity"), std::string::npos);
+  o = {};
+  o.step_fraction = 1.0;
+  EXPECT_NE(o.validate().find("step_fraction"), std::string::npos);
+  o = {};
+  o.max_iterations = 0;
+  EXPECT_NE(o.validate().find("max_iterations"), std::string::npos);
+  EXPECT_THROW(RiccatiIpm{o}, SetupError);
+}
+
+TEST(RiccatiIpm, SolveWithOtherDimsThanSetupFails) {
+  std::mt19937 rng(7);
+  RandomQpSpec sp;
+  const OcpQp qp = test::random_feasible_qp(rng, sp);
+  RiccatiIpm ipm;
+  OcpQpDims other = qp.dims;
+  other.N += 1;
+  other.nx.push_back(2);
+  other.nu.push_back(0);
+  other.nbx.push_back(0);
+  other.nbu.push_back(0);
+  other.ng.push_back(0);
+  ipm.setup(other);
+  OcpQpSolution sol(qp.dims);
+  EXPECT_EQ(ipm.solve(qp, sol).status, SolveStatus::Failed);
+}
+
+// Without inequalities the QP is an LQ problem: one Newton step is exact. The answer is compared
+// with a dense solve of the full KKT system, built here independently of the solver.
+TEST(RiccatiIpm, UnconstrainedLqMatchesDenseKkt) {
+  std::mt19937 rng(11);
+  for (int n = 0; n < 20; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 8);
+    sp.nx_min = 1;
+    sp.nx_max = 3;
+    sp.nu_min = 0;
+    sp.nu_max = 2;
+    sp.box_fraction = 0.0;
+    sp.x0_fixed = n % 2 == 0;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    OcpQpSolution sol;
+    const RiccatiIpmResult res = solve_cold(qp, sol);
+    ASSERT_EQ(res.status, SolveStatus::Solved);
+    EXPECT_LE(res.iterations, 1);
+    // Dense KKT: variables [x_0 u_0 ... x_N u_N], multipliers of dynamics (and of x_0 = x0).
+    const OcpQpDims& d = qp.dims;
+    std::vector<Index> ox(d.N + 1), ou(d.N + 1);
+    Index nz = 0;
+    for (Index k = 0; k <= d.N; ++k) {
+      ox[k] = nz;
+      nz += d.nx[k];
+      ou[k] = nz;
+      nz += d.nu[k];
+    }
+    Index ne = d.x0_fixed ? d.nx[0] : 0;
+    for (Index k = 0; k < d.N; ++k) ne += d.nx[k + 1];
+    Matrix K = Matrix::Zero(nz + ne, nz + ne);
+    Vector rhs = Vector::Zero(nz + ne);
+    Index row = nz;
+    for (Index k = 0; k <= d.N; ++k) {
+      K.block(ox[k], ox[k], d.nx[k], d.nx[k]) = qp.Q[k];
+      K.block(ou[k], ou[k], d.nu[k], d.nu[k]) = qp.R[k];
+      K.block(ou[k], ox[k], d.nu[k], d.nx[k]) = qp.S[k];
+      K.block(ox[k], ou[k], d.nx[k], d.nu[k]) = qp.S[k].transpose();
+      rhs.segment(ox[k], d.nx[k]) = -qp.q[k];
+      rhs.segment(ou[k], d.nu[k]) = -qp.r[k];
+      if (k < d.N) {
+        const Index n1 = d.nx[k + 1];
+        Matrix E = Matrix::Zero(n1, nz);
+        E.block(0, ox[k], n1, d.nx[k]) = qp.A[k];
+        E.block(0, ou[k], n1, d.nu[k]) = qp.B[k];
+        E.block(0, ox[k + 1], n1, n1) = -Matrix::Identity(n1, n1);
+        K.block(row, 0, n1, nz) = E;
+        K.block(0, row, nz, n1) = E.transpose();
+        rhs.segment(row, n1) = -qp.b[k];
+        row += n1;
+      }
+    }
+    if (d.x0_fixed) {
+      K.block(row, 0, d.nx[0], d.nx[0]) = Matrix::Identity(d.nx[0], d.nx[0]);
+      K.block(0, row, d.nx[0], d.nx[0]) = Matrix::Identity(d.nx[0], d.nx[0]);
+      rhs.segment(row, d.nx[0]) = qp.x0;
+    }
+    const Vector z = K.fullPivLu().solve(rhs);
+    for (Index k = 0; k <= d.N; ++k) {
+      EXPECT_LE((sol.x[k] - z.segment(ox[k], d.nx[k])).lpNorm<Eigen::Infinity>(), 1e-8);
+      EXPECT_LE((sol.u[k] - z.segment(ou[k], d.nu[k])).lpNorm<Eigen::Infinity>(), 1e-8);
+    }
+    row = nz;
+    for (Index k = 0; k < d.N; ++k) {
+      // The dense system's dynamics rows are A x + B u - x_next = -b, multiplier pi_k as ours.
+      EXPECT_LE((sol.pi[k] - z.segment(row, d.nx[k + 1])).lpNorm<Eigen::Infinity>(), 1e-8);
+      row += d.nx[k + 1];
+    }
+  }
+}
+
+TEST(RiccatiIpm, RandomFamiliesSatisfyKktAtDefaultTolerances) {
+  std::mt19937 rng(21);
+  int iterations = 0, solved = 0;
+  for (int n = 0; n < 400; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 40);
+    sp.nx_min = test::uniform_index(rng, 1, 6);
+    sp.nx_max = sp.nx_min + (n % 3 == 0 ? test::uniform_index(rng, 1, 3) : 0);
+    sp.nu_min = test::uniform_index(rng, 0, 2);
+    sp.nu_max = sp.nu_min + test::uniform_index(rng, 0, 2);
+    sp.ng_max = test::uniform_index(rng, 0, 3);
+    sp.x0_fixed = n % 2 == 0;
+    sp.terminal_input = n % 7 == 0;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    OcpQpSolution sol;
+    const RiccatiIpmResult res = solve_cold(qp, sol);
+    ASSERT_EQ(res.status, SolveStatus::Solved) << res.message;
+    EXPECT_LE(res.res_stationarity, 1e-8);
+    EXPECT_LE(res.res_complementarity, 1e-8);
+    expect_kkt(qp, sol);
+    EXPECT_NEAR(res.objective, qp.objective(sol.x, sol.u), 1e-12 * (1 + std::abs(res.objective)));
+    iterations += res.iterations;
+    solved += 1;
+  }
+  EXPECT_LT(iterations / solved, 20);  // Mehrotra: a handful of iterations, not dozens
+}
+
+// Infeasible: two general rows on the same combination D u with disjoint intervals.
+TEST(RiccatiIpm, ConflictingConstraintsAreInfeasible) {
+  std::mt19937 rng(31);
+  int tested = 0;
+  for (int n = 0; n < 40; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 20);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 4);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = 3;
+    sp.x0_fixed = n % 2 == 0;
+    OcpQp qp = test::random_feasible_qp(rng, sp);
+    Index k = -1;
+    for (Index j = 0; j <= qp.dims.N; ++j)
+      if (qp.dims.ng[j] >= 2 && qp.dims.nu[j] > 0) k = j;
+    if (k < 0) continue;
+    qp.C[k].row(1) = qp.C[k].row(0);
+    qp.D[k].row(1) = qp.D[k].row(0);
+    qp.lg[k][0] = 1.0;
+    qp.ug[k][0] = 2.0;
+    qp.lg[k][1] = -2.0;
+    qp.ug[k][1] = -1.0;
+    qp.validate();
+    OcpQpSolution sol;
+    const RiccatiIpmResult res = solve_cold(qp, sol);
+    EXPECT_EQ(res.status, SolveStatus::Infeasible) << "instance " << n << ": " << res.message;
+    ++tested;
+  }
+  EXPECT_GE(tested, 20);
+}
+
+// Infeasible through the dynamics: x_{k+1} = x_k + u_k with |u_k| <= 1 from x_0 = 0 cannot reach
+// x_N >= N + 1.
+TEST(RiccatiIpm, UnreachableTerminalBoundIsInfeasible) {
+  for (Index N : {1, 3, 10, 30}) {
+    OcpQpDims d = OcpQpDims::uniform(N, 1, 1);
+    d.nbu.assign(N + 1, 1);
+    d.nbu[N] = 0;
+    d.nbx[N] = 1;
+    OcpQp qp(d);
+    for (Index k = 0; k <= N; ++k) {
+      qp.Q[k](0, 0) = 1.0;
+      if (k < N) {
+        qp.A[k](0, 0) = 1.0;
+        qp.B[k](0, 0) = 1.0;
+        qp.R[k](0, 0) = 1.0;
+        qp.lbu[k][0] = -1.0;
+        qp.ubu[k][0] = 1.0;
+      }
+    }
+    qp.lbx[N][0] = static_cast<double>(N) + 1.0;
+    OcpQpSolution sol;
+    EXPECT_EQ(solve_cold(qp, sol).status, SolveStatus::Infeasible) << "N = " << N;
+    // The same with the bound just reachable is feasible and lands on it: u_k = 1.
+    qp.lbx[N][0] = static_cast<double>(N) - 1e-3;
+    const RiccatiIpmResult ok = solve_cold(qp, sol);
+    ASSERT_EQ(ok.status, SolveStatus::Solved);
+    EXPECT_GE(sol.x[N][0], static_cast<double>(N) - 1e-3 - 1e-8);
+  }
+}
+
+// Unbounded: an input that enters nothing but a linear cost term (zero R, S and B column),
+// unconstrained or bounded on the side away from which the cost pulls.
+TEST(RiccatiIpm, FreeDirectionWithLinearCostIsUnbounded) {
+  std::mt19937 rng(41);
+  for (int n = 0; n < 30; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 15);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 4);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 2, 3);
+    sp.box_fraction = 0.0;  // inputs unbounded except for the lower bound below
+    sp.ng_max = 0;
+    sp.x0_fixed = n % 2 == 0;
+    OcpQp qp = test::random_feasible_qp(rng, sp);
+    const Index k = test::uniform_index(rng, 0, qp.dims.N - 1);
+    qp.R[k].row(0).setZero();
+    qp.R[k].col(0).setZero();
+    qp.S[k].row(0).setZero();
+    qp.B[k].col(0).setZero();
+    qp.r[k][0] = -1.0;  // cost decreases as u_k[0] -> +inf
+    if (n % 3 == 1) {
+      // A lower bound does not help: the direction is upwards.
+      OcpQpDims d = qp.dims;
+      d.nbu[k] = 1;
+      OcpQp q2 = qp;
+      q2.dims = d;
+      q2.idxbu[k] = {0};
+      q2.lbu[k] = Vector::Constant(1, -0.5);
+      q2.ubu[k] = Vector::Constant(1, kInf);
+      qp = q2;
+    }
+    qp.validate();
+    OcpQpSolution sol;
+    const RiccatiIpmResult res = solve_cold(qp, sol);
+    EXPECT_EQ(res.status, SolveStatus::Unbounded) << "instance " << n << ": " << res.message;
+  }
+}
+
+TEST(RiccatiIpm, ZeroHessianWithFreeInitialStateIsUnbounded) {
+  for (Index N : {1, 5, 20}) {
+    OcpQpDims d = OcpQpDims::uniform(N, 2, 1, /*x0_fixed=*/false);
+    OcpQp qp(d);
+    for (Index k = 0; k < N; ++k) {
+      qp.A[k] << 1.0, 0.1, 0.0, 1.0;
+      qp.B[k] << 0.0, 0.1;
+      qp.R[k](0, 0) = 1.0;
+    }
+    qp.q[0] << 1.0, 0.0;  // linear in x_0, nothing quadratic on x anywhere
+    OcpQpSolution sol;
+    EXPECT_EQ(solve_cold(qp, sol).status, SolveStatus::Unbounded) << "N = " << N;
+    // With a lower bound on x_0[0] the same problem is bounded and the bound is active.
+    OcpQpDims db = d;
+    db.nbx[0] = 1;
+    OcpQp qb(db);
+    qb.A = qp.A;
+    qb.B = qp.B;
+    qb.R = qp.R;
+    qb.q = qp.q;
+    qb.lbx[0][0] = -3.0;
+    // x_0[1] is still free with zero cost: add a little curvature so the optimum is unique.
+    for (Index k = 0; k <= N; ++k) qb.Q[k](1, 1) = 1.0;
+    const RiccatiIpmResult res = solve_cold(qb, sol);
+    ASSERT_EQ(res.status, SolveStatus::Solved) << res.message;
+    EXPECT_NEAR(sol.x[0][0], -3.0, 1e-7);
+    EXPECT_NEAR(sol.lam_lbx[0][0], 1.0, 1e-6);
+  }
+}
+
+// Hessian eigenvalues spread over 1e-6 .. 1e6 in every stage.
+TEST(RiccatiIpm, IllConditionedFamilySolves) {
+  std::mt19937 rng(51);
+  for (int n = 0; n < 150; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 30);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 6);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    sp.hess_min = 1e-6;
+    sp.hess_max = 1e6;
+    sp.log_spread = true;
+    sp.x0_fixed = n % 2 == 0;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    OcpQpSolution sol;
+    const RiccatiIpmResult res = solve_cold(qp, sol);
+    EXPECT_EQ(res.status, SolveStatus::Solved) << res.message;
+    expect_kkt(qp, sol);
+  }
+}
+
+// A copy of `qp` with, at every stage, each input bound repeated as a general constraint row and
+// every general row duplicated: redundant constraints active at the same point (no LICQ).
+OcpQp with_redundant_rows(const OcpQp& qp) {
+  OcpQpDims d = qp.dims;
+  for (Index k = 0; k <= d.N; ++k) d.ng[k] = 2 * qp.dims.ng[k] + qp.dims.nbu[k];
+  OcpQp out = qp;
+  out.dims = d;
+  for (Index k = 0; k <= d.N; ++k) {
+    const Index ng = qp.dims.ng[k], nbu = qp.dims.nbu[k], nx = d.nx[k], nu = d.nu[k];
+    out.C[k] = Matrix::Zero(d.ng[k], nx);
+    out.D[k] = Matrix::Zero(d.ng[k], nu);
+    out.lg[k].resize(d.ng[k]);
+    out.ug[k].resize(d.ng[k]);
+    for (Index c = 0; c < 2; ++c) {
+      out.C[k].middleRows(c * ng, ng) = qp.C[k];
+      out.D[k].middleRows(c * ng, ng) = qp.D[k];
+      out.lg[k].segment(c * ng, ng) = qp.lg[k];
+      out.ug[k].segment(c * ng, ng) = qp.ug[k];
+    }
+    for (Index i = 0; i < nbu; ++i) {
+      out.D[k](2 * ng + i, qp.idxbu[k][i]) = 1.0;
+      out.lg[k][2 * ng + i] = qp.lbu[k][i];
+      out.ug[k][2 * ng + i] = qp.ubu[k][i];
+    }
+  }
+  out.validate();
+  return out;
+}
+
+TEST(RiccatiIpm, DegenerateFamilyWithRedundantActiveConstraintsSolves) {
+  std::mt19937 rng(61);
+  int with_redundant_active = 0;
+  for (int n = 0; n < 150; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 20);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 4);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 1, 2);
+    sp.box_fraction = 0.8;
+    sp.x0_fixed = n % 2 == 0;
+    const OcpQp base = test::random_feasible_qp(rng, sp);
+    const OcpQp qp = with_redundant_rows(base);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    OcpQpSolution sol_base, sol;
+    ASSERT_EQ(solve_cold(base, sol_base).status, SolveStatus::Solved);
+    const RiccatiIpmResult res = solve_cold(qp, sol);
+    ASSERT_EQ(res.status, SolveStatus::Solved) << res.message;
+    expect_kkt(qp, sol);
+    // Redundant rows change the multipliers' split, never the primal optimum.
+    EXPECT_LE(test::primal_difference(sol, sol_base), 1e-5 * test::primal_scale(sol_base));
+    // Count instances where an input bound and its copy as a general row are both active.
+    bool both = false;
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      for (Index i = 0; i < base.dims.nbu[k]; ++i) {
+        const Index j = qp.idxbu[k][i];
+        const double lo = base.lbu[k][i], hi = base.ubu[k][i];
+        if (std::abs(sol.u[k][j] - lo) < 1e-7 || std::abs(sol.u[k][j] - hi) < 1e-7) both = true;
+      }
+    }
+    with_redundant_active += both ? 1 : 0;
+  }
+  EXPECT_GE(with_redundant_active, 50);
+}
+
+// Warm start on the perturbed problem (x0 moved, cost perturbed: the next MPC step) from the
+// previous solution takes fewer iterations on average than a cold start.
+TEST(RiccatiIpm, WarmStartReducesIterationsOnPerturbedProblems) {
+  std::mt19937 rng(71);
+  long cold = 0, warm = 0;
+  const int count = 60;
+  for (int n = 0; n < count; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 5, 30);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    sp.x0_fixed = true;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    RiccatiIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution prev(qp.dims);
+    ASSERT_EQ(ipm.solve(qp, prev).status, SolveStatus::Solved);
+    OcpQp next = qp;
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      next.q[k] += test::random_vector(rng, next.q[k].size(), 0.05);
+      next.r[k] += test::random_vector(rng, next.r[k].size(), 0.05);
+    }
+    next.x0 += test::random_vector(rng, next.x0.size(), 0.01);
+    OcpQpSolution sol_cold(qp.dims), sol_warm = prev;
+    const RiccatiIpmResult rc = ipm.solve(next, sol_cold);
+    const RiccatiIpmResult rw = ipm.solve_warm(next, sol_warm);
+    ASSERT_EQ(rc.status, SolveStatus::Solved);
+    ASSERT_EQ(rw.status, SolveStatus::Solved);
+    EXPECT_LE(test::primal_difference(sol_cold, sol_warm), 1e-5 * test::primal_scale(sol_cold));
+    cold += rc.iterations;
+    warm += rw.iterations;
+  }
+  std::printf("[ warm    ] mean iterations cold %.2f warm %.2f over %d problems\n",
+              static_cast<double>(cold) / count, static_cast<double>(warm) / count, count);
+  EXPECT_LT(warm, cold);
+}
+
+TEST(NoAllocGuard, CountsAllocations) {
+  test::NoAllocGuard guard;
+  std::vector<double>* v = new std::vector<double>(1000, 1.0);
+  Vector w = Vector::Ones(100);
+  const std::int64_t count = guard.allocations();
+  delete v;
+  EXPECT_GE(count, test::counts_malloc() ? 3 : 2);  // vector object + buffer (+ Eigen's malloc)
+  EXPECT_GT(w.sum(), 0.0);
+}
+
+TEST(RiccatiIpm, SolveAfterSetupAllocatesNothing) {
+  ASSERT_TRUE(test::counts_malloc()) << "malloc is not counted in this build (sanitizer?)";
+  std::mt19937 rng(81);
+  struct Case {
+    Index N, nx, nu, ng;
+    bool fixed;
+  };
+  for (const Case c : {Case{10, 2, 1, 0, true}, Case{15, 3, 2, 2, true}, Case{30, 6, 3, 3, false},
+                       Case{40, 20, 8, 6, true}, Case{20, 12, 5, 4, false}}) {
+    RandomQpSpec sp;
+    sp.N = c.N;
+    sp.nx_min = sp.nx_max = c.nx;
+    sp.nu_min = sp.nu_max = c.nu;
+    sp.ng_max = c.ng;
+    sp.x0_fixed = c.fixed;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    RiccatiIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution sol(qp.dims);
+    std::int64_t cold_allocs = 0, warm_allocs = 0;
+    RiccatiIpmResult rc, rw;
+    {
+      test::NoAllocGuard guard;
+      rc = ipm.solve(qp, sol);
+      cold_allocs = guard.allocations();
+    }
+    {
+      test::NoAllocGuard guard;
+      rw = ipm.solve_warm(qp, sol);
+      warm_allocs = guard.allocations();
+    }
+    EXPECT_EQ(rc.status, SolveStatus::Solved);
+    EXPECT_EQ(rw.status, SolveStatus::Solved);
+    EXPECT_EQ(cold_allocs, 0) << "nx = " << c.nx;
+    EXPECT_EQ(warm_allocs, 0) << "nx = " << c.nx;
+  }
+}
+
+}  // namespace
+}  // namespace nmpc
