@@ -169,6 +169,8 @@ std::string IpoptOptions::validate() const {
   if (print_level < 0 || print_level > 12) return "print_level must be in 0..12";
   if (!(max_cpu_time > 0.0)) return "max_cpu_time must be positive";
   if (linear_solver.empty()) return "linear_solver must not be empty";
+  if (!(bound_relax_factor >= 0.0) || !std::isfinite(bound_relax_factor))
+    return "bound_relax_factor must be a non-negative number";
   return {};
 }
 
@@ -187,8 +189,11 @@ IpoptSolver::IpoptSolver(const IpoptOptions& options) : options_(options), impl_
   o.SetNumericValue("max_cpu_time", options_.max_cpu_time);
   o.SetStringValue("linear_solver", options_.linear_solver);
   o.SetStringValue("hessian_approximation", "exact");
+  o.SetNumericValue("bound_relax_factor", options_.bound_relax_factor);
   o.SetStringValue("sb", "yes");  // no banner
-  if (impl_->app->Initialize() != Ipopt::Solve_Succeeded) throw SetupError("ipopt: initialization failed");
+  // An empty file name: read no ipopt.opt, whatever the working directory holds.
+  if (impl_->app->Initialize(std::string()) != Ipopt::Solve_Succeeded)
+    throw SetupError("ipopt: initialization failed");
   impl_->tnlp = new TnlpAdapter();
 }
 

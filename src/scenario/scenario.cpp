@@ -53,7 +53,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"multiple_shooting", {"rk4_steps"}},
       {"collocation", {"degree", "points", "cost"}},
       {"successive_linearization", {"update", "linearization_point"}},
-      {"ipopt", {"tolerance", "max_iterations", "print_level", "max_cpu_time", "linear_solver"}},
+      {"ipopt", {"tolerance", "max_iterations", "print_level", "max_cpu_time", "linear_solver",
+                 "bound_relax_factor"}},
       {"plant", {"rtol", "atol", "max_steps"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
   };
@@ -329,6 +330,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   ip.print_level = static_cast<int>(in.integer("ipopt.print_level", false, ip.print_level));
   ip.max_cpu_time = in.real("ipopt.max_cpu_time", false, ip.max_cpu_time);
   ip.linear_solver = in.text("ipopt.linear_solver", false, ip.linear_solver);
+  ip.bound_relax_factor = in.real("ipopt.bound_relax_factor", false, ip.bound_relax_factor);
   if (std::string err = ip.validate(); !err.empty()) {
     const std::string field = err.substr(0, err.find(' '));
     in.fail("ipopt." + field, err.substr(err.find(' ') + 1), in.node("ipopt." + field));

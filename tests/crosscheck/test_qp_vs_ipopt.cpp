@@ -36,19 +36,10 @@ struct FamilyReport {
 
 // IPOPT relaxes every inequality bound by bound_relax_factor = 1e-8 (relative) by default, which
 // moves its optimum by up to the problem's sensitivity times 1e-8: 1e-5 on some instances here.
-// IpoptOptions does not expose the option, but IpoptApplication::Initialize() reads ./ipopt.opt;
-// the oracle is therefore constructed inside a temporary directory holding that file.
+// The oracle runs with the bounds exact.
 std::unique_ptr<IpoptSolver> make_exact_ipopt() {
-  namespace fs = std::filesystem;
-  const fs::path old_cwd = fs::current_path();
-  const fs::path dir = fs::temp_directory_path() / ("nmpc_qp_oracle_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
-  std::ofstream(dir / "ipopt.opt") << "bound_relax_factor 0\n";
-  fs::current_path(dir);
-  auto solver = std::make_unique<IpoptSolver>(IpoptOptions{.tolerance = 1e-12, .max_iterations = 300});
-  fs::current_path(old_cwd);
-  fs::remove_all(dir);
-  return solver;
+  return std::make_unique<IpoptSolver>(
+      IpoptOptions{.tolerance = 1e-12, .max_iterations = 300, .bound_relax_factor = 0.0});
 }
 
 // The default tolerances (1e-8) bound lam_i t_i, not t_i: on a weakly active bound (small lam_i)

@@ -103,3 +103,90 @@ TEST(CstrClosedLoop, ReferenceGuessAndShiftGiveTheSameClosedLoop) {
 
 }  // namespace
 }  // namespace nmpc
+
+namespace nmpc {
+namespace {
+
+Scenario with_update(const std::string& file, LinearizationUpdate update) {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+  s.controller.successive_linearization.update = update;
+  return s;
+}
+
+ClosedLoopLog run_sl(const Scenario& s, SolverKind solver) {
+  ControllerOptions options = s.controller;
+  options.method = Method::SuccessiveLinearization;
+  options.solver = solver;
+  auto controller = make_controller(s.problem, options);
+  CvodesIntegrator plant(*s.problem.model, s.plant);
+  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+}
+
+double scaled_difference(const Matrix& a, const Matrix& b) {
+  double worst = 0.0;
+  for (Index i = 0; i < a.cols(); ++i)
+    worst = std::max(worst, (a.col(i) - b.col(i)).cwiseAbs().maxCoeff() / a.col(i).cwiseAbs().maxCoeff());
+  return worst;
+}
+
+struct SlCase {
+  LinearizationUpdate update;
+  SolverKind solver;
+  const char* reference;
+};
+
+class VdpSuccessiveLinearization : public ::testing::TestWithParam<SlCase> {};
+
+TEST_P(VdpSuccessiveLinearization, ClosedLoopEqualsTheAuthorsRun) {
+  const SlCase& c = GetParam();
+  const Scenario s = with_update("vdp.toml", c.update);
+  const ClosedLoopLog log = run_sl(s, c.solver);
+  ASSERT_EQ(log.steps(), 40);
+  for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+  const test::CsvTable ref = test::read_csv(std::string(NMPC_TEST_DATA_DIR) + "/reference/" + c.reference);
+  for (int i = 0; i < 2; ++i) {
+    std::vector<double> ours(41);
+    for (int k = 0; k <= 40; ++k) ours[k] = log.X(k, i);
+    EXPECT_LT(test::scaled_max_difference(ref.numbers("x" + std::to_string(i + 1)), ours, 41),
+              test::kReferenceClosedLoop);
+  }
+  std::vector<double> u(40);
+  for (int k = 0; k < 40; ++k) u[k] = log.U(k, 0);
+  EXPECT_LT(test::scaled_max_difference(ref.numbers("u1"), u, 40), test::kReferenceClosedLoop);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    UpdatesAndSolvers, VdpSuccessiveLinearization,
+    ::testing::Values(SlCase{LinearizationUpdate::Shift, SolverKind::Qp, "vdp_ltv_shift.csv"},
+                      SlCase{LinearizationUpdate::Full, SolverKind::Qp, "vdp_ltv_full.csv"},
+                      SlCase{LinearizationUpdate::Shift, SolverKind::Ipopt, "vdp_ltv_shift_ipopt.csv"},
+                      SlCase{LinearizationUpdate::Full, SolverKind::Ipopt, "vdp_ltv_full_ipopt.csv"}),
+    [](const auto& param_info) {
+      return std::string(to_string(param_info.param.update)) + "_" + to_string(param_info.param.solver);
+    });
+
+// Our QP solver and IPOPT on the same QPs: the closed loops agree to 1e-6, scaled.
+TEST(SuccessiveLinearization, QpAndIpoptAgreeOnBothScenarios) {
+  for (const char* file : {"vdp.toml", "cstr.toml"}) {
+    Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+    if (std::string(file) == "cstr.toml") s.steps = 40;
+    const ClosedLoopLog a = run_sl(s, SolverKind::Qp), b = run_sl(s, SolverKind::Ipopt);
+    EXPECT_LT(scaled_difference(a.U, b.U), 1e-6) << file;
+    EXPECT_LT(scaled_difference(a.X, b.X), 1e-6) << file;
+  }
+}
+
+TEST(SuccessiveLinearization, CstrFullReachesTheSetpointWithinEveryBound) {
+  const Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/cstr.toml");
+  ASSERT_EQ(s.controller.successive_linearization.update, LinearizationUpdate::Full);
+  const ClosedLoopLog log = run_sl(s, SolverKind::Qp);
+  ASSERT_EQ(log.steps(), 100);
+  for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+  const Vector x_last = log.X.row(log.steps() - 1).transpose();
+  for (int i = 0; i < 3; ++i)
+    EXPECT_LT(std::abs(x_last[i] - s.problem.xs[i]) / std::abs(s.problem.xs[i]), test::kCstrSetpoint);
+  EXPECT_LT(compute_metrics(s.problem, log).max_constraint_violation, test::kBoundViolation);
+}
+
+}  // namespace
+}  // namespace nmpc

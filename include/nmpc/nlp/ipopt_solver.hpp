@@ -8,7 +8,9 @@
 //     NlpResult r = ipopt.solve(problem, w0);   // r.status, r.w, r.lambda, r.iterations
 //
 // Common mistakes: w0 must have num_variables() entries; IPOPT moves an initial point that lies
-// outside the bounds inside them (bound_push), so a guess on a bound is legal.
+// outside the bounds inside them (bound_push), so a guess on a bound is legal. No ipopt.opt file is
+// read: every option comes from IpoptOptions, so a stray file in the working directory changes
+// nothing.
 #pragma once
 
 #include "nmpc/core/types.hpp"
@@ -25,6 +27,9 @@ struct IpoptOptions {
   int print_level = 0;          ///< IPOPT `print_level`, 0 (silent) .. 12
   double max_cpu_time = 60.0;   ///< IPOPT `max_cpu_time`, seconds per solve
   std::string linear_solver = "mumps";  ///< IPOPT `linear_solver`
+  /// IPOPT `bound_relax_factor`: bounds are relaxed by this (relative) amount; IPOPT's default
+  /// 1e-8 moves an optimum with an active bound by up to its sensitivity times 1e-8. 0 = exact.
+  double bound_relax_factor = 1e-8;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;
