@@ -67,10 +67,15 @@ int main(int argc, char** argv) {
   compare->add_option("scenario", scenario, "Scenario file (TOML)")->required();
   std::string compare_out = "compare";
   compare->add_option("--out", compare_out, "Output directory")->capture_default_str();
+  int steps_override = 0;
+  compare->add_option("--steps", steps_override, "Closed-loop steps instead of the scenario's (a shortened run)")
+      ->check(CLI::Range(1, 1000000));
 
   auto* paper = app.add_subcommand("paper", "Both paper scenarios x every method x solver, with the report");
   std::string paper_out = "results";
   paper->add_option("--out", paper_out, "Output directory")->capture_default_str();
+  paper->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios' (a shortened run)")
+      ->check(CLI::Range(1, 1000000));
 
   try {
     app.parse(argc, argv);
@@ -83,6 +88,7 @@ int main(int argc, char** argv) {
     if (*run) return command_run(scenario, method, solver, out);
     if (*compare) {
       std::vector<Scenario> scenarios{load_scenario(scenario)};
+      if (steps_override > 0) scenarios[0].steps = steps_override;
       ReportOptions options;
       options.title = "nmpc compare: " + scenarios[0].name;
       print_medians(compare_scenarios(scenarios, compare_out, options));
@@ -92,6 +98,8 @@ int main(int argc, char** argv) {
     if (*paper) {
       const auto dir = shipped_dir("examples");
       std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+      for (Scenario& sc : scenarios)
+        if (steps_override > 0) sc.steps = steps_override;
       ReportOptions options;
       options.title = "nmpc paper: the comparison of Sanchez et al. (2017), reproduced";
       options.paper_baselines = true;

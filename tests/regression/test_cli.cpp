@@ -129,3 +129,60 @@ TEST(Cli, BadInputExitsTwoWithOneLineAndWritesNothing) {
 }
 
 }  // namespace
+
+namespace {
+
+bool matplotlib_available() { return std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0; }
+
+TEST(Cli, PaperOnShortenedScenariosWritesReportTablesFiguresAndRuns) {
+  const fs::path out = fresh_dir("paper");
+  const Outcome o = nmpc("paper --steps 4 --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  // Live progress names every run.
+  EXPECT_NE(o.err.find("[vdp] multiple-shooting/ipopt"), std::string::npos) << o.err;
+  EXPECT_NE(o.err.find("[cstr] successive-linearization/qp"), std::string::npos) << o.err;
+  std::ifstream f(out / "report.md");
+  const std::string report((std::istreambuf_iterator<char>(f)), {});
+  for (const char* scenario : {"vdp", "cstr"}) {
+    EXPECT_NE(report.find(std::string("## ") + scenario), std::string::npos);
+    for (const char* run : {"multiple-shooting-ipopt", "collocation-ipopt", "successive-linearization-qp",
+                            "successive-linearization-ipopt"}) {
+      EXPECT_TRUE(fs::exists(out / scenario / run / "trajectory.csv")) << scenario << "/" << run;
+      const auto t = nmpc::test::read_csv((out / scenario / run / "trajectory.csv").string());
+      EXPECT_EQ(t.rows, 4u);
+      std::ifstream js(out / scenario / run / "summary.json");
+      EXPECT_EQ(nlohmann::json::parse(js).at("steps"), 4);
+    }
+  }
+  // The tables: one row per method x solver with the paper's and the authors' times beside ours.
+  EXPECT_NE(report.find("| multiple-shooting | ipopt |"), std::string::npos);
+  EXPECT_NE(report.find("| successive-linearization | qp |"), std::string::npos);
+  EXPECT_NE(report.find("| 2.05 | 3.15 / 2.58 |"), std::string::npos) << "VdP multiple-shooting baselines";
+  EXPECT_NE(report.find("| 18.96 | 6.83 / 6.73 |"), std::string::npos) << "CSTR successive-linearization baselines";
+  EXPECT_NE(report.find("Largest difference between the runs' inputs"), std::string::npos);
+  EXPECT_NE(report.find("x0 = [0.04389, 243.373, 0.3295]"), std::string::npos) << "CSTR setup";
+  EXPECT_NE(report.find("- build type: "), std::string::npos);
+  EXPECT_NE(report.find("- compiler: "), std::string::npos);
+  if (matplotlib_available()) {
+    for (const char* fig : {"vdp_x1_x1", "vdp_x2_x2", "vdp_u1_u", "vdp_time_per_step", "cstr_x1_c", "cstr_x2_T",
+                            "cstr_x3_h", "cstr_u1_Tc", "cstr_u2_F", "cstr_time_per_step"}) {
+      EXPECT_GT(fs::file_size(out / "figures" / (std::string(fig) + ".png")), 1000u) << fig;
+      EXPECT_GT(fs::file_size(out / "figures" / (std::string(fig) + ".svg")), 1000u) << fig;
+      EXPECT_NE(report.find(std::string("(figures/") + fig + ".png)"), std::string::npos) << fig;
+    }
+  } else {
+    EXPECT_NE(report.find("matplotlib is not installed"), std::string::npos);
+  }
+  fs::remove_all(out);
+}
+
+TEST(Cli, CompareRunsEveryMethodOnAUserScenario) {
+  const fs::path out = fresh_dir("compare");
+  const Outcome o = nmpc("compare " + example("vdp.toml") + " --steps 3 --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_TRUE(fs::exists(out / "report.md"));
+  EXPECT_TRUE(fs::exists(out / "vdp" / "successive-linearization-qp" / "summary.json"));
+  fs::remove_all(out);
+}
+
+}  // namespace
