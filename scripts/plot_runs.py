@@ -26,7 +26,8 @@ except ImportError:  # pragma: no cover - depends on the machine
 
 STYLES = {
     "multiple-shooting": dict(color="#1f77b4", linestyle="-"),
-    "collocation": dict(color="#d62728", linestyle="--"),
+    # Drawn first and wider, so that it shows around multiple shooting where the two coincide.
+    "collocation": dict(color="#d62728", linestyle="-", linewidth=3.2, alpha=0.6),
     "successive-linearization": dict(color="#2ca02c", linestyle="-."),
 }
 SOLVER_MARKERS = {"ipopt": "o", "sqp": "s", "qp": "^"}
@@ -91,11 +92,11 @@ def plot_scenario(root, scenario, out_dir):
                 # States: the samples and the final state.
                 y = [float(r[f"x{i + 1}"]) for r in rows] + [summary["final_state"][i]]
                 tt = t + [t[-1] + float(summary["Ts"])] if t else []
-                ax.plot(tt, y, label=label, linewidth=1.6, **style(summary, idx))
+                ax.plot(tt, y, label=label, **{"linewidth": 1.6, **style(summary, idx)})
             else:
                 y = [float(r[f"u{i + 1}"]) for r in rows]
                 tt = t + [t[-1] + float(summary["Ts"])] if t else []
-                ax.step(tt, y + y[-1:], where="post", label=label, linewidth=1.6, **style(summary, idx))
+                ax.step(tt, y + y[-1:], where="post", label=label, **{"linewidth": 1.6, **style(summary, idx)})
         key = "x" if kind == "x" else "u"
         lo = (bounds.get(f"{key}_min") or [None] * (i + 1))[i]
         hi = (bounds.get(f"{key}_max") or [None] * (i + 1))[i]
@@ -115,12 +116,15 @@ def plot_scenario(root, scenario, out_dir):
         steps = [int(r["step"]) for r in rows]
         ms = [1e3 * float(r["solve_time_s"]) for r in rows]
         st = style(summary, idx)
+        st["linewidth"] = 1.0
+        st.pop("alpha", None)
         ax.plot(steps, ms, marker=SOLVER_MARKERS.get(summary["solver"], "."), markersize=3,
-                label=f'{summary["method"]} / {summary["solver"]}', linewidth=1.0, **st)
+                label=f'{summary["method"]} / {summary["solver"]}', **st)
     ax.set_yscale("log")
-    plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")
-    ax.yaxis.set_major_formatter(plain)
-    ax.yaxis.set_minor_formatter(plain)
+    # Ticks at 1, 2, 5 x 10^k, written plainly (0.05, 2, 10), no minor labels.
+    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("MPC step")
     ax.set_ylabel("time per step [ms]")
     ax.set_title(f"{scenario}: time per MPC step")

@@ -159,10 +159,15 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
       }
       md << '\n';
     }
-    md << "\nLargest difference between the runs' inputs, each input scaled by its largest magnitude: "
-       << fmt("%.3g", max_scaled_input_difference(sr.runs))
-       << " (the paper: multiple shooting and collocation \"almost equal\", successive linearization different "
-          "mainly in the first steps).\n\n";
+    md << "\nLargest difference between the runs' inputs, each input scaled by its largest magnitude over "
+          "both runs (the paper: multiple shooting and collocation \"almost equal\", successive linearization "
+          "different mainly in the first steps):\n\n| run | run | max scaled input difference |\n|---|---|---:|\n";
+    for (size_t a = 0; a < sr.runs.size(); ++a)
+      for (size_t b = a + 1; b < sr.runs.size(); ++b)
+        md << "| " << sr.runs[a].method << " / " << sr.runs[a].solver << " | " << sr.runs[b].method << " / "
+           << sr.runs[b].solver << " | " << fmt("%.2e", max_scaled_input_difference({sr.runs[a], sr.runs[b]}))
+           << " |\n";
+    md << '\n';
     bool any_figure = false;
     for (const std::string& f : options.figures) {
       if (f.rfind(s.name + "_", 0) != 0) continue;

@@ -160,6 +160,7 @@ TEST(Cli, PaperOnShortenedScenariosWritesReportTablesFiguresAndRuns) {
   EXPECT_NE(report.find("| 2.05 | 3.15 / 2.58 |"), std::string::npos) << "VdP multiple-shooting baselines";
   EXPECT_NE(report.find("| 18.96 | 6.83 / 6.73 |"), std::string::npos) << "CSTR successive-linearization baselines";
   EXPECT_NE(report.find("Largest difference between the runs' inputs"), std::string::npos);
+  EXPECT_NE(report.find("| multiple-shooting / ipopt | collocation / ipopt |"), std::string::npos);
   EXPECT_NE(report.find("x0 = [0.04389, 243.373, 0.3295]"), std::string::npos) << "CSTR setup";
   EXPECT_NE(report.find("- build type: "), std::string::npos);
   EXPECT_NE(report.find("- compiler: "), std::string::npos);
