@@ -77,6 +77,16 @@ int main(int argc, char** argv) {
   paper->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios' (a shortened run)")
       ->check(CLI::Range(1, 1000000));
 
+  auto* bench = app.add_subcommand("bench", "Per-step timing of every method x solver on both paper scenarios");
+  std::string bench_out = "bench";
+  bench->add_option("--out", bench_out, "Output directory for bench.json")->capture_default_str();
+  int repeats = 5;
+  bench->add_option("--repeat", repeats, "Closed loops per method x solver (all steps are samples)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000));
+  bench->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios'")
+      ->check(CLI::Range(1, 1000000));
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -105,6 +115,14 @@ int main(int argc, char** argv) {
       options.paper_baselines = true;
       print_medians(compare_scenarios(scenarios, paper_out, options));
       std::printf("report: %s\n", (std::filesystem::path(paper_out) / "report.md").c_str());
+      return kExitOk;
+    }
+    if (*bench) {
+      const auto dir = shipped_dir("examples");
+      std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+      for (Scenario& sc : scenarios)
+        if (steps_override > 0) sc.steps = steps_override;
+      run_bench(scenarios, repeats, bench_out);
       return kExitOk;
     }
   } catch (const ScenarioError& e) {

@@ -1,9 +1,13 @@
 #include "runner.hpp"
 
+#include <nlohmann/json.hpp>
+
 #include <chrono>
 #include <fstream>
 #include <cstdio>
+#include <algorithm>
 #include <cstdlib>
+#include <map>
 #include <sstream>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -62,6 +66,12 @@ std::filesystem::path shipped_dir(const std::string& sub) {
 
 namespace {
 
+std::string fmt_g(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.2e", v);
+  return buf;
+}
+
 // Runs the plotting script; returns the figure stems it wrote, or a note saying why there are none.
 std::vector<std::string> draw_figures(const std::filesystem::path& out, std::string& note) {
   const auto script = shipped_dir("scripts") / "plot_runs.py";
@@ -109,6 +119,59 @@ std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenari
   options.figures = draw_figures(out, options.figures_note);
   write_comparison_report(out / "report.md", all, options);
   return all;
+}
+
+void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::filesystem::path& out) {
+  nlohmann::json rows = nlohmann::json::array();
+  std::printf("%-6s %-26s %-6s %12s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]", "p95 [ms]",
+              "max [ms]", "vs authors", "u_diff_ipopt");
+  for (const Scenario& s : scenarios) {
+    // The IPOPT run of each method is the reference of that method's other solvers.
+    std::map<std::string, Matrix> ipopt_inputs;
+    std::vector<std::pair<RunRecord, std::vector<double>>> results;
+    auto pairs = available_pairs();
+    std::stable_partition(pairs.begin(), pairs.end(), [](const auto& p) { return p.second == SolverKind::Ipopt; });
+    for (const auto& [method, solver] : pairs) {
+      std::vector<double> times;
+      RunRecord last;
+      for (int r = 0; r < repeats; ++r) {
+        last = run_scenario(s, method, solver);
+        times.insert(times.end(), last.log.solve_time_s.begin(), last.log.solve_time_s.end());
+      }
+      if (solver == SolverKind::Ipopt) ipopt_inputs[last.method] = last.log.U;
+      results.emplace_back(std::move(last), std::move(times));
+    }
+    for (auto& [r, times] : results) {
+      const SampleStats st = sample_stats(times);
+      nlohmann::json diff;  // null when the method has no IPOPT run to compare with
+      if (auto it = ipopt_inputs.find(r.method); it != ipopt_inputs.end()) {
+        RunRecord ref;
+        ref.log.U = it->second;
+        diff = max_scaled_input_difference({ref, r});
+      }
+      rows.push_back({{"scenario", s.name},
+                      {"method", r.method},
+                      {"solver", r.solver},
+                      {"median_step_s", st.median},
+                      {"p95_step_s", st.p95},
+                      {"max_step_s", st.max},
+                      {"mean_step_s", st.mean},
+                      {"steps", times.size()},
+                      {"u_diff_vs_ipopt", diff},
+                      {"failures", r.metrics.failures}});
+      const TimeBaseline b = paper_baseline(s.problem.model->info().name, r.method);
+      std::printf("%-6s %-26s %-6s %12.4f %12.4f %12.4f %9.1fx %14s\n", s.name.c_str(), r.method.c_str(),
+                  r.solver.c_str(), 1e3 * st.median, 1e3 * st.p95, 1e3 * st.max,
+                  b.authors_median_ms > 0 ? b.authors_median_ms / (1e3 * st.median) : 0.0,
+                  diff.is_null() ? "-" : fmt_g(diff.get<double>()).c_str());
+    }
+  }
+  std::filesystem::create_directories(out);
+  std::ofstream f(out / "bench.json");
+  f << rows.dump(2) << '\n';
+  if (!f) throw std::runtime_error((out / "bench.json").string() + ": write failed");
+  std::printf("bench: %s (%d closed loops per row; 'vs authors' = the authors' median per step / ours)\n",
+              (out / "bench.json").c_str(), repeats);
 }
 
 }  // namespace nmpc::cli

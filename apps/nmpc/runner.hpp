@@ -35,4 +35,8 @@ std::filesystem::path shipped_dir(const std::string& sub);
 std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenarios, const std::filesystem::path& out,
                                             const ReportOptions& base_options);
 
+/// `nmpc bench`: every available method x solver on each scenario, `repeats` closed loops each,
+/// in this one process; writes out/bench.json (SPEC.md) and prints a table.
+void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::filesystem::path& out);
+
 }  // namespace nmpc::cli

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <string>
 #include <sys/wait.h>
 
@@ -183,6 +184,41 @@ TEST(Cli, CompareRunsEveryMethodOnAUserScenario) {
   ASSERT_EQ(o.exit_code, 0) << o.err;
   EXPECT_TRUE(fs::exists(out / "report.md"));
   EXPECT_TRUE(fs::exists(out / "vdp" / "successive-linearization-qp" / "summary.json"));
+  fs::remove_all(out);
+}
+
+}  // namespace
+
+namespace {
+
+TEST(Cli, BenchWritesEveryMethodAndSolverWithTheSpecifiedFields) {
+  const fs::path out = fresh_dir("bench");
+  const Outcome o = nmpc("bench --repeat 2 --steps 3 --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  std::ifstream js(out / "bench.json");
+  const nlohmann::json rows = nlohmann::json::parse(js);
+  ASSERT_TRUE(rows.is_array());
+  std::set<std::string> seen;
+  for (const auto& r : rows) {
+    for (const char* k : {"scenario", "method", "solver", "median_step_s", "p95_step_s", "max_step_s", "steps",
+                          "u_diff_vs_ipopt"})
+      EXPECT_TRUE(r.contains(k)) << k;
+    EXPECT_EQ(r.at("steps"), 6);  // 2 closed loops of 3 steps, every step a sample
+    EXPECT_GT(r.at("median_step_s").get<double>(), 0.0);
+    EXPECT_LE(r.at("median_step_s").get<double>(), r.at("p95_step_s").get<double>());
+    EXPECT_LE(r.at("p95_step_s").get<double>(), r.at("max_step_s").get<double>());
+    if (r.at("solver") == "ipopt") {
+      EXPECT_EQ(r.at("u_diff_vs_ipopt").get<double>(), 0.0);
+    } else {
+      // Our solvers solve the same problems as IPOPT: the inputs agree to its tolerance.
+      EXPECT_LT(r.at("u_diff_vs_ipopt").get<double>(), 1e-5) << r.dump();
+    }
+    seen.insert(r.at("scenario").get<std::string>() + "/" + r.at("method").get<std::string>() + "/" +
+                r.at("solver").get<std::string>());
+  }
+  for (const char* key : {"vdp/multiple-shooting/ipopt", "vdp/collocation/ipopt", "vdp/successive-linearization/qp",
+                          "cstr/successive-linearization/ipopt"})
+    EXPECT_TRUE(seen.count(key)) << key;
   fs::remove_all(out);
 }
 
