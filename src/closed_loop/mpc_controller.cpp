@@ -1,6 +1,9 @@
 #include "nmpc/closed_loop/mpc_controller.hpp"
 
+#include "nmpc/closed_loop/sqp_controller.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
+
+#include "detail/plan_memory.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -67,35 +70,7 @@ void fallback_input(const OcpProblem& problem, const Vector& plan_next, ConstVec
 
 namespace {
 
-// The last successful plan, for the fallback: each failed step moves one sample further along it.
-class PlanMemory {
- public:
-  void remember_row(int k, ConstVectorRef u) { plan_.row(k) = u.transpose(); }
-  void resize(Index N, Index nu) {
-    plan_.resize(N, nu);
-    age_ = 0;
-    valid_ = false;
-  }
-  void mark_valid() {
-    age_ = 0;
-    valid_ = true;
-  }
-  /// Fallback input after a failure, clipped to the input and rate bounds.
-  void fallback(const OcpProblem& problem, ConstVectorRef u_prev, VectorRef u) {
-    ++age_;
-    if (valid_ && plan_.rows() > 0)
-      next_ = plan_.row(std::min<Index>(age_, plan_.rows() - 1)).transpose();
-    else
-      next_.resize(0);
-    fallback_input(problem, next_, u_prev, u);
-  }
-
- private:
-  Matrix plan_;
-  Vector next_;
-  Index age_ = 0;
-  bool valid_ = false;
-};
+using detail::PlanMemory;
 
 double seconds_since(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -205,11 +180,11 @@ class SuccessiveLinearizationController final : public MpcController {
       if (nlp_result_.status == SolveStatus::Solved && nlp_result_.w.allFinite())
         nlp_->solution_from_nlp(nlp_result_.w, nlp_result_.lambda, solution_);
     }
-    const bool usable = out.status == SolveStatus::Solved && solution_.u[0].allFinite();
+    const bool usable = out.status == SolveStatus::Solved && sl_.control(solution_, 0).allFinite();
     if (usable) {
-      u = solution_.u[0].cwiseMax(p.u_min).cwiseMin(p.u_max);
+      u = sl_.control(solution_, 0).cwiseMax(p.u_min).cwiseMin(p.u_max);
       sl_.accept(solution_);
-      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, solution_.u[k]);
+      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, sl_.control(solution_, k));
       plan_.mark_valid();
       have_solution_ = true;
       out.status_word = "ok";
@@ -237,7 +212,7 @@ class SuccessiveLinearizationController final : public MpcController {
     X.resize(p.N + 1, p.nx());
     U.resize(p.N, p.nu());
     for (int k = 0; k <= p.N; ++k) X.row(k) = sl_.state(solution_, k).transpose();
-    for (int k = 0; k < p.N; ++k) U.row(k) = solution_.u[k].transpose();
+    for (int k = 0; k < p.N; ++k) U.row(k) = sl_.control(solution_, k).transpose();
   }
 
  private:
@@ -262,14 +237,18 @@ std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const 
       throw SetupError("solver sqp is not available for method successive-linearization (use qp or ipopt)");
     return std::make_unique<SuccessiveLinearizationController>(problem, options);
   }
-  if (options.solver != SolverKind::Ipopt)
+  if (options.solver != SolverKind::Ipopt && options.solver != SolverKind::Sqp)
     throw SetupError(std::string("solver ") + to_string(options.solver) + " is not available for method " +
-                     to_string(options.method) + " (use ipopt)");
+                     to_string(options.method) + " (use ipopt or sqp)");
+  if (problem.soft_state_bounds)
+    throw SetupError(std::string("soft state bounds are available for successive-linearization only, not yet for ") +
+                     to_string(options.method));
   std::unique_ptr<Transcription> nlp;
   if (options.method == Method::MultipleShooting)
     nlp = std::make_unique<MultipleShooting>(problem, options.multiple_shooting);
   else
     nlp = std::make_unique<DirectCollocation>(problem, options.collocation);
+  if (options.solver == SolverKind::Sqp) return make_sqp_controller(std::move(nlp), options);
   return std::make_unique<NlpIpoptController>(std::move(nlp), options);
 }
 

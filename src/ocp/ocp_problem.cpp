@@ -75,6 +75,18 @@ void OcpProblem::validate() const {
   check_bounds(x_min, x_max, n, "x_min", "x_max");
   check_bounds(u_min, u_max, m, "u_min", "u_max");
   check_bounds(du_min, du_max, m, "du_min", "du_max");
+  if (soft_state_bounds) {
+    if (!(soft_l1 >= 0.0) || !std::isfinite(soft_l1)) throw SetupError("soft_l1: must be a finite number >= 0");
+    if (!(soft_l2 >= 0.0) || !std::isfinite(soft_l2)) throw SetupError("soft_l2: must be a finite number >= 0");
+    if (soft_l1 + soft_l2 == 0.0) throw SetupError("soft_l1, soft_l2: at least one penalty must be positive");
+  }
+}
+
+std::vector<int> OcpProblem::bounded_states() const {
+  std::vector<int> out;
+  for (Index i = 0; i < x_min.size(); ++i)
+    if (std::isfinite(x_min[i]) || std::isfinite(x_max[i])) out.push_back(static_cast<int>(i));
+  return out;
 }
 
 bool OcpProblem::has_rate_bounds() const {

@@ -1,6 +1,7 @@
 #include "nmpc/qp/riccati_ipm.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <array>
 #include <cmath>
 
@@ -64,6 +65,7 @@ std::string RiccatiIpmOptions::validate() const {
   if (!positive(tol_inequality)) return "RiccatiIpmOptions: tol_inequality must be > 0";
   if (!positive(tol_complementarity)) return "RiccatiIpmOptions: tol_complementarity must be > 0";
   if (max_iterations < 1) return "RiccatiIpmOptions: max_iterations must be >= 1";
+  if (!(max_time_s > 0.0)) return "RiccatiIpmOptions: max_time_s must be positive";
   if (!positive(mu0)) return "RiccatiIpmOptions: mu0 must be > 0";
   if (!positive(initial_slack)) return "RiccatiIpmOptions: initial_slack must be > 0";
   if (!(step_fraction > 0.0 && step_fraction < 1.0)) {
@@ -627,6 +629,7 @@ void RiccatiIpm::store(const OcpQp& qp, OcpQpSolution& sol) const {
 }
 
 RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
+  const auto start = std::chrono::steady_clock::now();
   RiccatiIpmResult res;
   if (!same_dims(qp.dims) || !solution.matches(dims_)) {
     res.status = SolveStatus::Failed;
@@ -681,6 +684,8 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
     if (it >= o.max_iterations) return finish(SolveStatus::MaxIterations, "iteration limit");
+    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
+      return finish(SolveStatus::TimeLimit, "time budget exhausted");
     double reg_now = 0.0;
     if (!factorize(qp, reg_now)) {
       return finish(SolveStatus::NumericalFailure, "Riccati factor indefinite after regularization");

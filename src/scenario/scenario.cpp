@@ -47,9 +47,10 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "ipopt", "qp", "plant"}},
+            "time_budget", "ipopt", "qp", "plant"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
-      {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max"}},
+      {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max", "soft_state_bounds", "soft_l1",
+                       "soft_l2"}},
       {"multiple_shooting", {"rk4_steps"}},
       {"collocation", {"degree", "points", "cost"}},
       {"successive_linearization", {"update", "linearization_point"}},
@@ -278,14 +279,21 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   check_pair("constraints.x_min", p.x_min, "constraints.x_max", p.x_max);
   check_pair("constraints.u_min", p.u_min, "constraints.u_max", p.u_max);
   check_pair("constraints.du_min", p.du_min, "constraints.du_max", p.du_max);
+  p.soft_state_bounds = in.boolean("constraints.soft_state_bounds", false, false);
+  p.soft_l1 = in.real("constraints.soft_l1", false, p.soft_l1);
+  p.soft_l2 = in.real("constraints.soft_l2", false, p.soft_l2);
+  if (p.soft_l1 < 0.0) in.fail("constraints.soft_l1", "must be >= 0", in.node("constraints.soft_l1"));
+  if (p.soft_l2 < 0.0) in.fail("constraints.soft_l2", "must be >= 0", in.node("constraints.soft_l2"));
   p.model = std::shared_ptr<const Model>(std::move(model));
   try {
     p.validate();
   } catch (const SetupError& e) {
     const std::string what = e.what();
-    const std::string key = what.substr(0, what.find(':'));
-    const bool is_cost = key == "Q" || key == "R" || key == "QN";
-    in.fail(is_cost ? "cost." + key : key, what.substr(what.find(':') + 2), in.node(is_cost ? "cost." + key : key));
+    // OcpProblem names its fields; the file's keys sit in [cost] or [constraints].
+    const std::string field = what.substr(0, what.find(':'));
+    const bool is_cost = field == "Q" || field == "R" || field == "QN" || field == "xs" || field == "us";
+    const std::string key = (is_cost ? "cost." : "constraints.") + field;
+    in.fail(key, what.substr(what.find(':') + 2), in.node(key));
   }
 
   ControllerOptions& c = s.controller;
@@ -334,6 +342,13 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   if (std::string err = ip.validate(); !err.empty()) {
     const std::string field = err.substr(0, err.find(' '));
     in.fail("ipopt." + field, err.substr(err.find(' ') + 1), in.node("ipopt." + field));
+  }
+  // One budget for every solver's step: IPOPT's CPU-time limit and our QP solver's wall-time limit.
+  if (in.has("time_budget")) {
+    const double budget = in.real("time_budget", false, 0.0);
+    if (!(budget > 0.0)) in.fail("time_budget", "must be a positive number of seconds", in.node("time_budget"));
+    ip.max_cpu_time = budget;
+    c.qp.max_time_s = budget;
   }
   s.plant.rtol = in.real("plant.rtol", false, s.plant.rtol);
   s.plant.atol = in.real("plant.atol", false, s.plant.atol);

@@ -39,11 +39,16 @@ SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
       augmented_(problem_.has_rate_bounds()),
       zoh_(problem_.nx(), problem_.nu()) {
   const Index nxa = nx_ + (augmented_ ? nu_ : 0);
+  if (problem_.soft_state_bounds) soft_states_ = problem_.bounded_states();
+  ns_ = static_cast<int>(soft_states_.size());
   dims_ = OcpQpDims::uniform(N_, nxa, nu_, true);
   for (int k = 0; k <= N_; ++k) {
-    dims_.nbx[k] = k == 0 ? 0 : nx_;  // x_0 is data; the augmented part is never bounded
-    dims_.nbu[k] = k < N_ ? nu_ : 0;
-    dims_.ng[k] = augmented_ && k < N_ ? nu_ : 0;
+    // Stage k's inputs: u_k (k < N), then the slacks of x_k's soft bounds (k >= 1).
+    const int slacks = k >= 1 ? ns_ : 0;
+    dims_.nu[k] = (k < N_ ? nu_ : 0) + slacks;
+    dims_.nbx[k] = k == 0 || ns_ > 0 ? 0 : nx_;  // x_0 is data; the augmented part is never bounded
+    dims_.nbu[k] = dims_.nu[k];
+    dims_.ng[k] = (augmented_ && k < N_ ? nu_ : 0) + 2 * slacks;
   }
   dims_.validate();
   Ad_.assign(N_, Matrix::Zero(nx_, nx_));
@@ -98,32 +103,56 @@ bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, 
   const Matrix& R = problem_.R;
   for (int k = 0; k <= N_; ++k) {
     const Matrix& W = k < N_ ? Q : problem_.QN;
+    const int nuk = k < N_ ? nu_ : 0;              // real inputs of stage k
+    const int slacks = k >= 1 ? ns_ : 0;
     qp.Q[k].setZero();
     qp.Q[k].topLeftCorner(nx_, nx_) = 2.0 * W;
     qp.q[k].setZero();
     qp.q[k].head(nx_).noalias() = -2.0 * (W * problem_.xs);
     qp.S[k].setZero();
+    qp.R[k].setZero();
+    qp.r[k].setZero();
     if (k < N_) {
-      qp.R[k] = 2.0 * R;
-      qp.r[k].noalias() = -2.0 * (R * problem_.us);
+      qp.R[k].topLeftCorner(nu_, nu_) = 2.0 * R;
+      qp.r[k].head(nu_).noalias() = -2.0 * (R * problem_.us);
       for (int i = 0; i < nu_; ++i) qp.idxbu[k][i] = i;
-      qp.lbu[k] = problem_.u_min;
-      qp.ubu[k] = problem_.u_max;
+      qp.lbu[k].head(nu_) = problem_.u_min;
+      qp.ubu[k].head(nu_) = problem_.u_max;
       fill_stage_dynamics(k, qp);
     }
-    if (k > 0) {
+    if (k > 0 && ns_ == 0) {
       for (int i = 0; i < nx_; ++i) qp.idxbx[k][i] = i;
       qp.lbx[k] = problem_.x_min;
       qp.ubx[k] = problem_.x_max;
     }
+    qp.C[k].setZero();
+    qp.D[k].setZero();
+    int row = 0;
     if (augmented_ && k < N_) {
       // u_k - u_{k-1}: D = I on u_k, C = -I on the state's copy of u_{k-1}.
-      qp.C[k].setZero();
-      qp.C[k].rightCols(nu_).setIdentity();
-      qp.C[k].rightCols(nu_) *= -1.0;
-      qp.D[k].setIdentity();
-      qp.lg[k] = problem_.du_min;
-      qp.ug[k] = problem_.du_max;
+      qp.C[k].block(0, nx_, nu_, nu_).setIdentity();
+      qp.C[k].block(0, nx_, nu_, nu_) *= -1.0;
+      qp.D[k].block(0, 0, nu_, nu_).setIdentity();
+      qp.lg[k].head(nu_) = problem_.du_min;
+      qp.ug[k].head(nu_) = problem_.du_max;
+      row = nu_;
+    }
+    // Soft bounds: x_i + s_i >= x_min_i and x_i - s_i <= x_max_i, s_i >= 0 at l1 s + l2 s^2.
+    for (int j = 0; j < slacks; ++j) {
+      const int i = soft_states_[j], col = nuk + j;
+      qp.R[k](col, col) = 2.0 * problem_.soft_l2;
+      qp.r[k][col] = problem_.soft_l1;
+      qp.idxbu[k][col] = col;
+      qp.lbu[k][col] = 0.0;
+      qp.ubu[k][col] = kInf;
+      qp.C[k](row + j, i) = 1.0;
+      qp.D[k](row + j, col) = 1.0;
+      qp.lg[k][row + j] = problem_.x_min[i];
+      qp.ug[k][row + j] = kInf;
+      qp.C[k](row + slacks + j, i) = 1.0;
+      qp.D[k](row + slacks + j, col) = -1.0;
+      qp.lg[k][row + slacks + j] = -kInf;
+      qp.ug[k][row + slacks + j] = problem_.x_max[i];
     }
   }
   qp.x0.head(nx_) = x0;
@@ -134,16 +163,16 @@ bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, 
 void SuccessiveLinearization::fill_stage_dynamics(int k, OcpQp& qp) const {
   qp.A[k].setZero();
   qp.A[k].topLeftCorner(nx_, nx_) = Ad_[k];
-  qp.B[k].setZero();
-  qp.B[k].topRows(nx_) = Bd_[k];
+  qp.B[k].setZero();  // slack columns stay zero: slacks do not act on the dynamics
+  qp.B[k].topLeftCorner(nx_, nu_) = Bd_[k];
   qp.b[k].setZero();
   qp.b[k].head(nx_) = fd_[k];
-  if (augmented_) qp.B[k].bottomRows(nu_).setIdentity();  // the state carries u_k to stage k+1
+  if (augmented_) qp.B[k].block(nx_, 0, nu_, nu_).setIdentity();  // the state carries u_k to stage k+1
 }
 
 void SuccessiveLinearization::accept(const OcpQpSolution& solution) {
   for (int k = 0; k <= N_; ++k) X_star_.row(k) = solution.x[k].head(nx_).transpose();
-  for (int k = 0; k < N_; ++k) U_star_.row(k) = solution.u[k].transpose();
+  for (int k = 0; k < N_; ++k) U_star_.row(k) = solution.u[k].head(nu_).transpose();
   have_solution_ = true;
   ++solves_since_reset_;
 }

@@ -193,3 +193,82 @@ TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
 
 }  // namespace
 }  // namespace nmpc
+
+namespace nmpc {
+namespace {
+
+// The VdP with a state bound x1 >= -0.2 and an initial state x1 = -0.8 outside it: no input can
+// bring x1 back within one sample, so every QP with hard bounds is infeasible.
+Scenario vdp_outside_state_bound(bool soft) {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml");
+  s.steps = 30;
+  s.x0 << -0.8, 1.0;
+  s.problem.x_min << -0.2, -kInf;
+  s.problem.soft_state_bounds = soft;
+  s.controller.method = Method::SuccessiveLinearization;
+  s.controller.solver = SolverKind::Qp;
+  // Relinearize every stage: the shift rule reuses models linearized along the predicted
+  // trajectory, which an infeasible start leaves far behind.
+  s.controller.successive_linearization.update = LinearizationUpdate::Full;
+  return s;
+}
+
+ClosedLoopLog run(const Scenario& s) {
+  auto controller = make_controller(s.problem, s.controller);
+  CvodesIntegrator plant(*s.problem.model, s.plant);
+  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+}
+
+TEST(Faults, InfeasibleQpIsDetectedAndFallsBackToTheReference) {
+  const Scenario s = vdp_outside_state_bound(false);
+  const ClosedLoopLog log = run(s);
+  ASSERT_EQ(log.steps(), 30);  // the run goes on
+  EXPECT_EQ(log.status[0], "infeasible");
+  EXPECT_EQ(log.U(0, 0), 0.0);  // no plan yet: the reference us = 0, inside the input bounds
+  const ClosedLoopMetrics m = compute_metrics(s.problem, log);
+  EXPECT_GT(m.failures, 0);
+  EXPECT_EQ(m.failures, std::count_if(log.status.begin(), log.status.end(), [](const auto& st) { return st != "ok"; }));
+  expect_inputs_admissible(s.problem, log);
+}
+
+TEST(Faults, SoftStateBoundsSteerAnInfeasibleStartBack) {
+  const Scenario s = vdp_outside_state_bound(true);
+  const ClosedLoopLog log = run(s);
+  ASSERT_EQ(log.steps(), 30);
+  for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+  // The controller pushes x1 up as hard as the input bound allows, then settles inside the bound.
+  EXPECT_NEAR(log.U(0, 0), s.problem.u_max[0], 1e-6);
+  for (Index k = 15; k <= 30; ++k) EXPECT_GE(log.X(k, 0), -0.2 - 1e-3) << "step " << k;
+  expect_inputs_admissible(s.problem, log);
+}
+
+TEST(Faults, SoftBoundsRecoverTheHardSolutionWhenItIsFeasible) {
+  // Feasible start: the exact (L1) penalty gives the same closed loop as hard bounds.
+  Scenario hard = vdp_outside_state_bound(false), soft = vdp_outside_state_bound(true);
+  hard.x0 << 0.0, 1.0;
+  soft.x0 << 0.0, 1.0;
+  hard.steps = soft.steps = 15;
+  const ClosedLoopLog a = run(hard), b = run(soft);
+  for (const auto& st : a.status) EXPECT_EQ(st, "ok");
+  EXPECT_LT((a.U - b.U).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_GT(a.X.col(0).minCoeff(), -0.21);  // the bound is active (x1 rides along -0.2)
+  EXPECT_LT(a.X.col(0).minCoeff(), -0.19);
+}
+
+TEST(Faults, TimeBudgetStopsTheSolverWithAStatusThatSaysSo) {
+  for (SolverKind solver : {SolverKind::Qp, SolverKind::Ipopt}) {
+    Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml");
+    s.steps = 5;
+    s.controller.method = Method::SuccessiveLinearization;
+    s.controller.solver = solver;
+    s.controller.qp.max_time_s = 1e-9;
+    s.controller.ipopt.max_cpu_time = 1e-9;
+    const ClosedLoopLog log = run(s);
+    ASSERT_EQ(log.steps(), 5);
+    for (const auto& st : log.status) EXPECT_EQ(st, "time_limit") << to_string(solver);
+    expect_inputs_admissible(s.problem, log);
+  }
+}
+
+}  // namespace
+}  // namespace nmpc

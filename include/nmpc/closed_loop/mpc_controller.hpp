@@ -15,6 +15,7 @@
 #pragma once
 
 #include "nmpc/nlp/ipopt_solver.hpp"
+#include "nmpc/nlp/sqp_solver.hpp"
 #include "nmpc/ocp/ocp_problem.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 #include "nmpc/transcribe/direct_collocation.hpp"
@@ -48,6 +49,7 @@ struct ControllerOptions {
   IpoptOptions ipopt;
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
   bool qp_warm_start = false;      ///< start the QP solver from the previous step's solution, shifted
+  SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
 };
 
 struct ControlStep {

@@ -22,6 +22,7 @@
 #include "nmpc/model/model.hpp"
 
 #include <memory>
+#include <vector>
 
 namespace nmpc {
 
@@ -37,6 +38,15 @@ struct OcpProblem {
   Vector u_min, u_max;    ///< input bounds (nu)
   Vector du_min, du_max;  ///< input-rate bounds per sample (nu)
 
+  /// Soft state bounds: x_min - s <= x_k <= x_max + s with a slack s >= 0 per bounded state and
+  /// stage k >= 1, costing soft_l1 * s + soft_l2 * s^2. The L1 term makes the penalty exact (the
+  /// hard-bound solution is recovered whenever it exists and soft_l1 exceeds the bound's
+  /// multiplier); the quadratic term keeps the problem strictly convex in s. With soft bounds an
+  /// initial state outside the bounds is steered back instead of making the problem infeasible.
+  bool soft_state_bounds = false;
+  double soft_l1 = 1e3;
+  double soft_l2 = 1e2;
+
   int nx() const { return model ? model->nx() : 0; }
   int nu() const { return model ? model->nu() : 0; }
 
@@ -46,6 +56,8 @@ struct OcpProblem {
   void validate() const;
   /// True when some input has a finite rate bound.
   bool has_rate_bounds() const;
+  /// Indices of the states with a finite lower or upper bound.
+  std::vector<int> bounded_states() const;
 
   double stage_cost(ConstVectorRef x, ConstVectorRef u) const;
   double terminal_cost(ConstVectorRef x) const;

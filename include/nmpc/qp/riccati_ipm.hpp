@@ -34,6 +34,7 @@
 
 #include <Eigen/Cholesky>
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -47,6 +48,9 @@ struct RiccatiIpmOptions {
   double tol_inequality = 1e-8;      ///< max violation of lb <= g(x,u) <= ub (slack residual)
   double tol_complementarity = 1e-8; ///< max lam_i t_i
   int max_iterations = 50;           ///< iteration cap (MaxIterations when reached)
+  /// Wall-time budget of one solve, seconds (infinite: none). When it runs out the solver stops
+  /// with TimeLimit and returns its current iterate.
+  double max_time_s = std::numeric_limits<double>::infinity();
   double mu0 = 1.0;                  ///< cold start: lam_i t_i = mu0
   double initial_slack = 1.0;        ///< cold start: smallest slack t_i
   double step_fraction = 0.995;      ///< fraction-to-the-boundary factor tau in (0, 1)

@@ -10,7 +10,8 @@
 //   - update Full relinearizes every stage after every solve; update Shift does so after the
 //     first solve only, then moves the stages' matrices up by one and relinearizes the last one.
 // Rate bounds make the QP's state [x_k; u_{k-1}] (so that u_k - u_{k-1} is a stagewise constraint);
-// without rate bounds the QP's state is x_k.
+// without rate bounds the QP's state is x_k. Soft state bounds (OcpProblem::soft_state_bounds) add
+// one slack input per bounded state at stages 1..N, with two general rows each.
 //
 //     SuccessiveLinearization sl(problem, {.update = LinearizationUpdate::Shift});
 //     OcpQp qp(sl.dims());
@@ -62,7 +63,11 @@ class SuccessiveLinearization {
 
   /// The model's state x_k and input u_k inside a QP solution (dropping the augmented part).
   Eigen::VectorBlock<const Vector> state(const OcpQpSolution& s, int k) const { return s.x[k].head(nx_); }
-  const Vector& control(const OcpQpSolution& s, int k) const { return s.u[k]; }
+  Eigen::VectorBlock<const Vector> control(const OcpQpSolution& s, int k) const { return s.u[k].head(nu_); }
+  /// Slack of the soft state bounds of x_k (k >= 1), one per bounded state; empty without them.
+  Eigen::VectorBlock<const Vector> slack(const OcpQpSolution& s, int k) const {
+    return s.u[k].tail(k >= 1 ? ns_ : 0);
+  }
 
   /// The stage-k discretized model of the last prepare() (for tests and reports).
   const Matrix& Ad(int k) const { return Ad_[k]; }
@@ -77,6 +82,8 @@ class SuccessiveLinearization {
   SuccessiveLinearizationOptions options_;
   int nx_, nu_, N_;
   bool augmented_;
+  std::vector<int> soft_states_;  ///< states whose bounds are soft
+  int ns_ = 0;
   OcpQpDims dims_;
   ZohDiscretization zoh_;
   std::vector<Matrix> Ad_, Bd_;

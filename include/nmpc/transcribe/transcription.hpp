@@ -62,6 +62,21 @@ class Transcription : public NlpProblem {
   Index control_offset(int k) const { return state_offset(k) + nx_ + extra_; }
   /// Offset of extra state j (0-based) of interval k; collocation only.
   Index extra_state_offset(int k, int j) const { return state_offset(k) + nx_ + static_cast<Index>(j) * nx_; }
+  /// Variables of one interval's block [x_k, c_k, u_k]: nx + extra_states() * nx + nu.
+  Index stage_size() const { return stage_size_; }
+  /// Extra state vectors per interval: 0 for multiple shooting, d for collocation.
+  int extra_states() const { return static_cast<int>(extra_ / nx_); }
+  /// Constraint rows of one interval: its dynamics rows first, then its rate rows.
+  Index block_rows() const { return block_rows_; }
+  /// Rows of one interval's dynamics block (nx for multiple shooting, (d + 1) nx for collocation).
+  /// They involve only that interval's block and x_{k+1}: a structured solver can eliminate the
+  /// extra states and x_{k+1} interval by interval.
+  int dynamics_rows() const { return dyn_rows_; }
+  /// Rate rows per interval: nu when the problem has rate bounds, else 0. Row i of interval k is
+  /// u_k[i] - u_{k-1}[i] (u_0[i] alone for k = 0, bounded around the previous input).
+  int rate_rows() const { return rate_rows_; }
+  /// First constraint row of interval k.
+  Index constraint_offset(int k) const { return static_cast<Index>(k) * block_rows_; }
   Eigen::VectorBlock<const Vector> state(const Vector& w, int k) const { return w.segment(state_offset(k), nx_); }
   Eigen::VectorBlock<const Vector> control(const Vector& w, int k) const { return w.segment(control_offset(k), nu_); }
 

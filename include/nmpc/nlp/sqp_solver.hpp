@@ -1,0 +1,192 @@
+// SqpSolver: the project's own sequential quadratic programming solver for the NLPs of multiple
+// shooting and direct collocation (docs/formulation.md, "SQP"), with the OCP-structured QP
+// solved by RiccatiIpm at every iteration.
+//
+// Each iteration linearizes the transcription at the current primal-dual point (w, lambda, z),
+// builds one OcpQp in the step variables (dx_k, du_k) and solves it. Multiple shooting's QP
+// dynamics are the linearization of Phi(x_k, u_k); collocation's interval states are eliminated
+// interval by interval (lifted collocation: the collocation-state step is an affine function of
+// (dx_k, du_k)), so the iterates are exactly those of SQP on the full collocation NLP. The step is
+// expanded back to every NLP variable, the multipliers of the eliminated equations are recovered,
+// and an l1-merit Armijo line search (or a full step) updates the point.
+//
+//     MultipleShooting ms(problem, {});
+//     SqpSolver sqp(ms, {});                    // allocates every workspace, once
+//     ms.set_initial_state(x0, u_prev);
+//     ms.initial_guess(InitialGuess::Zeros, nullptr, w);
+//     Vector lambda, z;                         // empty: cold start (zero multipliers)
+//     SqpResult r = sqp.solve(w, lambda, z);    // w, lambda, z: the primal-dual answer
+//     ... next MPC step: initial_guess(Shift, ...), sqp.shift_multipliers(...), solve again ...
+//
+// Multipliers follow IPOPT's convention (L = f + lambda' g + z' w): lambda per constraint row,
+// z per variable (z = z_upper - z_lower: positive on an active upper bound). The fixed x_0 has no
+// multiplier of its own (its row of the stationarity is excluded, as for a fixed variable).
+//
+// Common mistakes:
+//  - The solver keeps a reference to the transcription: construct it after the transcription and
+//    call set_initial_state() on that same object before every solve.
+//  - Convergence is judged on the NLP's KKT residuals (absolute max-norms), not on the step size;
+//    the QP subproblems therefore run at tighter tolerances (SqpOptions::qp) than the NLP's.
+//  - A guess far from feasible is fine for the line search, not for the full-step option.
+#pragma once
+
+#include "nmpc/qp/ocp_qp.hpp"
+#include "nmpc/qp/riccati_ipm.hpp"
+#include "nmpc/transcribe/transcription.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+
+#include <string>
+#include <vector>
+
+namespace nmpc {
+
+/// Hessian of the QP subproblem.
+enum class SqpHessian {
+  Exact,        ///< Lagrangian Hessian of the transcription, each stage block made positive definite
+  GaussNewton,  ///< the cost Hessian only (constant for a quadratic cost)
+};
+/// "exact" / "gauss-newton"; throws SetupError for another word.
+SqpHessian parse_sqp_hessian(const std::string& word);
+const char* to_string(SqpHessian hessian);
+
+/// How a QP step is taken.
+enum class SqpGlobalization {
+  MeritLineSearch,  ///< Armijo backtracking on the l1 merit function f + mu ||violation||_1
+  FullStep,         ///< alpha = 1 always (fast near a solution, no safeguard far from one)
+};
+/// "merit-line-search" / "full-step"; throws SetupError for another word.
+SqpGlobalization parse_sqp_globalization(const std::string& word);
+const char* to_string(SqpGlobalization globalization);
+
+/// The QP solver options the SQP uses by default: RiccatiIpm's, with every tolerance at 1e-10.
+/// The QP's residuals become the NLP's residuals at the next iterate, so they must sit below the
+/// NLP's tolerances (1e-8).
+RiccatiIpmOptions default_sqp_qp_options();
+
+struct SqpOptions {
+  // Convergence: the NLP's KKT residuals at (w, lambda, z), absolute max-norms.
+  double tol_stationarity = 1e-8;     ///< |grad f + J' lambda + z| (x_0's rows excluded)
+  double tol_equality = 1e-8;         ///< |dynamics defects|
+  double tol_inequality = 1e-8;       ///< violation of the variable bounds and rate rows
+  double tol_complementarity = 1e-8;  ///< |multiplier| x distance to its bound
+  int max_iterations = 50;            ///< SQP iterations (QP subproblems) before MaxIterations
+
+  SqpHessian hessian = SqpHessian::Exact;
+  /// Each stage block of the QP Hessian (after the elimination of the collocation states) whose
+  /// smallest eigenvalue is below this gets its eigenvalues clipped up to it (V max(D, e) V').
+  /// Absolute; applied to both Hessian options (a no-op for a positive definite cost).
+  double min_eigenvalue = 1e-8;
+
+  SqpGlobalization globalization = SqpGlobalization::MeritLineSearch;
+  double armijo = 1e-4;          ///< sufficient decrease: merit(w + a p) <= merit(w) + armijo a D
+  double backtracking = 0.5;     ///< a <- backtracking a while the decrease is not sufficient
+  double min_step = 1e-8;        ///< a below this: NumericalFailure (line search failed)
+  /// The penalty mu of the merit function never decreases during a solve and is kept at least
+  /// (1 + penalty_margin) x the largest |multiplier| of the QP, which makes the step a descent
+  /// direction of the merit function.
+  double penalty_margin = 0.1;
+
+  /// Start each QP after the first of a solve from the previous QP's multipliers (primal step
+  /// guess zero) instead of RiccatiIpm's cold start.
+  bool qp_warm_start = false;
+  RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
+
+  /// Empty when the options are usable, otherwise a message naming the bad field.
+  std::string validate() const;
+};
+
+struct SqpResult {
+  /// Solved, MaxIterations, EvaluationFailed (the model returned a non-finite value at an
+  /// accepted point), Infeasible (a QP subproblem was infeasible), NumericalFailure (a QP broke
+  /// down or the line search failed), Failed (another QP failure, or bad input sizes).
+  SolveStatus status = SolveStatus::Failed;
+  const char* message = "";       ///< a static string: solve() allocates nothing
+  int iterations = 0;             ///< SQP iterations (QP subproblems solved)
+  int qp_iterations = 0;          ///< interior-point iterations over all QPs
+  double objective = 0.0;         ///< f at the returned point
+  double res_stationarity = 0.0;  ///< final KKT residuals, as in the options' tolerances
+  double res_equality = 0.0;
+  double res_inequality = 0.0;
+  double res_complementarity = 0.0;
+  double last_step = 0.0;         ///< the line search's last step length
+};
+
+class SqpSolver {
+ public:
+  /// Binds the solver to `problem` (kept by reference) and allocates every workspace. Throws
+  /// SetupError if options.validate() is not empty or the transcription's derivatives are not
+  /// stagewise (a Jacobian or Hessian entry coupling variables of different intervals).
+  SqpSolver(Transcription& problem, const SqpOptions& options);
+
+  /// Solves from the primal guess w and the multiplier guesses lambda (num_constraints) and
+  /// z (num_variables); lambda and z are zeroed (allocating, once) when their size is wrong.
+  /// On return they hold the last iterate. w must have num_variables() entries (else Failed).
+  /// Never throws; allocates nothing when the sizes are right.
+  SqpResult solve(Vector& w, Vector& lambda, Vector& z);
+
+  /// The multipliers of a solved problem shifted by one interval, as Transcription::initial_guess
+  /// shifts w: interval k takes interval k+1's, the last interval and x_N keep theirs.
+  /// `lambda` and `z` must not be `lambda_prev` and `z_prev`.
+  void shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda, Vector& z) const;
+
+  const SqpOptions& options() const { return options_; }
+  /// The sizes of the QP subproblem (state [dx_k; du_{k-1}] when there are rate bounds).
+  const OcpQpDims& qp_dims() const { return qp_.dims; }
+
+ private:
+  bool evaluate_point(const Vector& w, double& f);
+  bool evaluate_derivatives(const Vector& w, const Vector& lambda);
+  void kkt_residuals(const Vector& w, const Vector& lambda, const Vector& z, SqpResult& r);
+  double violation_l1(const Vector& w, const Vector& g) const;
+  void build_qp(const Vector& w);
+  void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
+  void expand_step();
+
+  Transcription& nlp_;
+  SqpOptions options_;
+  int nx_, nu_, N_, nc_, nd_, nr_;
+  Index ns_, nb_, nxa_, nz_, nw_, ng_;
+
+  // Derivatives at the current point. The Gauss-Newton Hessian (the quadratic cost's) is
+  // evaluated once and kept.
+  Vector grad_, g_, jac_values_, hess_values_, zero_lambda_;
+  bool gauss_newton_ready_ = false;
+  // Dense per-interval Jacobian blocks [d g_k / d(x_k, c_k, u_k), d g_k / d x_{k+1}] (nd x (ns+nx))
+  // and Hessian blocks over (x_k, c_k, u_k) (ns x ns), then x_N's (nx x nx); filled through the
+  // offset tables from the sparse values.
+  Vector jac_dense_, hess_dense_;
+  std::vector<Index> jac_target_;                ///< per Jacobian entry: offset in jac_dense_ or -1
+  std::vector<Index> hess_target_, hess_mirror_; ///< per Hessian entry: (a,b) and (b,a) (-1: none)
+
+  // Bounds handled by the QP: finite box components of x_k (k >= 1), of u_k, of c_k.
+  std::vector<std::vector<Index>> bx_, bu_, bc_;
+
+  // Elimination per interval: [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k, K_k = [J_c, J_next].
+  std::vector<Eigen::PartialPivLU<Matrix>> lu_;
+  std::vector<Matrix> T_;   ///< ns x nz: (dx_k, dc_k, du_k) = T_k (dx_k, du_k) + t_k
+  std::vector<Vector> t_;   ///< ns
+  Matrix K_, rhs_, E_, HT_, Hz_, Hn_;
+  Vector gy_, gz_, zz_;
+
+  // QP and its solver.
+  OcpQp qp_;
+  OcpQpSolution sol_;
+  RiccatiIpm ipm_;
+  Eigen::LLT<Matrix> llt_z_, llt_n_;
+  Matrix V_z_, V_n_, work_z_, work_n_;
+
+  // Step, new multipliers, KKT and line-search workspaces.
+  Vector p_, lambda_qp_, z_qp_, dy_, rc_, lam_k_, stat_, w_trial_, g_trial_;
+};
+
+namespace detail {
+/// H <- V max(D, floor) V' for symmetric H = V D V' (cyclic Jacobi; exact to rounding for the
+/// small stage blocks of an OCP). V and work are n x n scratch. Allocates nothing.
+void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work);
+}  // namespace detail
+
+};
+
+}  // namespace nmpc

@@ -1,0 +1,592 @@
+#include "nmpc/nlp/sqp_solver.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+// Notation of docs/formulation.md, "SQP". Interval k's NLP block is y_k = (x_k, c_k, u_k) (c_k the
+// collocation states, empty for multiple shooting) with dynamics rows g_k(y_k, x_{k+1}) = 0 and
+// Jacobian [J_x, J_c, J_u, J_next]. The unknowns (dc_k, dx_{k+1}) are as many as the rows, and
+// K_k = [J_c, J_next] is invertible (-I for multiple shooting; block triangular for collocation),
+// so the linearized rows give [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k with
+// E_k = -K_k^{-1} [J_x, J_u], e_k = -K_k^{-1} g_k. The QP in (dx_k, du_k) is the full SQP QP with
+// (dc_k, dx_{k+1}) substituted; its dynamics multiplier pi_k and the full QP's lambda_k satisfy
+//     K_k' lambda_k = [ -(H_y dy_k + grad_y + z_c)_c ;  -pi_k ],
+// the stationarity of the full QP with respect to the eliminated unknowns.
+
+namespace nmpc {
+
+SqpHessian parse_sqp_hessian(const std::string& word) {
+  if (word == "exact") return SqpHessian::Exact;
+  if (word == "gauss-newton") return SqpHessian::GaussNewton;
+  throw SetupError("sqp hessian must be \"exact\" or \"gauss-newton\", got \"" + word + "\"");
+}
+
+const char* to_string(SqpHessian hessian) { return hessian == SqpHessian::Exact ? "exact" : "gauss-newton"; }
+
+SqpGlobalization parse_sqp_globalization(const std::string& word) {
+  if (word == "merit-line-search") return SqpGlobalization::MeritLineSearch;
+  if (word == "full-step") return SqpGlobalization::FullStep;
+  throw SetupError("sqp globalization must be \"merit-line-search\" or \"full-step\", got \"" + word + "\"");
+}
+
+const char* to_string(SqpGlobalization globalization) {
+  return globalization == SqpGlobalization::MeritLineSearch ? "merit-line-search" : "full-step";
+}
+
+RiccatiIpmOptions default_sqp_qp_options() {
+  RiccatiIpmOptions o;
+  o.tol_stationarity = 1e-10;
+  o.tol_equality = 1e-10;
+  o.tol_inequality = 1e-10;
+  o.tol_complementarity = 1e-10;
+  return o;
+}
+
+std::string SqpOptions::validate() const {
+  auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!positive(tol_stationarity)) return "SqpOptions: tol_stationarity must be > 0";
+  if (!positive(tol_equality)) return "SqpOptions: tol_equality must be > 0";
+  if (!positive(tol_inequality)) return "SqpOptions: tol_inequality must be > 0";
+  if (!positive(tol_complementarity)) return "SqpOptions: tol_complementarity must be > 0";
+  if (max_iterations < 1) return "SqpOptions: max_iterations must be >= 1";
+  if (!positive(min_eigenvalue)) return "SqpOptions: min_eigenvalue must be > 0";
+  if (!(armijo > 0.0 && armijo < 0.5)) return "SqpOptions: armijo must be in (0, 0.5)";
+  if (!(backtracking > 0.0 && backtracking < 1.0)) return "SqpOptions: backtracking must be in (0, 1)";
+  if (!(min_step > 0.0 && min_step < 1.0)) return "SqpOptions: min_step must be in (0, 1)";
+  if (!(std::isfinite(penalty_margin) && penalty_margin >= 0.0)) return "SqpOptions: penalty_margin must be >= 0";
+  const std::string qp_message = qp.validate();
+  if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
+  return {};
+}
+
+namespace {
+
+const SqpOptions& checked(const SqpOptions& options) {
+  const std::string message = options.validate();
+  if (!message.empty()) throw SetupError(message);
+  return options;
+}
+
+double inf_norm(const Vector& v) { return v.size() > 0 ? v.cwiseAbs().maxCoeff() : 0.0; }
+
+// Distance of v outside [lb, ub] (0 inside).
+double outside(double v, double lb, double ub) { return std::max({lb - v, v - ub, 0.0}); }
+
+// |m| times the distance to the side m belongs to (m > 0: upper, m < 0: lower); a multiplier on
+// an absent side counts in full.
+double complementarity(double m, double v, double lb, double ub) {
+  if (m > 0.0) return std::isfinite(ub) ? m * std::abs(ub - v) : m;
+  if (m < 0.0) return std::isfinite(lb) ? -m * std::abs(v - lb) : -m;
+  return 0.0;
+}
+
+}  // namespace
+
+namespace detail {
+
+void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work) {
+  // Cyclic Jacobi: rotations J with J'AJ zeroing A(p, q), sweeps until the off-diagonal part is
+  // at rounding level. Eigen's SelfAdjointEigenSolver allocates a workspace for the eigenvectors;
+  // the blocks here are small (nx + nu), where Jacobi is as fast and needs no workspace.
+  const Index n = H.rows();
+  work = H;
+  V.setIdentity();
+  const double scale = std::max(work.cwiseAbs().maxCoeff(), std::numeric_limits<double>::min());
+  for (int sweep = 0; sweep < 60; ++sweep) {
+    double off = 0.0;
+    for (Index q = 1; q < n; ++q)
+      for (Index p = 0; p < q; ++p) off = std::max(off, std::abs(work(p, q)));
+    if (off <= 1e-17 * scale) break;
+    for (Index q = 1; q < n; ++q) {
+      for (Index p = 0; p < q; ++p) {
+        const double apq = work(p, q);
+        if (std::abs(apq) <= 1e-300) continue;
+        const double theta = (work(q, q) - work(p, p)) / (2.0 * apq);
+        const double t = (theta >= 0.0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1.0));
+        const double c = 1.0 / std::sqrt(t * t + 1.0);
+        const double s = t * c;
+        for (Index r = 0; r < n; ++r) {  // columns: A J
+          const double arp = work(r, p), arq = work(r, q);
+          work(r, p) = c * arp - s * arq;
+          work(r, q) = s * arp + c * arq;
+        }
+        for (Index r = 0; r < n; ++r) {  // rows: J' (A J)
+          const double apr = work(p, r), aqr = work(q, r);
+          work(p, r) = c * apr - s * aqr;
+          work(q, r) = s * apr + c * aqr;
+        }
+        work(p, q) = 0.0;
+        work(q, p) = 0.0;
+        for (Index r = 0; r < n; ++r) {  // V J
+          const double vrp = V(r, p), vrq = V(r, q);
+          V(r, p) = c * vrp - s * vrq;
+          V(r, q) = s * vrp + c * vrq;
+        }
+      }
+    }
+  }
+  // H = V max(D, floor) V', column by column (no temporaries).
+  H.setZero();
+  for (Index j = 0; j < n; ++j) {
+    const double d = std::max(work(j, j), floor);
+    for (Index b = 0; b < n; ++b)
+      for (Index a = 0; a < n; ++a) H(a, b) += d * V(a, j) * V(b, j);
+  }
+}
+
+}  // namespace detail
+
+SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
+    : nlp_(problem), options_(checked(options)), ipm_(options_.qp) {
+  nx_ = nlp_.nx();
+  nu_ = nlp_.nu();
+  N_ = nlp_.horizon();
+  nc_ = nlp_.extra_states() * nx_;
+  nd_ = nlp_.dynamics_rows();
+  nr_ = nlp_.rate_rows();
+  ns_ = nlp_.stage_size();
+  nb_ = nlp_.block_rows();
+  nxa_ = nx_ + (nr_ > 0 ? nu_ : 0);
+  nz_ = nx_ + nu_;
+  nw_ = nlp_.num_variables();
+  ng_ = nlp_.num_constraints();
+  if (nd_ != nc_ + nx_)
+    throw SetupError("SqpSolver: a dynamics block must have as many rows as extra states plus x_{k+1} (" +
+                     std::to_string(nd_) + " rows, " + std::to_string(nc_ + nx_) + " unknowns)");
+
+  // Where each sparse Jacobian entry of a dynamics row goes in its interval's dense block.
+  const SparsityPattern& jp = nlp_.jacobian_pattern();
+  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
+  jac_target_.assign(static_cast<std::size_t>(jp.nnz()), -1);
+  for (Index i = 0; i < jp.nnz(); ++i) {
+    const Index r = jp.rows[i], c = jp.cols[i];
+    const int k = static_cast<int>(r / nb_);
+    const Index lr = r - k * nb_;
+    if (lr >= nd_) continue;  // a rate row: linear, filled from the structure
+    Index col = -1;
+    if (c >= nlp_.state_offset(k) && c < nlp_.state_offset(k) + ns_) col = c - nlp_.state_offset(k);
+    else if (c >= nlp_.state_offset(k + 1) && c < nlp_.state_offset(k + 1) + nx_)
+      col = ns_ + c - nlp_.state_offset(k + 1);
+    if (col < 0)
+      throw SetupError("SqpSolver: the dynamics of interval " + std::to_string(k) +
+                       " depend on a variable outside the interval (column " + std::to_string(c) + ")");
+    jac_target_[i] = k * jac_block + col * nd_ + lr;
+  }
+  // Where each Hessian entry goes: both triangles of its stage's dense block.
+  const SparsityPattern& hp = nlp_.hessian_pattern();
+  hess_target_.assign(static_cast<std::size_t>(hp.nnz()), -1);
+  hess_mirror_.assign(static_cast<std::size_t>(hp.nnz()), -1);
+  const Index stage_area = ns_ * ns_;
+  auto stage_of = [&](Index v) { return static_cast<int>(std::min<Index>(v / ns_, N_)); };
+  for (Index i = 0; i < hp.nnz(); ++i) {
+    const Index r = hp.rows[i], c = hp.cols[i];
+    const int k = stage_of(r);
+    if (stage_of(c) != k)
+      throw SetupError("SqpSolver: the Hessian couples variables " + std::to_string(r) + " and " +
+                       std::to_string(c) + " of different intervals");
+    const Index a = r - nlp_.state_offset(k), b = c - nlp_.state_offset(k);
+    const Index dim = k < N_ ? ns_ : nx_;
+    const Index base = k * stage_area;
+    hess_target_[i] = base + a + b * dim;
+    if (a != b) hess_mirror_[i] = base + b + a * dim;
+  }
+
+  // Bounds the QP carries: only finite components (RiccatiIpm drops infinite sides, but each
+  // listed row still costs work per iteration).
+  const Vector& lb = nlp_.variable_lower();
+  const Vector& ub = nlp_.variable_upper();
+  auto bounded = [&](Index v) { return std::isfinite(lb[v]) || std::isfinite(ub[v]); };
+  bx_.assign(N_ + 1, {});
+  bu_.assign(N_ + 1, {});
+  bc_.assign(N_ + 1, {});
+  for (int k = 0; k <= N_; ++k) {
+    for (Index i = 0; i < nx_ && k > 0; ++i)
+      if (bounded(nlp_.state_offset(k) + i)) bx_[k].push_back(i);
+    if (k == N_) break;
+    for (Index i = 0; i < nu_; ++i)
+      if (bounded(nlp_.control_offset(k) + i)) bu_[k].push_back(i);
+    for (Index i = 0; i < nc_; ++i)
+      if (bounded(nlp_.state_offset(k) + nx_ + i)) bc_[k].push_back(i);
+  }
+
+  OcpQpDims dims = OcpQpDims::uniform(N_, nxa_, nu_, true);
+  for (int k = 0; k <= N_; ++k) {
+    dims.nbx[k] = static_cast<Index>(bx_[k].size());
+    dims.nbu[k] = static_cast<Index>(bu_[k].size());
+    dims.ng[k] = k < N_ ? nr_ + static_cast<Index>(bc_[k].size()) : 0;
+  }
+  dims.validate();
+  qp_ = OcpQp(dims);
+  for (int k = 0; k <= N_; ++k) {
+    for (std::size_t i = 0; i < bx_[k].size(); ++i) qp_.idxbx[k][i] = bx_[k][i];
+    for (std::size_t i = 0; i < bu_[k].size(); ++i) qp_.idxbu[k][i] = bu_[k][i];
+    if (k == N_) break;
+    // The state carries u_k to stage k+1, and row i of the rate block is du_k[i] - du_{k-1}[i].
+    if (nr_ > 0) qp_.B[k].bottomRows(nu_).setIdentity();
+    for (int i = 0; i < nr_; ++i) {
+      qp_.C[k](i, nx_ + i) = -1.0;
+      qp_.D[k](i, i) = 1.0;
+    }
+  }
+  sol_ = OcpQpSolution(dims);
+  ipm_.setup(dims);
+
+  grad_.setZero(nw_);
+  g_.setZero(ng_);
+  jac_values_.setZero(jp.nnz());
+  hess_values_.setZero(hp.nnz());
+  zero_lambda_.setZero(ng_);
+  jac_dense_.setZero(N_ * jac_block);
+  hess_dense_.setZero(N_ * stage_area + nx_ * nx_);
+
+  lu_.assign(N_, Eigen::PartialPivLU<Matrix>(nd_));
+  Matrix T = Matrix::Zero(ns_, nz_);
+  T.topLeftCorner(nx_, nx_).setIdentity();
+  T.bottomRightCorner(nu_, nu_).setIdentity();
+  T_.assign(N_, T);
+  t_.assign(N_, Vector::Zero(ns_));
+  K_.setZero(nd_, nd_);
+  rhs_.setZero(nd_, nz_ + 1);
+  E_.setZero(nd_, nz_ + 1);
+  HT_.setZero(ns_, nz_);
+  Hz_.setZero(nz_, nz_);
+  Hn_.setZero(nx_, nx_);
+  gy_.setZero(ns_);
+  gz_.setZero(nz_);
+  zz_.setZero(nz_);
+  llt_z_ = Eigen::LLT<Matrix>(nz_);
+  llt_n_ = Eigen::LLT<Matrix>(nx_);
+  V_z_.setZero(nz_, nz_);
+  work_z_.setZero(nz_, nz_);
+  V_n_.setZero(nx_, nx_);
+  work_n_.setZero(nx_, nx_);
+  p_.setZero(nw_);
+  lambda_qp_.setZero(ng_);
+  z_qp_.setZero(nw_);
+  dy_.setZero(ns_);
+  rc_.setZero(nd_);
+  lam_k_.setZero(nd_);
+  stat_.setZero(nw_);
+  w_trial_.setZero(nw_);
+  g_trial_.setZero(ng_);
+}
+
+bool SqpSolver::evaluate_point(const Vector& w, double& f) {
+  const bool ok = nlp_.eval_objective(w, f) && nlp_.eval_constraints(w, g_trial_);
+  return ok && std::isfinite(f) && g_trial_.allFinite();
+}
+
+bool SqpSolver::evaluate_derivatives(const Vector& w, const Vector& lambda) {
+  bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_jacobian(w, jac_values_);
+  if (options_.hessian == SqpHessian::Exact) {
+    ok = ok && nlp_.eval_hessian(w, 1.0, lambda, hess_values_);
+  } else if (!gauss_newton_ready_) {
+    // The cost is quadratic: its Hessian is the same at every point.
+    ok = ok && nlp_.eval_hessian(w, 1.0, zero_lambda_, hess_values_);
+    gauss_newton_ready_ = ok;
+  }
+  if (!ok || !grad_.allFinite() || !jac_values_.allFinite() || !hess_values_.allFinite()) return false;
+  jac_dense_.setZero();
+  for (std::size_t i = 0; i < jac_target_.size(); ++i)
+    if (jac_target_[i] >= 0) jac_dense_[jac_target_[i]] += jac_values_[static_cast<Index>(i)];
+  hess_dense_.setZero();
+  for (std::size_t i = 0; i < hess_target_.size(); ++i) {
+    const double v = hess_values_[static_cast<Index>(i)];
+    hess_dense_[hess_target_[i]] += v;
+    if (hess_mirror_[i] >= 0) hess_dense_[hess_mirror_[i]] += v;
+  }
+  return true;
+}
+
+void SqpSolver::kkt_residuals(const Vector& w, const Vector& lambda, const Vector& z, SqpResult& r) {
+  const SparsityPattern& jp = nlp_.jacobian_pattern();
+  stat_ = grad_ + z;
+  for (Index i = 0; i < jp.nnz(); ++i) stat_[jp.cols[i]] += jac_values_[i] * lambda[jp.rows[i]];
+  // x_0 is fixed: its rows of the stationarity define its (unused) bound multiplier.
+  r.res_stationarity = inf_norm(stat_.tail(nw_ - nx_));
+  double eq = 0.0, ineq = 0.0, comp = 0.0;
+  const Vector& glb = nlp_.constraint_lower();
+  const Vector& gub = nlp_.constraint_upper();
+  for (int k = 0; k < N_; ++k) {
+    const Index row0 = nlp_.constraint_offset(k);
+    for (Index i = 0; i < nd_; ++i) eq = std::max(eq, std::abs(g_[row0 + i]));
+    for (Index i = nd_; i < nb_; ++i) {
+      const Index row = row0 + i;
+      ineq = std::max(ineq, outside(g_[row], glb[row], gub[row]));
+      comp = std::max(comp, complementarity(lambda[row], g_[row], glb[row], gub[row]));
+    }
+  }
+  const Vector& lb = nlp_.variable_lower();
+  const Vector& ub = nlp_.variable_upper();
+  for (Index j = 0; j < nw_; ++j) {
+    ineq = std::max(ineq, outside(w[j], lb[j], ub[j]));
+    if (j >= nx_) comp = std::max(comp, complementarity(z[j], w[j], lb[j], ub[j]));
+  }
+  r.res_equality = eq;
+  r.res_inequality = ineq;
+  r.res_complementarity = comp;
+}
+
+double SqpSolver::violation_l1(const Vector& w, const Vector& g) const {
+  const Vector& glb = nlp_.constraint_lower();
+  const Vector& gub = nlp_.constraint_upper();
+  const Vector& lb = nlp_.variable_lower();
+  const Vector& ub = nlp_.variable_upper();
+  double v = 0.0;
+  for (int k = 0; k < N_; ++k) {
+    const Index row0 = nlp_.constraint_offset(k);
+    for (Index i = 0; i < nd_; ++i) v += std::abs(g[row0 + i]);
+    for (Index i = nd_; i < nb_; ++i) v += outside(g[row0 + i], glb[row0 + i], gub[row0 + i]);
+  }
+  for (Index j = 0; j < nw_; ++j) v += outside(w[j], lb[j], ub[j]);
+  return v;
+}
+
+void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt) {
+  // Cheap test first: H - e I positive definite means every eigenvalue is above e already.
+  work = H;
+  work.diagonal().array() -= options_.min_eigenvalue;
+  llt.compute(work);
+  if (llt.info() == Eigen::Success) return;
+  detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work);
+}
+
+void SqpSolver::build_qp(const Vector& w) {
+  const Vector& lb = nlp_.variable_lower();
+  const Vector& ub = nlp_.variable_upper();
+  const Vector& glb = nlp_.constraint_lower();
+  const Vector& gub = nlp_.constraint_upper();
+  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
+  qp_.x0.head(nx_) = lb.head(nx_) - w.head(nx_);  // x_0 is fixed at lb = ub = the measured state
+  for (int k = 0; k < N_; ++k) {
+    const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
+    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
+    // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k).
+    K_.leftCols(nc_) = J.middleCols(nx_, nc_);
+    K_.rightCols(nx_) = J.rightCols(nx_);
+    lu_[k].compute(K_);
+    rhs_.leftCols(nx_) = -J.leftCols(nx_);
+    rhs_.middleCols(nx_, nu_) = -J.middleCols(nx_ + nc_, nu_);
+    rhs_.col(nz_) = -g_.segment(row0, nd_);
+    E_ = lu_[k].solve(rhs_);
+    qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
+    qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nu_);
+    qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
+    T_[k].middleRows(nx_, nc_) = E_.topLeftCorner(nc_, nz_);
+    t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
+
+    // Condensed cost: H_z = T' H_y T, g_z = T' (grad_y + H_y t).
+    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
+    gy_ = grad_.segment(so, ns_);
+    gy_.noalias() += Hy * t_[k];
+    HT_.noalias() = Hy * T_[k];
+    Hz_.noalias() = T_[k].transpose() * HT_;
+    gz_.noalias() = T_[k].transpose() * gy_;
+    clip(Hz_, V_z_, work_z_, llt_z_);
+    qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
+    qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nu_, nx_);
+    qp_.R[k] = Hz_.bottomRightCorner(nu_, nu_);
+    qp_.q[k].head(nx_) = gz_.head(nx_);
+    qp_.r[k] = gz_.tail(nu_);
+
+    // Bounds as bounds on the step.
+    for (std::size_t i = 0; i < bx_[k].size(); ++i) {
+      const Index v = so + bx_[k][i];
+      qp_.lbx[k][static_cast<Index>(i)] = lb[v] - w[v];
+      qp_.ubx[k][static_cast<Index>(i)] = ub[v] - w[v];
+    }
+    for (std::size_t i = 0; i < bu_[k].size(); ++i) {
+      const Index v = co + bu_[k][i];
+      qp_.lbu[k][static_cast<Index>(i)] = lb[v] - w[v];
+      qp_.ubu[k][static_cast<Index>(i)] = ub[v] - w[v];
+    }
+    for (int i = 0; i < nr_; ++i) {
+      const Index row = row0 + nd_ + i;
+      qp_.lg[k][i] = glb[row] - g_[row];
+      qp_.ug[k][i] = gub[row] - g_[row];
+    }
+    // Collocation-state bounds: general rows on dc = E_c (dx, du) + e_c.
+    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
+      const Index c = bc_[k][j], row = nr_ + static_cast<Index>(j), v = so + nx_ + c;
+      qp_.C[k].row(row).head(nx_) = E_.row(c).head(nx_);
+      qp_.D[k].row(row) = E_.row(c).segment(nx_, nu_);
+      qp_.lg[k][row] = lb[v] - w[v] - E_(c, nz_);
+      qp_.ug[k][row] = ub[v] - w[v] - E_(c, nz_);
+    }
+  }
+  const Index soN = nlp_.state_offset(N_);
+  Hn_ = Eigen::Map<const Matrix>(hess_dense_.data() + N_ * ns_ * ns_, nx_, nx_);
+  clip(Hn_, V_n_, work_n_, llt_n_);
+  qp_.Q[N_].topLeftCorner(nx_, nx_) = Hn_;
+  qp_.q[N_].head(nx_) = grad_.segment(soN, nx_);
+  for (std::size_t i = 0; i < bx_[N_].size(); ++i) {
+    const Index v = soN + bx_[N_][i];
+    qp_.lbx[N_][static_cast<Index>(i)] = lb[v] - w[v];
+    qp_.ubx[N_][static_cast<Index>(i)] = ub[v] - w[v];
+  }
+}
+
+void SqpSolver::expand_step() {
+  z_qp_.setZero();
+  for (int k = 0; k <= N_; ++k) {
+    const Index so = nlp_.state_offset(k);
+    p_.segment(so, nx_) = sol_.x[k].head(nx_);
+    for (std::size_t i = 0; i < bx_[k].size(); ++i)
+      z_qp_[so + bx_[k][i]] = sol_.lam_ubx[k][static_cast<Index>(i)] - sol_.lam_lbx[k][static_cast<Index>(i)];
+  }
+  for (int k = 0; k < N_; ++k) {
+    const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
+    zz_.head(nx_) = sol_.x[k].head(nx_);
+    zz_.tail(nu_) = sol_.u[k];
+    dy_ = t_[k];
+    dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k)
+    p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
+    p_.segment(co, nu_) = sol_.u[k];
+    for (std::size_t i = 0; i < bu_[k].size(); ++i)
+      z_qp_[co + bu_[k][i]] = sol_.lam_ubu[k][static_cast<Index>(i)] - sol_.lam_lbu[k][static_cast<Index>(i)];
+    for (int i = 0; i < nr_; ++i) lambda_qp_[row0 + nd_ + i] = sol_.lam_ug[k][i] - sol_.lam_lg[k][i];
+    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
+      const Index row = nr_ + static_cast<Index>(j);
+      z_qp_[so + nx_ + bc_[k][j]] = sol_.lam_ug[k][row] - sol_.lam_lg[k][row];
+    }
+    // Multipliers of the eliminated rows: K' lambda_k = [-(H_y dy + grad_y + z)_c; -pi_k].
+    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
+    gy_ = grad_.segment(so, ns_);
+    gy_.noalias() += Hy * dy_;
+    rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
+    rc_.tail(nx_) = -sol_.pi[k].head(nx_);
+    // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
+    // (PartialPivLU's own transposed solve permutes in place, which allocates).
+    const Matrix& LU = lu_[k].matrixLU();
+    LU.triangularView<Eigen::Upper>().transpose().solveInPlace(rc_);
+    LU.triangularView<Eigen::UnitLower>().transpose().solveInPlace(rc_);
+    lam_k_.noalias() = lu_[k].permutationP().transpose() * rc_;
+    lambda_qp_.segment(row0, nd_) = lam_k_;
+  }
+}
+
+SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
+  SqpResult r;
+  if (w.size() != nw_) {
+    r.message = "w does not have num_variables() entries";
+    return r;
+  }
+  if (lambda.size() != ng_) lambda.setZero(ng_);
+  if (z.size() != nw_) z.setZero(nw_);
+  double f = 0.0;
+  if (!evaluate_point(w, f)) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = "the model is not finite at the initial point";
+    return r;
+  }
+  g_.swap(g_trial_);
+  if (!evaluate_derivatives(w, lambda)) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = "the derivatives are not finite at the initial point";
+    return r;
+  }
+  double mu = 0.0;  // merit penalty, nondecreasing within a solve
+  for (int it = 0;; ++it) {
+    kkt_residuals(w, lambda, z, r);
+    r.objective = f;
+    r.iterations = it;
+    if (r.res_stationarity <= options_.tol_stationarity && r.res_equality <= options_.tol_equality &&
+        r.res_inequality <= options_.tol_inequality && r.res_complementarity <= options_.tol_complementarity) {
+      r.status = SolveStatus::Solved;
+      r.message = "converged";
+      return r;
+    }
+    if (it >= options_.max_iterations) {
+      r.status = SolveStatus::MaxIterations;
+      r.message = "iteration limit reached";
+      return r;
+    }
+
+    build_qp(w);
+    RiccatiIpmResult qr;
+    if (options_.qp_warm_start && it > 0) {
+      // The previous QP's multipliers, and a zero step: near convergence both are right.
+      for (int k = 0; k <= N_; ++k) {
+        sol_.x[k].setZero();
+        sol_.u[k].setZero();
+      }
+      qr = ipm_.solve_warm(qp_, sol_);
+    } else {
+      qr = ipm_.solve(qp_, sol_);
+    }
+    r.qp_iterations += qr.iterations;
+    if (qr.status != SolveStatus::Solved) {
+      r.status = qr.status == SolveStatus::Infeasible         ? SolveStatus::Infeasible
+                 : qr.status == SolveStatus::NumericalFailure ? SolveStatus::NumericalFailure
+                                                              : SolveStatus::Failed;
+      r.message = qr.status == SolveStatus::Infeasible ? "the QP subproblem is infeasible"
+                                                       : "the QP subproblem was not solved";
+      return r;
+    }
+    expand_step();
+
+    double alpha = 1.0, f_trial = 0.0;
+    if (options_.globalization == SqpGlobalization::MeritLineSearch) {
+      const double largest = std::max(inf_norm(lambda_qp_), inf_norm(z_qp_));
+      mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);
+      const double violation = violation_l1(w, g_);
+      const double merit = f + mu * violation;
+      // Directional derivative of the merit along p: the step satisfies the linearized constraints.
+      const double slope = grad_.dot(p_) - mu * violation;
+      // Merit differences below rounding level are noise, not an increase.
+      const double noise = 10.0 * std::numeric_limits<double>::epsilon() * (1.0 + std::abs(merit));
+      for (;;) {
+        w_trial_ = w + alpha * p_;
+        if (evaluate_point(w_trial_, f_trial)) {
+          const double merit_trial = f_trial + mu * violation_l1(w_trial_, g_trial_);
+          if (slope >= 0.0 || merit_trial <= merit + options_.armijo * alpha * slope + noise) break;
+        }
+        alpha *= options_.backtracking;
+        if (alpha < options_.min_step) {
+          r.status = SolveStatus::NumericalFailure;
+          r.message = "line search failed";
+          r.last_step = alpha;
+          return r;
+        }
+      }
+    } else {
+      w_trial_ = w + p_;
+      if (!evaluate_point(w_trial_, f_trial)) {
+        r.status = SolveStatus::EvaluationFailed;
+        r.message = "the model is not finite at the full step";
+        return r;
+      }
+    }
+    r.last_step = alpha;
+    w = w_trial_;  // a copy, not a swap: the caller's vector keeps its storage
+    g_.swap(g_trial_);
+    f = f_trial;
+    lambda += alpha * (lambda_qp_ - lambda);
+    z += alpha * (z_qp_ - z);
+    if (!evaluate_derivatives(w, lambda)) {
+      r.status = SolveStatus::EvaluationFailed;
+      r.message = "the derivatives are not finite at an iterate";
+      return r;
+    }
+  }
+}
+
+void SqpSolver::shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda,
+                                  Vector& z) const {
+  lambda.resize(ng_);
+  z.resize(nw_);
+  if (lambda_prev.size() != ng_ || z_prev.size() != nw_) {
+    lambda.setZero();
+    z.setZero();
+    return;
+  }
+  for (int k = 0; k + 1 < N_; ++k) {
+    lambda.segment(nlp_.constraint_offset(k), nb_) = lambda_prev.segment(nlp_.constraint_offset(k + 1), nb_);
+    z.segment(nlp_.state_offset(k), ns_) = z_prev.segment(nlp_.state_offset(k + 1), ns_);
+  }
+  lambda.segment(nlp_.constraint_offset(N_ - 1), nb_) = lambda_prev.segment(nlp_.constraint_offset(N_ - 1), nb_);
+  z.segment(nlp_.state_offset(N_ - 1), ns_ + nx_) = z_prev.segment(nlp_.state_offset(N_ - 1), ns_ + nx_);
+}
+
+}  // namespace nmpc
