@@ -48,7 +48,7 @@ struct ControllerOptions {
   SuccessiveLinearizationOptions successive_linearization;
   IpoptOptions ipopt;
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
-  bool qp_warm_start = false;      ///< start the QP solver from the previous step's solution, shifted
+  bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
   SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
 };
 

@@ -187,6 +187,4 @@ namespace detail {
 void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work);
 }  // namespace detail
 
-};
-
 }  // namespace nmpc
