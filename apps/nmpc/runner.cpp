@@ -25,7 +25,13 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
   ControllerOptions options = scenario.controller;
   options.method = method;
   options.solver = solver;
-  auto controller = make_controller(scenario.problem, options);
+  std::unique_ptr<MpcController> controller;
+  try {
+    controller = make_controller(scenario.problem, options);
+  } catch (const SetupError& e) {
+    // A method x solver the scenario cannot use is a fault of the input: name the file.
+    throw ScenarioError((scenario.path.empty() ? scenario.name : scenario.path.string()) + ": " + e.what());
+  }
   CvodesIntegrator plant(*scenario.problem.model, scenario.plant);
 
   RunRecord r{scenario.name, to_string(method), to_string(solver), {}, {}};

@@ -223,3 +223,29 @@ TEST(Cli, BenchWritesEveryMethodAndSolverWithTheSpecifiedFields) {
 }
 
 }  // namespace
+
+namespace {
+
+// tests/data/malformed: every file refused with its expected message, exit status 2, nothing written.
+TEST(Cli, MalformedScenarioCorpus) {
+  const fs::path dir = fs::path(NMPC_TEST_DATA_DIR) / "malformed";
+  const fs::path out = fresh_dir("malformed");
+  int cases = 0;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    if (entry.path().extension() != ".toml") continue;
+    std::ifstream e(fs::path(entry.path()).replace_extension(".expect"));
+    std::string expected;
+    ASSERT_TRUE(std::getline(e, expected)) << entry.path();
+    const Outcome o = nmpc("run '" + entry.path().string() + "' --out " + out.string());
+    const std::string name = entry.path().filename().string();
+    EXPECT_EQ(o.exit_code, 2) << name << ": " << o.err;
+    EXPECT_NE(o.err.find(expected), std::string::npos) << name << "\nexpected: " << expected << "\nstderr: " << o.err;
+    EXPECT_NE(o.err.find(entry.path().string()), std::string::npos) << name << " does not name the file: " << o.err;
+    EXPECT_EQ(std::count(o.err.begin(), o.err.end(), '\n'), 1) << name << ": " << o.err;
+    EXPECT_FALSE(fs::exists(out)) << name;
+    ++cases;
+  }
+  EXPECT_GE(cases, 40);
+}
+
+}  // namespace
