@@ -277,19 +277,27 @@ bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   return ok && std::isfinite(f) && g_trial_.allFinite();
 }
 
-bool SqpSolver::evaluate_derivatives(const Vector& w, const Vector& lambda) {
-  bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_jacobian(w, jac_values_);
-  if (options_.hessian == SqpHessian::Exact) {
-    ok = ok && nlp_.eval_hessian(w, 1.0, lambda, hess_values_);
-  } else if (!gauss_newton_ready_) {
-    // The cost is quadratic: its Hessian is the same at every point.
-    ok = ok && nlp_.eval_hessian(w, 1.0, zero_lambda_, hess_values_);
-    gauss_newton_ready_ = ok;
-  }
-  if (!ok || !grad_.allFinite() || !jac_values_.allFinite() || !hess_values_.allFinite()) return false;
+bool SqpSolver::evaluate_derivatives(const Vector& w) {
+  const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_jacobian(w, jac_values_);
+  if (!ok || !grad_.allFinite() || !jac_values_.allFinite()) return false;
   jac_dense_.setZero();
   for (std::size_t i = 0; i < jac_target_.size(); ++i)
     if (jac_target_[i] >= 0) jac_dense_[jac_target_[i]] += jac_values_[static_cast<Index>(i)];
+  return true;
+}
+
+bool SqpSolver::evaluate_hessian(const Vector& w, const Vector& lambda) {
+  bool ok = true;
+  if (options_.hessian == SqpHessian::Exact) {
+    ok = nlp_.eval_hessian(w, 1.0, lambda, hess_values_);
+  } else if (!gauss_newton_ready_) {
+    // The cost is quadratic: its Hessian is the same at every point.
+    ok = nlp_.eval_hessian(w, 1.0, zero_lambda_, hess_values_);
+    gauss_newton_ready_ = ok;
+  } else {
+    return true;  // hess_dense_ still holds it
+  }
+  if (!ok || !hess_values_.allFinite()) return false;
   hess_dense_.setZero();
   for (std::size_t i = 0; i < hess_target_.size(); ++i) {
     const double v = hess_values_[static_cast<Index>(i)];
@@ -304,7 +312,7 @@ void SqpSolver::kkt_residuals(const Vector& w, const Vector& lambda, const Vecto
   stat_ = grad_ + z;
   for (Index i = 0; i < jp.nnz(); ++i) stat_[jp.cols[i]] += jac_values_[i] * lambda[jp.rows[i]];
   // x_0 is fixed: its rows of the stationarity define its (unused) bound multiplier.
-  r.res_stationarity = inf_norm(stat_.tail(nw_ - nx_));
+  r.res_stationarity = nw_ > nx_ ? stat_.tail(nw_ - nx_).cwiseAbs().maxCoeff() : 0.0;
   double eq = 0.0, ineq = 0.0, comp = 0.0;
   const Vector& glb = nlp_.constraint_lower();
   const Vector& gub = nlp_.constraint_upper();
@@ -466,6 +474,44 @@ void SqpSolver::expand_step() {
   }
 }
 
+void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
+  // Inverse of expand_step's multiplier map: pi_k = -J_next' lambda_k (lambda_k itself for
+  // multiple shooting), bound and rate multipliers split by sign; zero step.
+  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
+  for (int k = 0; k <= N_; ++k) {
+    const Index so = nlp_.state_offset(k);
+    sol_.x[k].setZero();
+    sol_.u[k].setZero();
+    for (std::size_t i = 0; i < bx_[k].size(); ++i) {
+      const double m = z[so + bx_[k][i]];
+      sol_.lam_ubx[k][static_cast<Index>(i)] = std::max(m, 0.0);
+      sol_.lam_lbx[k][static_cast<Index>(i)] = std::max(-m, 0.0);
+    }
+    if (k == N_) break;
+    const Index co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
+    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
+    sol_.pi[k].setZero();
+    sol_.pi[k].head(nx_).noalias() = J.rightCols(nx_).transpose() * lambda.segment(row0, nd_);
+    sol_.pi[k].head(nx_) *= -1.0;  // negating the product expression would evaluate a temporary
+    for (std::size_t i = 0; i < bu_[k].size(); ++i) {
+      const double m = z[co + bu_[k][i]];
+      sol_.lam_ubu[k][static_cast<Index>(i)] = std::max(m, 0.0);
+      sol_.lam_lbu[k][static_cast<Index>(i)] = std::max(-m, 0.0);
+    }
+    for (int i = 0; i < nr_; ++i) {
+      const double m = lambda[row0 + nd_ + i];
+      sol_.lam_ug[k][i] = std::max(m, 0.0);
+      sol_.lam_lg[k][i] = std::max(-m, 0.0);
+    }
+    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
+      const Index row = nr_ + static_cast<Index>(j);
+      const double m = z[so + nx_ + bc_[k][j]];
+      sol_.lam_ug[k][row] = std::max(m, 0.0);
+      sol_.lam_lg[k][row] = std::max(-m, 0.0);
+    }
+  }
+}
+
 SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
   SqpResult r;
   if (w.size() != nw_) {
@@ -481,7 +527,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     return r;
   }
   g_.swap(g_trial_);
-  if (!evaluate_derivatives(w, lambda)) {
+  if (!evaluate_derivatives(w)) {
     r.status = SolveStatus::EvaluationFailed;
     r.message = "the derivatives are not finite at the initial point";
     return r;
@@ -503,9 +549,19 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       return r;
     }
 
+    // The Hessian only now: the point that passes the test above needs none.
+    if (!evaluate_hessian(w, lambda)) {
+      r.status = SolveStatus::EvaluationFailed;
+      r.message = "the Hessian is not finite at an iterate";
+      return r;
+    }
     build_qp(w);
     RiccatiIpmResult qr;
-    if (options_.qp_warm_start && it > 0) {
+    if (options_.qp_warm_start && it == 0 && (lambda.any() || z.any())) {
+      // A warm-started solve (the controller's shift): the QP multipliers from the guess.
+      qp_guess_from(lambda, z);
+      qr = ipm_.solve_warm(qp_, sol_);
+    } else if (options_.qp_warm_start && it > 0) {
       // The previous QP's multipliers, and a zero step: near convergence both are right.
       for (int k = 0; k <= N_; ++k) {
         sol_.x[k].setZero();
@@ -534,8 +590,11 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       const double merit = f + mu * violation;
       // Directional derivative of the merit along p: the step satisfies the linearized constraints.
       const double slope = grad_.dot(p_) - mu * violation;
-      // Merit differences below rounding level are noise, not an increase.
-      const double noise = 10.0 * std::numeric_limits<double>::epsilon() * (1.0 + std::abs(merit));
+      // Merit differences below rounding level are noise, not an increase: the rounding of f, and
+      // mu times that of every constraint row (each |g_i| is a difference of terms of the size of w).
+      const double eps = std::numeric_limits<double>::epsilon();
+      const double noise = 10.0 * eps * (1.0 + std::abs(f)) +
+                           10.0 * eps * mu * static_cast<double>(ng_ + nw_) * std::max(1.0, inf_norm(w));
       for (;;) {
         w_trial_ = w + alpha * p_;
         if (evaluate_point(w_trial_, f_trial)) {
@@ -564,7 +623,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     f = f_trial;
     lambda += alpha * (lambda_qp_ - lambda);
     z += alpha * (z_qp_ - z);
-    if (!evaluate_derivatives(w, lambda)) {
+    if (!evaluate_derivatives(w)) {
       r.status = SolveStatus::EvaluationFailed;
       r.message = "the derivatives are not finite at an iterate";
       return r;

@@ -88,9 +88,11 @@ struct SqpOptions {
   /// direction of the merit function.
   double penalty_margin = 0.1;
 
-  /// Start each QP after the first of a solve from the previous QP's multipliers (primal step
-  /// guess zero) instead of RiccatiIpm's cold start.
-  bool qp_warm_start = false;
+  /// Warm-start RiccatiIpm instead of its cold start, with a zero step guess: each QP after the
+  /// first of a solve from the previous QP's multipliers; the first QP, when the multiplier guess
+  /// is not all zero (the controller's shift), from those multipliers. Fewer interior-point
+  /// iterations on both scenarios.
+  bool qp_warm_start = true;
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
@@ -137,12 +139,14 @@ class SqpSolver {
 
  private:
   bool evaluate_point(const Vector& w, double& f);
-  bool evaluate_derivatives(const Vector& w, const Vector& lambda);
+  bool evaluate_derivatives(const Vector& w);
+  bool evaluate_hessian(const Vector& w, const Vector& lambda);
   void kkt_residuals(const Vector& w, const Vector& lambda, const Vector& z, SqpResult& r);
   double violation_l1(const Vector& w, const Vector& g) const;
   void build_qp(const Vector& w);
   void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
   void expand_step();
+  void qp_guess_from(const Vector& lambda, const Vector& z);
 
   Transcription& nlp_;
   SqpOptions options_;

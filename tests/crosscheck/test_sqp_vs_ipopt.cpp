@@ -1,0 +1,129 @@
+// Our SQP against IPOPT on the same NLPs: multiple shooting and direct collocation (mesh-point and
+// quadrature cost), Van der Pol and CSTR, seeded random initial states around each scenario's
+// operating region, and a case with active state bounds (collocation-state bounds included).
+//
+// Both must come back Solved; the SQP's primal solution must equal IPOPT's to 1e-6, scaled per
+// variable class (state i, input i) by that class's largest magnitude, and its constraint
+// multipliers likewise to 1e-6 of their largest magnitude. Both Hessian options are run. IPOPT
+// runs with exact bounds (bound_relax_factor 0) at tolerance 1e-10, so that the difference
+// measures our solver, not IPOPT's relaxation.
+#include "nmpc/nlp/ipopt_solver.hpp"
+#include "nmpc/nlp/sqp_solver.hpp"
+#include "nmpc/scenario/scenario.hpp"
+
+#include <gtest/gtest.h>
+
+#include <memory>
+#include <random>
+
+namespace nmpc {
+namespace {
+
+constexpr double kAgree = 1e-6;
+
+Scenario scenario(const std::string& file) {
+  return load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+}
+
+std::unique_ptr<Transcription> make(const Scenario& s, int kind) {
+  if (kind == 0) return std::make_unique<MultipleShooting>(s.problem, s.controller.multiple_shooting);
+  DirectCollocationOptions o = s.controller.collocation;
+  o.cost = kind == 1 ? CollocationCost::MeshPoints : CollocationCost::Quadrature;
+  return std::make_unique<DirectCollocation>(s.problem, o);
+}
+
+// Largest difference of a and b per variable class (each state and input component over every
+// point of the horizon, collocation states included), relative to the class's largest |b|.
+double scaled_difference(const Transcription& t, const Vector& a, const Vector& b) {
+  double worst = 0.0;
+  const int points = 1 + t.extra_states();
+  for (int i = 0; i < t.nx(); ++i) {
+    double scale = 0.0, diff = 0.0;
+    for (int k = 0; k <= t.horizon(); ++k) {
+      for (int j = 0; j < (k < t.horizon() ? points : 1); ++j) {
+        const Index v = t.state_offset(k) + static_cast<Index>(j) * t.nx() + i;
+        scale = std::max(scale, std::abs(b[v]));
+        diff = std::max(diff, std::abs(a[v] - b[v]));
+      }
+    }
+    worst = std::max(worst, diff / std::max(scale, 1e-300));
+  }
+  for (int i = 0; i < t.nu(); ++i) {
+    double scale = 0.0, diff = 0.0;
+    for (int k = 0; k < t.horizon(); ++k) {
+      const Index v = t.control_offset(k) + i;
+      scale = std::max(scale, std::abs(b[v]));
+      diff = std::max(diff, std::abs(a[v] - b[v]));
+    }
+    worst = std::max(worst, diff / std::max(scale, 1e-300));
+  }
+  return worst;
+}
+
+struct Case {
+  const char* file;
+  double spread;  // relative perturbation of x0 (absolute for components near zero)
+};
+
+void compare(const Scenario& s, int kind, SqpHessian hessian, const Vector& x0, const std::string& label) {
+  SCOPED_TRACE(label);
+  std::unique_ptr<Transcription> t = make(s, kind);
+  SqpOptions options;
+  options.hessian = hessian;
+  SqpSolver sqp(*t, options);
+  IpoptSolver ipopt(IpoptOptions{.tolerance = 1e-10, .max_iterations = 300, .bound_relax_factor = 0.0});
+  t->set_initial_state(x0, s.problem.us);
+  Vector w, lambda, z;
+  t->initial_guess(s.controller.initial_guess, nullptr, w);
+  const Vector w0 = w;
+  const SqpResult r = sqp.solve(w, lambda, z);
+  ASSERT_EQ(r.status, SolveStatus::Solved) << r.message;
+  EXPECT_LE(r.res_stationarity, options.tol_stationarity);
+  EXPECT_LE(r.res_equality, options.tol_equality);
+  EXPECT_LE(r.res_inequality, options.tol_inequality);
+  EXPECT_LE(r.res_complementarity, options.tol_complementarity);
+  const NlpResult ri = ipopt.solve(*t, w0);
+  ASSERT_EQ(ri.status, SolveStatus::Solved) << ri.message;
+  EXPECT_LT(scaled_difference(*t, w, ri.w), kAgree);
+  const double lscale = std::max(1.0, ri.lambda.cwiseAbs().maxCoeff());
+  EXPECT_LT((lambda - ri.lambda).cwiseAbs().maxCoeff() / lscale, kAgree);
+  EXPECT_NEAR(r.objective, ri.objective, kAgree * std::max(1.0, std::abs(ri.objective)));
+}
+
+TEST(SqpVsIpopt, SameSolutionOnRandomInitialStates) {
+  for (const Case& c : {Case{"vdp.toml", 0.5}, Case{"cstr.toml", 0.1}}) {
+    const Scenario s = scenario(c.file);
+    std::mt19937 rng(20240611);
+    std::uniform_real_distribution<double> unit(-1.0, 1.0);
+    for (int n = 0; n < 3; ++n) {
+      Vector x0 = s.x0;
+      for (Index i = 0; i < x0.size(); ++i) x0[i] += c.spread * unit(rng) * std::max(1.0, std::abs(x0[i]));
+      for (int kind = 0; kind < 3; ++kind)
+        for (SqpHessian h : {SqpHessian::Exact, SqpHessian::GaussNewton})
+          compare(s, kind, h, x0,
+                  std::string(c.file) + " instance " + std::to_string(n) + " kind " + std::to_string(kind) +
+                      " " + to_string(h));
+    }
+  }
+}
+
+TEST(SqpVsIpopt, SameSolutionWithActiveStateBounds) {
+  // x1 >= -0.15 cuts into the VdP's unconstrained optimum (x1 reaches -0.24 in the first
+  // samples), at mesh points and, for collocation, at the collocation points.
+  Scenario s = scenario("vdp.toml");
+  s.problem.x_min = Vector::Constant(2, -kInf);
+  s.problem.x_min[0] = -0.15;
+  for (int kind = 0; kind < 3; ++kind) {
+    compare(s, kind, SqpHessian::Exact, s.x0, "state bounds, kind " + std::to_string(kind));
+    std::unique_ptr<Transcription> t = make(s, kind);
+    SqpSolver sqp(*t, {});
+    t->set_initial_state(s.x0, s.problem.us);
+    Vector w, lambda, z;
+    t->initial_guess(InitialGuess::Zeros, nullptr, w);
+    ASSERT_EQ(sqp.solve(w, lambda, z).status, SolveStatus::Solved);
+    EXPECT_LT(z.minCoeff(), -1e-3) << "a lower state bound is active (z = z_upper - z_lower)";
+  }
+}
+
+}  // namespace
+}  // namespace nmpc

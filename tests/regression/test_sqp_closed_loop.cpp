@@ -1,0 +1,99 @@
+// Closed loops with our SQP (solver `sqp`) against independent truth: the authors' CasADi/IPOPT
+// runs of the VdP (tests/data/reference, both initial guesses), and for the CSTR the setpoint,
+// every bound, and agreement with our IPOPT closed loops of the same method to 1e-5, each column
+// scaled by its largest magnitude. Every step must be solved.
+#include "nmpc/report/metrics.hpp"
+#include "nmpc/scenario/scenario.hpp"
+#include "support/reference_csv.hpp"
+#include "support/tolerances.hpp"
+
+#include <gtest/gtest.h>
+
+namespace nmpc {
+namespace {
+
+/// SQP against IPOPT closed loops of the CSTR (both converged to 1e-8 KKT tolerances).
+constexpr double kSqpIpoptClosedLoop = 1e-5;
+
+Scenario scenario(const std::string& file) {
+  return load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+}
+
+ClosedLoopLog run(const Scenario& s, Method method, SolverKind solver, InitialGuess guess) {
+  ControllerOptions options = s.controller;
+  options.method = method;
+  options.solver = solver;
+  options.initial_guess = guess;
+  auto controller = make_controller(s.problem, options);
+  CvodesIntegrator plant(*s.problem.model, s.plant);
+  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+}
+
+double scaled_difference(const Matrix& a, const Matrix& b) {
+  double worst = 0.0;
+  for (Index i = 0; i < a.cols(); ++i)
+    worst = std::max(worst, (a.col(i) - b.col(i)).cwiseAbs().maxCoeff() / b.col(i).cwiseAbs().maxCoeff());
+  return worst;
+}
+
+struct VdpCase {
+  Method method;
+  InitialGuess guess;
+  const char* reference;
+};
+
+class VdpSqp : public ::testing::TestWithParam<VdpCase> {};
+
+TEST_P(VdpSqp, ClosedLoopEqualsTheAuthorsRun) {
+  const VdpCase& c = GetParam();
+  const Scenario s = scenario("vdp.toml");
+  const ClosedLoopLog log = run(s, c.method, SolverKind::Sqp, c.guess);
+  ASSERT_EQ(log.steps(), 40);
+  ASSERT_TRUE(log.termination.empty()) << log.termination;
+  for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+  for (int it : log.iterations) EXPECT_GE(it, 1);
+  const test::CsvTable ref = test::read_csv(std::string(NMPC_TEST_DATA_DIR) + "/reference/" + c.reference);
+  ASSERT_EQ(ref.rows, 41u);
+  for (int i = 0; i < 2; ++i) {
+    std::vector<double> ours(41);
+    for (int k = 0; k <= 40; ++k) ours[k] = log.X(k, i);
+    EXPECT_LT(test::scaled_max_difference(ref.numbers("x" + std::to_string(i + 1)), ours, 41),
+              test::kReferenceClosedLoop)
+        << "x" << i + 1;
+  }
+  std::vector<double> u(40);
+  for (int k = 0; k < 40; ++k) u[k] = log.U(k, 0);
+  EXPECT_LT(test::scaled_max_difference(ref.numbers("u1"), u, 40), test::kReferenceClosedLoop) << "u1";
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    MethodsAndGuesses, VdpSqp,
+    ::testing::Values(VdpCase{Method::MultipleShooting, InitialGuess::Zeros, "vdp_ms.csv"},
+                      VdpCase{Method::MultipleShooting, InitialGuess::Shift, "vdp_ms.csv"},
+                      VdpCase{Method::Collocation, InitialGuess::Zeros, "vdp_dc.csv"},
+                      VdpCase{Method::Collocation, InitialGuess::Shift, "vdp_dc.csv"}),
+    [](const auto& param_info) {
+      return std::string(param_info.param.method == Method::MultipleShooting ? "ms" : "dc") + "_" +
+             to_string(param_info.param.guess);
+    });
+
+TEST(CstrSqp, ReachesTheSetpointWithinEveryBoundAndAgreesWithIpopt) {
+  const Scenario s = scenario("cstr.toml");
+  for (Method m : {Method::MultipleShooting, Method::Collocation}) {
+    SCOPED_TRACE(to_string(m));
+    const ClosedLoopLog log = run(s, m, SolverKind::Sqp, InitialGuess::Shift);
+    ASSERT_EQ(log.steps(), 100);
+    for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+    const Vector x_last = log.X.row(log.steps() - 1).transpose();
+    for (int i = 0; i < 3; ++i)
+      EXPECT_LT(std::abs(x_last[i] - s.problem.xs[i]) / std::abs(s.problem.xs[i]), test::kCstrSetpoint) << i;
+    EXPECT_LT(compute_metrics(s.problem, log).max_constraint_violation, test::kBoundViolation);
+    EXPECT_NEAR(log.U.col(1).minCoeff(), s.problem.u_min[1], 1e-6);  // F starts on its lower bound
+    const ClosedLoopLog ipopt = run(s, m, SolverKind::Ipopt, InitialGuess::Shift);
+    EXPECT_LT(scaled_difference(log.U, ipopt.U), kSqpIpoptClosedLoop);
+    EXPECT_LT(scaled_difference(log.X, ipopt.X), kSqpIpoptClosedLoop);
+  }
+}
+
+}  // namespace
+}  // namespace nmpc

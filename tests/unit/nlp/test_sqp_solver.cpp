@@ -1,0 +1,371 @@
+// SqpSolver and the SQP controller: options, the eigenvalue clipping, convergence to the NLP's KKT
+// tolerances (checked independently of the solver's own residuals, from the NlpProblem interface),
+// both Hessian options and both globalizations, the multiplier shift, the allocation-free solve
+// and controller step, and the failure paths (MaxIterations, EvaluationFailed, Infeasible) with
+// the controller's fallback.
+#include "nmpc/closed_loop/mpc_controller.hpp"
+#include "nmpc/nlp/sqp_solver.hpp"
+#include "nmpc/scenario/scenario.hpp"
+#include "support/no_alloc_guard.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <functional>
+#include <memory>
+#include <random>
+
+namespace nmpc {
+namespace {
+
+Scenario scenario(const std::string& file) {
+  return load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+}
+
+enum class Kind { Ms, DcMesh, DcQuadrature };
+
+std::unique_ptr<Transcription> transcription(const Scenario& s, Kind kind) {
+  if (kind == Kind::Ms) return std::make_unique<MultipleShooting>(s.problem, s.controller.multiple_shooting);
+  DirectCollocationOptions o = s.controller.collocation;
+  o.cost = kind == Kind::DcMesh ? CollocationCost::MeshPoints : CollocationCost::Quadrature;
+  return std::make_unique<DirectCollocation>(s.problem, o);
+}
+
+const char* name(Kind kind) {
+  return kind == Kind::Ms ? "ms" : (kind == Kind::DcMesh ? "dc-mesh" : "dc-quadrature");
+}
+
+struct Kkt {
+  double stationarity = 0, equality = 0, inequality = 0, complementarity = 0;
+};
+
+// The NLP's KKT residuals at (w, lambda, z), from the NlpProblem interface alone (L = f +
+// lambda'g + z'w; x_0 is fixed and its stationarity rows are excluded).
+Kkt independent_kkt(NlpProblem& nlp, Index nx, const Vector& w, const Vector& lambda, const Vector& z) {
+  Kkt k;
+  Vector grad(nlp.num_variables()), g(nlp.num_constraints()), jac(nlp.jacobian_pattern().nnz());
+  EXPECT_TRUE(nlp.eval_gradient(w, grad));
+  EXPECT_TRUE(nlp.eval_constraints(w, g));
+  EXPECT_TRUE(nlp.eval_jacobian(w, jac));
+  Vector s = grad + z;
+  const SparsityPattern& jp = nlp.jacobian_pattern();
+  for (Index i = 0; i < jp.nnz(); ++i) s[jp.cols[i]] += jac[i] * lambda[jp.rows[i]];
+  k.stationarity = s.tail(s.size() - nx).cwiseAbs().maxCoeff();
+  auto side = [](double m, double v, double lb, double ub) {
+    if (m > 0) return std::isfinite(ub) ? m * std::abs(ub - v) : m;
+    if (m < 0) return std::isfinite(lb) ? -m * std::abs(v - lb) : -m;
+    return 0.0;
+  };
+  for (Index i = 0; i < g.size(); ++i) {
+    const double lb = nlp.constraint_lower()[i], ub = nlp.constraint_upper()[i];
+    if (lb == ub) {
+      k.equality = std::max(k.equality, std::abs(g[i] - lb));
+    } else {
+      k.inequality = std::max({k.inequality, lb - g[i], g[i] - ub});
+      k.complementarity = std::max(k.complementarity, side(lambda[i], g[i], lb, ub));
+    }
+  }
+  for (Index j = 0; j < w.size(); ++j) {
+    const double lb = nlp.variable_lower()[j], ub = nlp.variable_upper()[j];
+    k.inequality = std::max({k.inequality, lb - w[j], w[j] - ub});
+    if (j >= nx) k.complementarity = std::max(k.complementarity, side(z[j], w[j], lb, ub));
+  }
+  return k;
+}
+
+TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
+  EXPECT_EQ(SqpOptions{}.validate(), "");
+  const std::vector<std::pair<std::string, std::function<void(SqpOptions&)>>> cases = {
+      {"tol_stationarity", [](SqpOptions& o) { o.tol_stationarity = 0.0; }},
+      {"tol_equality", [](SqpOptions& o) { o.tol_equality = -1.0; }},
+      {"tol_inequality", [](SqpOptions& o) { o.tol_inequality = kInf; }},
+      {"tol_complementarity", [](SqpOptions& o) { o.tol_complementarity = std::nan(""); }},
+      {"max_iterations", [](SqpOptions& o) { o.max_iterations = 0; }},
+      {"min_eigenvalue", [](SqpOptions& o) { o.min_eigenvalue = 0.0; }},
+      {"armijo", [](SqpOptions& o) { o.armijo = 0.5; }},
+      {"backtracking", [](SqpOptions& o) { o.backtracking = 1.0; }},
+      {"min_step", [](SqpOptions& o) { o.min_step = 0.0; }},
+      {"penalty_margin", [](SqpOptions& o) { o.penalty_margin = -0.1; }},
+      {"qp: RiccatiIpmOptions: step_fraction", [](SqpOptions& o) { o.qp.step_fraction = 1.0; }},
+  };
+  for (const auto& [field, spoil] : cases) {
+    SqpOptions o;
+    spoil(o);
+    EXPECT_NE(o.validate().find(field), std::string::npos) << field << ": " << o.validate();
+  }
+  const Scenario s = scenario("vdp.toml");
+  MultipleShooting ms(s.problem, {});
+  SqpOptions bad;
+  bad.armijo = 2.0;
+  EXPECT_THROW(SqpSolver(ms, bad), SetupError);
+  EXPECT_EQ(parse_sqp_hessian("gauss-newton"), SqpHessian::GaussNewton);
+  EXPECT_STREQ(to_string(parse_sqp_hessian("exact")), "exact");
+  EXPECT_EQ(parse_sqp_globalization("full-step"), SqpGlobalization::FullStep);
+  EXPECT_STREQ(to_string(SqpGlobalization::MeritLineSearch), "merit-line-search");
+  EXPECT_THROW(parse_sqp_hessian("bfgs"), SetupError);
+  EXPECT_THROW(parse_sqp_globalization("filter"), SetupError);
+}
+
+TEST(SqpClipEigenvalues, RaisesExactlyTheEigenvaluesBelowTheFloor) {
+  std::mt19937 rng(7);
+  std::normal_distribution<double> normal;
+  for (int n : {1, 2, 3, 5, 8}) {
+    Matrix A(n, n);
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < n; ++j) A(i, j) = normal(rng);
+    Matrix H = A + A.transpose();
+    const double floor = 0.1;
+    Eigen::SelfAdjointEigenSolver<Matrix> before(H);
+    Matrix V(n, n), work(n, n), clipped = H;
+    detail::clip_eigenvalues(clipped, floor, V, work);
+    Eigen::SelfAdjointEigenSolver<Matrix> after(clipped);
+    const Vector expected = before.eigenvalues().cwiseMax(floor);
+    EXPECT_LT((after.eigenvalues() - expected).cwiseAbs().maxCoeff(), 1e-12 * H.norm()) << "n = " << n;
+    // The eigenvectors of the eigenvalues above the floor are kept: H and its clipped version
+    // act the same on them.
+    for (int j = 0; j < n; ++j) {
+      if (before.eigenvalues()[j] <= floor) continue;
+      const Vector v = before.eigenvectors().col(j);
+      EXPECT_LT((clipped * v - H * v).norm(), 1e-12 * H.norm()) << "n = " << n;
+    }
+  }
+}
+
+class SqpConvergence : public ::testing::TestWithParam<std::tuple<const char*, Kind, SqpHessian>> {};
+
+TEST_P(SqpConvergence, ReachesTheKktTolerancesOfTheNlp) {
+  const auto& [file, kind, hessian] = GetParam();
+  const Scenario s = scenario(file);
+  std::unique_ptr<Transcription> nlp = transcription(s, kind);
+  SqpOptions options;
+  options.hessian = hessian;
+  SqpSolver sqp(*nlp, options);
+  nlp->set_initial_state(s.x0, s.problem.us);
+  Vector w, lambda, z;
+  nlp->initial_guess(s.controller.initial_guess, nullptr, w);
+  const SqpResult r = sqp.solve(w, lambda, z);
+  ASSERT_EQ(r.status, SolveStatus::Solved) << r.message;
+  EXPECT_GT(r.iterations, 1);  // the scenario's guess is not the solution
+  EXPECT_GE(r.qp_iterations, r.iterations);
+  const Kkt k = independent_kkt(*nlp, nlp->nx(), w, lambda, z);
+  // Recomputed from scratch: the same sums, so rounding differs at 1e-15 at most.
+  const double slack = 1e-12;
+  EXPECT_LE(k.stationarity, options.tol_stationarity + slack);
+  EXPECT_LE(k.equality, options.tol_equality + slack);
+  EXPECT_LE(k.inequality, options.tol_inequality + slack);
+  EXPECT_LE(k.complementarity, options.tol_complementarity + slack);
+  EXPECT_NEAR(k.stationarity, r.res_stationarity, slack);
+  EXPECT_NEAR(k.equality, r.res_equality, slack);
+  double f = 0.0;
+  ASSERT_TRUE(nlp->eval_objective(w, f));
+  EXPECT_DOUBLE_EQ(f, r.objective);
+  // A solved point is recognized as one: no further iteration.
+  const SqpResult again = sqp.solve(w, lambda, z);
+  EXPECT_EQ(again.status, SolveStatus::Solved);
+  EXPECT_EQ(again.iterations, 0);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    ScenariosMethodsHessians, SqpConvergence,
+    ::testing::Combine(::testing::Values("vdp.toml", "cstr.toml"),
+                       ::testing::Values(Kind::Ms, Kind::DcMesh, Kind::DcQuadrature),
+                       ::testing::Values(SqpHessian::Exact, SqpHessian::GaussNewton)),
+    [](const auto& param_info) {
+      const std::string file = std::get<0>(param_info.param);
+      std::string n = file.substr(0, file.find('.')) + "_" + name(std::get<1>(param_info.param)) + "_" +
+                      to_string(std::get<2>(param_info.param));
+      std::replace(n.begin(), n.end(), '-', '_');
+      return n;
+    });
+
+TEST(SqpSolver, FullStepConvergesFromTheReferenceGuess) {
+  const Scenario s = scenario("vdp.toml");
+  for (Kind kind : {Kind::Ms, Kind::DcMesh}) {
+    std::unique_ptr<Transcription> nlp = transcription(s, kind);
+    SqpOptions options;
+    options.globalization = SqpGlobalization::FullStep;
+    SqpSolver sqp(*nlp, options);
+    nlp->set_initial_state(s.x0, s.problem.us);
+    Vector w, lambda, z;
+    nlp->initial_guess(InitialGuess::Reference, nullptr, w);
+    const SqpResult r = sqp.solve(w, lambda, z);
+    EXPECT_EQ(r.status, SolveStatus::Solved) << name(kind);
+    EXPECT_EQ(r.last_step, 1.0);
+  }
+}
+
+TEST(SqpSolver, ShiftMultipliersMovesEveryIntervalUpByOne) {
+  const Scenario s = scenario("cstr.toml");
+  DirectCollocation dc(s.problem, s.controller.collocation);
+  SqpSolver sqp(dc, {});
+  Vector lambda_prev = Vector::LinSpaced(dc.num_constraints(), 1.0, 2.0);
+  Vector z_prev = Vector::LinSpaced(dc.num_variables(), -1.0, 1.0);
+  Vector lambda, z;
+  sqp.shift_multipliers(lambda_prev, z_prev, lambda, z);
+  const int N = dc.horizon();
+  for (int k = 0; k + 1 < N; ++k) {
+    EXPECT_EQ(lambda.segment(dc.constraint_offset(k), dc.block_rows()),
+              lambda_prev.segment(dc.constraint_offset(k + 1), dc.block_rows()));
+    EXPECT_EQ(z.segment(dc.state_offset(k), dc.stage_size()), z_prev.segment(dc.state_offset(k + 1), dc.stage_size()));
+  }
+  EXPECT_EQ(lambda.tail(dc.block_rows()), lambda_prev.tail(dc.block_rows()));
+  EXPECT_EQ(z.tail(dc.stage_size() + dc.nx()), z_prev.tail(dc.stage_size() + dc.nx()));
+  // Multipliers of another size are no warm start.
+  sqp.shift_multipliers(Vector::Ones(3), z_prev, lambda, z);
+  EXPECT_EQ(lambda.cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ(z.cwiseAbs().maxCoeff(), 0.0);
+}
+
+TEST(SqpSolver, SolveAllocatesNothingAfterSetup) {
+  for (const char* file : {"vdp.toml", "cstr.toml"}) {
+    const Scenario s = scenario(file);
+    for (Kind kind : {Kind::Ms, Kind::DcMesh}) {
+      for (SqpHessian hessian : {SqpHessian::Exact, SqpHessian::GaussNewton}) {
+        std::unique_ptr<Transcription> nlp = transcription(s, kind);
+        SqpOptions options;
+        options.hessian = hessian;
+        options.qp_warm_start = hessian == SqpHessian::Exact;  // both QP starts
+        SqpSolver sqp(*nlp, options);
+        Vector w(nlp->num_variables()), lambda(nlp->num_constraints()), z(nlp->num_variables());
+        nlp->set_initial_state(s.x0, s.problem.us);
+        nlp->initial_guess(s.controller.initial_guess, nullptr, w);
+        lambda.setZero();
+        z.setZero();
+        test::NoAllocGuard guard;
+        const SqpResult r = sqp.solve(w, lambda, z);
+        const std::int64_t allocations = guard.allocations();
+        ASSERT_EQ(r.status, SolveStatus::Solved) << file << " " << name(kind);
+        EXPECT_EQ(allocations, 0) << file << " " << name(kind) << " " << to_string(hessian);
+      }
+    }
+  }
+}
+
+TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
+  for (const char* file : {"vdp.toml", "cstr.toml"}) {
+    const Scenario s = scenario(file);
+    for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+      ControllerOptions options = s.controller;
+      options.method = method;
+      options.solver = SolverKind::Sqp;
+      options.initial_guess = InitialGuess::Shift;
+      auto controller = make_controller(s.problem, options);
+      EXPECT_STREQ(controller->solver_name(), "sqp");
+      EXPECT_STREQ(controller->method_name(), to_string(method));
+      CvodesIntegrator plant(*s.problem.model, s.plant);
+      Vector x = s.x0, u(s.problem.nu()), u_prev = s.problem.us, x_next(x.size());
+      ASSERT_EQ(controller->step(x, u_prev, u).status_word, "ok");
+      std::int64_t allocations = 0;
+      for (int k = 0; k < 5; ++k) {
+        ASSERT_TRUE(plant.integrate(x, u, s.problem.Ts, x_next).ok);
+        x = x_next;
+        u_prev = u;
+        test::NoAllocGuard guard;
+        const ControlStep step = controller->step(x, u_prev, u);
+        allocations += guard.allocations();
+        ASSERT_EQ(step.status_word, "ok") << file << " " << to_string(method);
+        EXPECT_GT(step.time_s, 0.0);
+      }
+      EXPECT_EQ(allocations, 0) << file << " " << to_string(method);
+    }
+  }
+}
+
+TEST(SqpSolver, MaxIterationsIsReportedAndTheControllerFallsBack) {
+  const Scenario s = scenario("vdp.toml");
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    ControllerOptions options = s.controller;
+    options.method = method;
+    options.solver = SolverKind::Sqp;
+    options.sqp.max_iterations = 1;
+    auto controller = make_controller(s.problem, options);
+    Vector u(1);
+    const ControlStep step = controller->step(s.x0, s.problem.us, u);
+    EXPECT_EQ(step.status, SolveStatus::MaxIterations);
+    EXPECT_EQ(step.status_word, "max_iterations");
+    EXPECT_TRUE(step.fallback);
+    EXPECT_EQ(step.iterations, 1);
+    // No plan yet: the fallback is us clipped to the bounds.
+    Vector expected(1);
+    fallback_input(s.problem, Vector(), s.problem.us, expected);
+    EXPECT_EQ(u[0], expected[0]);
+    Matrix X, U;
+    controller->prediction(X, U);
+    EXPECT_EQ(X.size(), 0);
+  }
+  // The solver itself, and an input of the wrong size.
+  MultipleShooting ms(s.problem, s.controller.multiple_shooting);
+  SqpOptions options;
+  options.max_iterations = 1;
+  SqpSolver sqp(ms, options);
+  ms.set_initial_state(s.x0, s.problem.us);
+  Vector w, lambda, z;
+  ms.initial_guess(InitialGuess::Zeros, nullptr, w);
+  const SqpResult r = sqp.solve(w, lambda, z);
+  EXPECT_EQ(r.status, SolveStatus::MaxIterations);
+  EXPECT_GT(r.res_stationarity + r.res_equality, options.tol_equality);
+  Vector short_w(3);
+  EXPECT_EQ(sqp.solve(short_w, lambda, z).status, SolveStatus::Failed);
+}
+
+TEST(SqpController, FallsBackAlongThePreviousPlanWhenTheModelFails) {
+  // A measurement that is not a number (a failed sensor) makes every defect of the first interval
+  // non-finite: the solve must report EvaluationFailed, and the controller apply the previous
+  // plan's next input.
+  const Scenario s = scenario("cstr.toml");
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    ControllerOptions options = s.controller;
+    options.method = method;
+    options.solver = SolverKind::Sqp;
+    auto controller = make_controller(s.problem, options);
+    Vector u(2), u_prev = s.problem.us;
+    ASSERT_EQ(controller->step(s.x0, u_prev, u).status_word, "ok");
+    Matrix X, U;
+    controller->prediction(X, U);
+    ASSERT_EQ(U.rows(), s.problem.N);
+    EXPECT_EQ(U.row(0).transpose(), u);
+    Vector bad = s.x0;
+    bad[2] = std::nan("");
+    u_prev = u;
+    const ControlStep step = controller->step(bad, u_prev, u);
+    EXPECT_EQ(step.status, SolveStatus::EvaluationFailed);
+    EXPECT_EQ(step.status_word, "evaluation_failed");
+    EXPECT_TRUE(step.fallback);
+    Vector expected(2);
+    fallback_input(s.problem, U.row(1).transpose(), u_prev, expected);
+    EXPECT_EQ(u, expected);
+  }
+}
+
+TEST(SqpSolver, InfeasibleLinearizationIsReportedAsInfeasible) {
+  // x2' = x1 with |u| <= 1: from x = (0, 1), x2 cannot drop below 0.5 within one sample, so a
+  // bound x2 <= 0.2 at every stage k >= 1 leaves the (linearized) problem without a feasible point.
+  Scenario s = scenario("vdp.toml");
+  s.problem.x_max = Vector::Constant(2, kInf);
+  s.problem.x_max[1] = 0.2;
+  for (Kind kind : {Kind::Ms, Kind::DcMesh}) {
+    std::unique_ptr<Transcription> nlp = transcription(s, kind);
+    SqpSolver sqp(*nlp, {});
+    nlp->set_initial_state(s.x0, s.problem.us);
+    Vector w, lambda, z;
+    nlp->initial_guess(InitialGuess::Zeros, nullptr, w);
+    const SqpResult r = sqp.solve(w, lambda, z);
+    EXPECT_EQ(r.status, SolveStatus::Infeasible) << name(kind) << ": " << r.message;
+  }
+}
+
+TEST(SqpController, MakeControllerRoutesSqpForBothNlpMethodsOnly) {
+  const Scenario s = scenario("vdp.toml");
+  ControllerOptions options = s.controller;
+  options.solver = SolverKind::Sqp;
+  options.method = Method::SuccessiveLinearization;
+  EXPECT_THROW(make_controller(s.problem, options), SetupError);
+  options.method = Method::Collocation;
+  options.sqp.backtracking = 0.0;
+  EXPECT_THROW(make_controller(s.problem, options), SetupError);
+}
+
+}  // namespace
+}  // namespace nmpc
