@@ -16,7 +16,9 @@ namespace nmpc::cli {
 
 std::vector<std::pair<Method, SolverKind>> available_pairs() {
   return {{Method::MultipleShooting, SolverKind::Ipopt},
+          {Method::MultipleShooting, SolverKind::Sqp},
           {Method::Collocation, SolverKind::Ipopt},
+          {Method::Collocation, SolverKind::Sqp},
           {Method::SuccessiveLinearization, SolverKind::Qp},
           {Method::SuccessiveLinearization, SolverKind::Ipopt}};
 }

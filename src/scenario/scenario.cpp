@@ -47,7 +47,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "time_budget", "ipopt", "qp", "plant"}},
+            "time_budget", "ipopt", "qp", "sqp", "plant"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
       {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max", "soft_state_bounds", "soft_l1",
                        "soft_l2"}},
@@ -58,6 +58,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
                  "bound_relax_factor"}},
       {"plant", {"rtol", "atol", "max_steps"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
+      {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue"}},
   };
   return s;
 }
@@ -343,12 +344,22 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     const std::string field = err.substr(0, err.find(' '));
     in.fail("ipopt." + field, err.substr(err.find(' ') + 1), in.node("ipopt." + field));
   }
-  // One budget for every solver's step: IPOPT's CPU-time limit and our QP solver's wall-time limit.
+  SqpOptions& sq = c.sqp;
+  const double sqp_tol = in.real("sqp.tolerance", false, sq.tol_stationarity);
+  sq.tol_stationarity = sq.tol_equality = sq.tol_inequality = sq.tol_complementarity = sqp_tol;
+  sq.max_iterations = static_cast<int>(in.integer("sqp.max_iterations", false, sq.max_iterations));
+  sq.hessian = word("sqp.hessian", "exact", parse_sqp_hessian);
+  sq.globalization = word("sqp.globalization", "merit-line-search", parse_sqp_globalization);
+  sq.min_eigenvalue = in.real("sqp.min_eigenvalue", false, sq.min_eigenvalue);
+  if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
+  // One budget for every solver's step: IPOPT's CPU-time limit and the wall-time limit of our QP
+  // solver (inside SQP, per QP subproblem).
   if (in.has("time_budget")) {
     const double budget = in.real("time_budget", false, 0.0);
     if (!(budget > 0.0)) in.fail("time_budget", "must be a positive number of seconds", in.node("time_budget"));
     ip.max_cpu_time = budget;
     c.qp.max_time_s = budget;
+    c.sqp.qp.max_time_s = budget;
   }
   s.plant.rtol = in.real("plant.rtol", false, s.plant.rtol);
   s.plant.atol = in.real("plant.atol", false, s.plant.atol);

@@ -146,7 +146,8 @@ TEST(Cli, PaperOnShortenedScenariosWritesReportTablesFiguresAndRuns) {
   const std::string report((std::istreambuf_iterator<char>(f)), {});
   for (const char* scenario : {"vdp", "cstr"}) {
     EXPECT_NE(report.find(std::string("## ") + scenario), std::string::npos);
-    for (const char* run : {"multiple-shooting-ipopt", "collocation-ipopt", "successive-linearization-qp",
+    for (const char* run : {"multiple-shooting-ipopt", "multiple-shooting-sqp", "collocation-ipopt", "collocation-sqp",
+                            "successive-linearization-qp",
                             "successive-linearization-ipopt"}) {
       EXPECT_TRUE(fs::exists(out / scenario / run / "trajectory.csv")) << scenario << "/" << run;
       const auto t = nmpc::test::read_csv((out / scenario / run / "trajectory.csv").string());
