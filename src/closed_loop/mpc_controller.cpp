@@ -123,11 +123,7 @@ class NlpIpoptController final : public MpcController {
       U.resize(0, 0);
       return;
     }
-    const int N = nlp_->horizon();
-    X.resize(N + 1, nlp_->nx());
-    U.resize(N, nlp_->nu());
-    for (int k = 0; k <= N; ++k) X.row(k) = nlp_->state(result_.w, k).transpose();
-    for (int k = 0; k < N; ++k) U.row(k) = nlp_->control(result_.w, k).transpose();
+    nlp_->trajectory(result_.w, X, U);
   }
 
  private:

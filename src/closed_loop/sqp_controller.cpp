@@ -68,11 +68,7 @@ class SqpController final : public MpcController {
       U.resize(0, 0);
       return;
     }
-    const int N = nlp_->horizon();
-    X.resize(N + 1, nlp_->nx());
-    U.resize(N, nlp_->nu());
-    for (int k = 0; k <= N; ++k) X.row(k) = nlp_->state(w_prev_, k).transpose();
-    for (int k = 0; k < N; ++k) U.row(k) = nlp_->control(w_prev_, k).transpose();
+    nlp_->trajectory(w_prev_, X, U);
   }
 
  private:

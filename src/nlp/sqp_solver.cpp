@@ -1,5 +1,7 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
+#include "core/detail/initialized_llt.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -255,8 +257,8 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   gy_.setZero(ns_);
   gz_.setZero(nz_);
   zz_.setZero(nz_);
-  llt_z_ = Eigen::LLT<Matrix>(nz_);
-  llt_n_ = Eigen::LLT<Matrix>(nx_);
+  llt_z_ = detail::initialized_llt(nz_);
+  llt_n_ = detail::initialized_llt(nx_);
   V_z_.setZero(nz_, nz_);
   work_z_.setZero(nz_, nz_);
   V_n_.setZero(nx_, nx_);

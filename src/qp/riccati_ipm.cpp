@@ -1,5 +1,7 @@
 #include "nmpc/qp/riccati_ipm.hpp"
 
+#include "core/detail/initialized_llt.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <array>
@@ -96,7 +98,8 @@ void RiccatiIpm::setup(const OcpQpDims& dims) {
   dims.validate();
   dims_ = dims;
   const auto n = static_cast<std::size_t>(dims.N + 1);
-  st_.assign(n, detail::RiccatiStage{});
+  st_.clear();
+  st_.resize(n);  // default-inserted in place: a never-computed Eigen::LLT must not be copied
   for (std::size_t k = 0; k < n; ++k) {
     detail::RiccatiStage& s = st_[k];
     s.nx = dims.nx[k];
@@ -126,11 +129,9 @@ void RiccatiIpm::setup(const OcpQpDims& dims) {
     s.Ru.setZero(nu, nu);
     s.Sk.setZero(nu, nx);
     s.P.setZero(nx, nx);
-    s.llt = Eigen::LLT<Matrix>(nu);
-    if (k == 0 && !dims.x0_fixed) {
-      s.P0.setZero(nx, nx);
-      s.llt_p = Eigen::LLT<Matrix>(nx);
-    }
+    s.llt = detail::initialized_llt(nu);
+    s.llt_p = detail::initialized_llt(k == 0 && !dims.x0_fixed ? nx : 0);
+    if (k == 0 && !dims.x0_fixed) s.P0.setZero(nx, nx);
   }
   is_setup_ = true;
 }

@@ -153,6 +153,13 @@ void Transcription::initial_guess(InitialGuess guess, const Vector* previous, Ve
   w0.head(nx_) = w_lb_.head(nx_);
 }
 
+void Transcription::trajectory(const Vector& w, Matrix& X, Matrix& U) const {
+  X.resize(N_ + 1, nx_);
+  U.resize(N_, nu_);
+  for (int k = 0; k <= N_; ++k) X.row(k) = state(w, k).transpose();
+  for (int k = 0; k < N_; ++k) U.row(k) = control(w, k).transpose();
+}
+
 bool Transcription::eval_objective(ConstVectorRef w, double& f) {
   const int points = 1 + extra_ / nx_;
   f = 0.0;

@@ -79,6 +79,8 @@ class Transcription : public NlpProblem {
   Index constraint_offset(int k) const { return static_cast<Index>(k) * block_rows_; }
   Eigen::VectorBlock<const Vector> state(const Vector& w, int k) const { return w.segment(state_offset(k), nx_); }
   Eigen::VectorBlock<const Vector> control(const Vector& w, int k) const { return w.segment(control_offset(k), nu_); }
+  /// The mesh states (X: (N+1) x nx) and inputs (U: N x nu) held in w.
+  void trajectory(const Vector& w, Matrix& X, Matrix& U) const;
 
   // NlpProblem.
   Index num_variables() const override { return nw_; }
