@@ -219,6 +219,8 @@ TEST(SqpSolver, ShiftMultipliersMovesEveryIntervalUpByOne) {
 }
 
 TEST(SqpSolver, SolveAllocatesNothingAfterSetup) {
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
   for (const char* file : {"vdp.toml", "cstr.toml"}) {
     const Scenario s = scenario(file);
     for (Kind kind : {Kind::Ms, Kind::DcMesh}) {
@@ -244,6 +246,8 @@ TEST(SqpSolver, SolveAllocatesNothingAfterSetup) {
 }
 
 TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
   for (const char* file : {"vdp.toml", "cstr.toml"}) {
     const Scenario s = scenario(file);
     for (Method method : {Method::MultipleShooting, Method::Collocation}) {

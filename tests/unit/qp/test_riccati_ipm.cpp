@@ -427,7 +427,8 @@ TEST(NoAllocGuard, CountsAllocations) {
 }
 
 TEST(RiccatiIpm, SolveAfterSetupAllocatesNothing) {
-  ASSERT_TRUE(test::counts_malloc()) << "malloc is not counted in this build (sanitizer?)";
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
   std::mt19937 rng(81);
   struct Case {
     Index N, nx, nu, ng;

@@ -148,6 +148,8 @@ TEST(SuccessiveLinearization, RateBoundsAugmentTheStateWithThePreviousInput) {
 }
 
 TEST(SuccessiveLinearization, MpcStepWithOurQpAllocatesNothingAfterTheFirst) {
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
   for (bool rate : {false, true}) {
     OcpProblem p = vdp(10);
     if (rate) {
