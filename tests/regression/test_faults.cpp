@@ -153,21 +153,34 @@ INSTANTIATE_TEST_SUITE_P(NlpMethods, Faults, ::testing::Values(Method::MultipleS
                            return param_info.param == Method::MultipleShooting ? "ms" : "dc";
                          });
 
-// 1000 seeded random VdP initial states, some far outside what the input bound can recover from,
-// in closed loop: no crash, no non-finite or inadmissible input, every failure reported.
+// Seeded random VdP initial states, many far outside what the input bound can recover from, in
+// closed loop with every method x solver: no crash, no non-finite or inadmissible input, every
+// failure reported and counted. Our solvers see 1000 states each; IPOPT, 100 times slower per
+// step, 500 each (1000 over its two methods).
 TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
   Scenario s = vdp();
   s.steps = 3;
-  std::mt19937 rng(2026);
-  std::uniform_real_distribution<double> U(-6.0, 6.0);
-  std::map<std::string, int> statuses;
-  for (Method m : {Method::MultipleShooting, Method::Collocation}) {
+  struct Pair {
+    Method method;
+    SolverKind solver;
+    int trials;
+  };
+  const Pair pairs[] = {{Method::MultipleShooting, SolverKind::Ipopt, 500},
+                        {Method::Collocation, SolverKind::Ipopt, 500},
+                        {Method::MultipleShooting, SolverKind::Sqp, 1000},
+                        {Method::Collocation, SolverKind::Sqp, 1000},
+                        {Method::SuccessiveLinearization, SolverKind::Qp, 1000}};
+  for (const Pair& pair : pairs) {
+    std::mt19937 rng(2026);  // the same states for every pair
+    std::uniform_real_distribution<double> U(-6.0, 6.0);
+    std::map<std::string, int> statuses;
     ControllerOptions options = s.controller;
-    options.method = m;
+    options.method = pair.method;
+    options.solver = pair.solver;
     options.initial_guess = InitialGuess::Shift;
     options.ipopt.max_iterations = 30;  // hopeless states then fail fast; the statuses are what is tested
     CvodesIntegrator plant(*s.problem.model, s.plant);
-    for (int trial = 0; trial < 500; ++trial) {
+    for (int trial = 0; trial < pair.trials; ++trial) {
       Vector x0(2);
       x0 << U(rng), U(rng);
       auto fresh = make_controller(s.problem, options);  // no warm start across trials
@@ -184,11 +197,12 @@ TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
         EXPECT_LT(log.steps(), s.steps);
       }
     }
+    std::printf("Monte Carlo %s/%s, %d runs of 3 steps:", to_string(pair.method), to_string(pair.solver),
+                pair.trials);
+    for (const auto& [st, n] : statuses) std::printf(" %s %d", st.c_str(), n);
+    std::printf("\n");
+    EXPECT_GT(statuses["ok"], 0);
   }
-  std::printf("Monte Carlo, 1000 runs of 3 steps:");
-  for (const auto& [st, n] : statuses) std::printf(" %s %d", st.c_str(), n);
-  std::printf("\n");
-  EXPECT_GT(statuses["ok"], 0);
 }
 
 }  // namespace
