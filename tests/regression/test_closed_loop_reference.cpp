@@ -2,6 +2,7 @@
 // (tests/data/reference) and, for the CSTR, the setpoint, the bounds and the two methods' agreement.
 #include "nmpc/report/metrics.hpp"
 #include "nmpc/scenario/scenario.hpp"
+#include "support/closed_loop_runs.hpp"
 #include "support/reference_csv.hpp"
 #include "support/tolerances.hpp"
 
@@ -10,15 +11,11 @@
 namespace nmpc {
 namespace {
 
-std::string example(const std::string& name) { return std::string(NMPC_SOURCE_DIR) + "/examples/" + name; }
+using test::load_example;
+using test::scaled_difference;
 
 ClosedLoopLog run(const Scenario& s, Method method, InitialGuess guess) {
-  ControllerOptions options = s.controller;
-  options.method = method;
-  options.initial_guess = guess;
-  auto controller = make_controller(s.problem, options);
-  CvodesIntegrator plant(*s.problem.model, s.plant);
-  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+  return test::run_closed_loop(s, method, SolverKind::Ipopt, guess);
 }
 
 struct VdpCase {
@@ -31,7 +28,7 @@ class VdpReference : public ::testing::TestWithParam<VdpCase> {};
 
 TEST_P(VdpReference, ClosedLoopEqualsTheAuthorsCasadiRun) {
   const VdpCase& c = GetParam();
-  const Scenario s = load_scenario(example("vdp.toml"));
+  const Scenario s = load_example("vdp.toml");
   const ClosedLoopLog log = run(s, c.method, c.guess);
   ASSERT_EQ(log.steps(), 40);
   ASSERT_TRUE(log.termination.empty()) << log.termination;
@@ -64,7 +61,7 @@ INSTANTIATE_TEST_SUITE_P(
     });
 
 TEST(CstrClosedLoop, BothMethodsReachTheSetpointWithinBoundsAndAgree) {
-  const Scenario s = load_scenario(example("cstr.toml"));
+  const Scenario s = load_example("cstr.toml");
   std::vector<ClosedLoopLog> logs;
   for (Method m : {Method::MultipleShooting, Method::Collocation}) {
     logs.push_back(run(s, m, InitialGuess::Shift));
@@ -91,7 +88,7 @@ TEST(CstrClosedLoop, BothMethodsReachTheSetpointWithinBoundsAndAgree) {
 }
 
 TEST(CstrClosedLoop, ReferenceGuessAndShiftGiveTheSameClosedLoop) {
-  Scenario s = load_scenario(example("cstr.toml"));
+  Scenario s = load_example("cstr.toml");
   s.steps = 20;
   const ClosedLoopLog a = run(s, Method::MultipleShooting, InitialGuess::Reference);
   const ClosedLoopLog b = run(s, Method::MultipleShooting, InitialGuess::Shift);
@@ -108,25 +105,13 @@ namespace nmpc {
 namespace {
 
 Scenario with_update(const std::string& file, LinearizationUpdate update) {
-  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+  Scenario s = test::load_example(file);
   s.controller.successive_linearization.update = update;
   return s;
 }
 
 ClosedLoopLog run_sl(const Scenario& s, SolverKind solver) {
-  ControllerOptions options = s.controller;
-  options.method = Method::SuccessiveLinearization;
-  options.solver = solver;
-  auto controller = make_controller(s.problem, options);
-  CvodesIntegrator plant(*s.problem.model, s.plant);
-  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
-}
-
-double scaled_difference(const Matrix& a, const Matrix& b) {
-  double worst = 0.0;
-  for (Index i = 0; i < a.cols(); ++i)
-    worst = std::max(worst, (a.col(i) - b.col(i)).cwiseAbs().maxCoeff() / a.col(i).cwiseAbs().maxCoeff());
-  return worst;
+  return test::run_closed_loop(s, Method::SuccessiveLinearization, solver, s.controller.initial_guess);
 }
 
 struct SlCase {
@@ -168,7 +153,7 @@ INSTANTIATE_TEST_SUITE_P(
 // Our QP solver and IPOPT on the same QPs: the closed loops agree to 1e-6, scaled.
 TEST(SuccessiveLinearization, QpAndIpoptAgreeOnBothScenarios) {
   for (const char* file : {"vdp.toml", "cstr.toml"}) {
-    Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
+    Scenario s = test::load_example(file);
     if (std::string(file) == "cstr.toml") s.steps = 40;
     const ClosedLoopLog a = run_sl(s, SolverKind::Qp), b = run_sl(s, SolverKind::Ipopt);
     EXPECT_LT(scaled_difference(a.U, b.U), 1e-6) << file;

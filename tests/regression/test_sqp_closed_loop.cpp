@@ -4,6 +4,7 @@
 // scaled by its largest magnitude. Every step must be solved.
 #include "nmpc/report/metrics.hpp"
 #include "nmpc/scenario/scenario.hpp"
+#include "support/closed_loop_runs.hpp"
 #include "support/reference_csv.hpp"
 #include "support/tolerances.hpp"
 
@@ -15,26 +16,8 @@ namespace {
 /// SQP against IPOPT closed loops of the CSTR (both converged to 1e-8 KKT tolerances).
 constexpr double kSqpIpoptClosedLoop = 1e-5;
 
-Scenario scenario(const std::string& file) {
-  return load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file);
-}
-
-ClosedLoopLog run(const Scenario& s, Method method, SolverKind solver, InitialGuess guess) {
-  ControllerOptions options = s.controller;
-  options.method = method;
-  options.solver = solver;
-  options.initial_guess = guess;
-  auto controller = make_controller(s.problem, options);
-  CvodesIntegrator plant(*s.problem.model, s.plant);
-  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
-}
-
-double scaled_difference(const Matrix& a, const Matrix& b) {
-  double worst = 0.0;
-  for (Index i = 0; i < a.cols(); ++i)
-    worst = std::max(worst, (a.col(i) - b.col(i)).cwiseAbs().maxCoeff() / b.col(i).cwiseAbs().maxCoeff());
-  return worst;
-}
+Scenario scenario(const std::string& file) { return test::load_example(file); }
+using test::run_closed_loop;
 
 struct VdpCase {
   Method method;
@@ -47,7 +30,7 @@ class VdpSqp : public ::testing::TestWithParam<VdpCase> {};
 TEST_P(VdpSqp, ClosedLoopEqualsTheAuthorsRun) {
   const VdpCase& c = GetParam();
   const Scenario s = scenario("vdp.toml");
-  const ClosedLoopLog log = run(s, c.method, SolverKind::Sqp, c.guess);
+  const ClosedLoopLog log = run_closed_loop(s, c.method, SolverKind::Sqp, c.guess);
   ASSERT_EQ(log.steps(), 40);
   ASSERT_TRUE(log.termination.empty()) << log.termination;
   for (const auto& st : log.status) EXPECT_EQ(st, "ok");
@@ -81,7 +64,7 @@ TEST(CstrSqp, ReachesTheSetpointWithinEveryBoundAndAgreesWithIpopt) {
   const Scenario s = scenario("cstr.toml");
   for (Method m : {Method::MultipleShooting, Method::Collocation}) {
     SCOPED_TRACE(to_string(m));
-    const ClosedLoopLog log = run(s, m, SolverKind::Sqp, InitialGuess::Shift);
+    const ClosedLoopLog log = run_closed_loop(s, m, SolverKind::Sqp, InitialGuess::Shift);
     ASSERT_EQ(log.steps(), 100);
     for (const auto& st : log.status) EXPECT_EQ(st, "ok");
     const Vector x_last = log.X.row(log.steps() - 1).transpose();
@@ -89,9 +72,9 @@ TEST(CstrSqp, ReachesTheSetpointWithinEveryBoundAndAgreesWithIpopt) {
       EXPECT_LT(std::abs(x_last[i] - s.problem.xs[i]) / std::abs(s.problem.xs[i]), test::kCstrSetpoint) << i;
     EXPECT_LT(compute_metrics(s.problem, log).max_constraint_violation, test::kBoundViolation);
     EXPECT_NEAR(log.U.col(1).minCoeff(), s.problem.u_min[1], 1e-6);  // F starts on its lower bound
-    const ClosedLoopLog ipopt = run(s, m, SolverKind::Ipopt, InitialGuess::Shift);
-    EXPECT_LT(scaled_difference(log.U, ipopt.U), kSqpIpoptClosedLoop);
-    EXPECT_LT(scaled_difference(log.X, ipopt.X), kSqpIpoptClosedLoop);
+    const ClosedLoopLog ipopt = run_closed_loop(s, m, SolverKind::Ipopt, InitialGuess::Shift);
+    EXPECT_LT(test::scaled_difference(ipopt.U, log.U), kSqpIpoptClosedLoop);
+    EXPECT_LT(test::scaled_difference(ipopt.X, log.X), kSqpIpoptClosedLoop);
   }
 }
 
