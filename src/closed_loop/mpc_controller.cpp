@@ -236,9 +236,6 @@ std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const 
   if (options.solver != SolverKind::Ipopt && options.solver != SolverKind::Sqp)
     throw SetupError(std::string("solver ") + to_string(options.solver) + " is not available for method " +
                      to_string(options.method) + " (use ipopt or sqp)");
-  if (problem.soft_state_bounds)
-    throw SetupError(std::string("soft state bounds are available for successive-linearization only, not yet for ") +
-                     to_string(options.method));
   std::unique_ptr<Transcription> nlp;
   if (options.method == Method::MultipleShooting)
     nlp = std::make_unique<MultipleShooting>(problem, options.multiple_shooting);

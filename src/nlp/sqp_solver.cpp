@@ -3,6 +3,7 @@
 #include "core/detail/initialized_llt.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 
@@ -52,6 +53,7 @@ std::string SqpOptions::validate() const {
   if (!positive(tol_inequality)) return "SqpOptions: tol_inequality must be > 0";
   if (!positive(tol_complementarity)) return "SqpOptions: tol_complementarity must be > 0";
   if (max_iterations < 1) return "SqpOptions: max_iterations must be >= 1";
+  if (!(max_time_s > 0.0)) return "SqpOptions: max_time_s must be positive";
   if (!positive(min_eigenvalue)) return "SqpOptions: min_eigenvalue must be > 0";
   if (!(armijo > 0.0 && armijo < 0.5)) return "SqpOptions: armijo must be in (0, 0.5)";
   if (!(backtracking > 0.0 && backtracking < 1.0)) return "SqpOptions: backtracking must be in (0, 1)";
@@ -68,6 +70,17 @@ const SqpOptions& checked(const SqpOptions& options) {
   const std::string message = options.validate();
   if (!message.empty()) throw SetupError(message);
   return options;
+}
+
+const char* qp_failure_message(SolveStatus status) {
+  switch (status) {
+    case SolveStatus::Infeasible: return "the QP subproblem is infeasible";
+    case SolveStatus::Unbounded: return "the QP subproblem is unbounded";
+    case SolveStatus::MaxIterations: return "the QP subproblem reached its iteration limit";
+    case SolveStatus::TimeLimit: return "the time budget ran out in a QP subproblem";
+    case SolveStatus::NumericalFailure: return "the QP subproblem broke down numerically";
+    default: return "the QP subproblem was not solved";
+  }
 }
 
 double inf_norm(const Vector& v) { return v.size() > 0 ? v.cwiseAbs().maxCoeff() : 0.0; }
@@ -149,8 +162,10 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   nr_ = nlp_.rate_rows();
   ns_ = nlp_.stage_size();
   nb_ = nlp_.block_rows();
+  nsr_ = static_cast<int>(nlp_.soft_rows().size());
+  nv_ = static_cast<int>(ns_) - nx_ - nc_;  // u_k and the slacks s_k
   nxa_ = nx_ + (nr_ > 0 ? nu_ : 0);
-  nz_ = nx_ + nu_;
+  nz_ = nx_ + nv_;
   nw_ = nlp_.num_variables();
   ng_ = nlp_.num_constraints();
   if (nd_ != nc_ + nx_)
@@ -206,17 +221,19 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
     for (Index i = 0; i < nx_ && k > 0; ++i)
       if (bounded(nlp_.state_offset(k) + i)) bx_[k].push_back(i);
     if (k == N_) break;
-    for (Index i = 0; i < nu_; ++i)
+    for (Index i = 0; i < nv_; ++i)  // u_k, then s_k >= 0
       if (bounded(nlp_.control_offset(k) + i)) bu_[k].push_back(i);
     for (Index i = 0; i < nc_; ++i)
       if (bounded(nlp_.state_offset(k) + nx_ + i)) bc_[k].push_back(i);
   }
 
-  OcpQpDims dims = OcpQpDims::uniform(N_, nxa_, nu_, true);
+  // QP stage k: state [dx_k; du_{k-1}] (with rate bounds), input [du_k; ds_k]; general rows:
+  // rate rows, collocation-state bounds, soft-bound rows.
+  OcpQpDims dims = OcpQpDims::uniform(N_, nxa_, nv_, true);
   for (int k = 0; k <= N_; ++k) {
     dims.nbx[k] = static_cast<Index>(bx_[k].size());
     dims.nbu[k] = static_cast<Index>(bu_[k].size());
-    dims.ng[k] = k < N_ ? nr_ + static_cast<Index>(bc_[k].size()) : 0;
+    dims.ng[k] = k < N_ ? nr_ + static_cast<Index>(bc_[k].size()) + nsr_ : 0;
   }
   dims.validate();
   qp_ = OcpQp(dims);
@@ -225,7 +242,7 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
     for (std::size_t i = 0; i < bu_[k].size(); ++i) qp_.idxbu[k][i] = bu_[k][i];
     if (k == N_) break;
     // The state carries u_k to stage k+1, and row i of the rate block is du_k[i] - du_{k-1}[i].
-    if (nr_ > 0) qp_.B[k].bottomRows(nu_).setIdentity();
+    if (nr_ > 0) qp_.B[k].bottomLeftCorner(nu_, nu_).setIdentity();
     for (int i = 0; i < nr_; ++i) {
       qp_.C[k](i, nx_ + i) = -1.0;
       qp_.D[k](i, i) = 1.0;
@@ -245,7 +262,7 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   lu_.assign(N_, Eigen::PartialPivLU<Matrix>(nd_));
   Matrix T = Matrix::Zero(ns_, nz_);
   T.topLeftCorner(nx_, nx_).setIdentity();
-  T.bottomRightCorner(nu_, nu_).setIdentity();
+  T.bottomRightCorner(nv_, nv_).setIdentity();
   T_.assign(N_, T);
   t_.assign(N_, Vector::Zero(ns_));
   K_.setZero(nd_, nd_);
@@ -377,11 +394,11 @@ void SqpSolver::build_qp(const Vector& w) {
     K_.rightCols(nx_) = J.rightCols(nx_);
     lu_[k].compute(K_);
     rhs_.leftCols(nx_) = -J.leftCols(nx_);
-    rhs_.middleCols(nx_, nu_) = -J.middleCols(nx_ + nc_, nu_);
+    rhs_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
     rhs_.col(nz_) = -g_.segment(row0, nd_);
     E_ = lu_[k].solve(rhs_);
     qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
-    qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nu_);
+    qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
     qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
     T_[k].middleRows(nx_, nc_) = E_.topLeftCorner(nc_, nz_);
     t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
@@ -395,10 +412,10 @@ void SqpSolver::build_qp(const Vector& w) {
     gz_.noalias() = T_[k].transpose() * gy_;
     clip(Hz_, V_z_, work_z_, llt_z_);
     qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
-    qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nu_, nx_);
-    qp_.R[k] = Hz_.bottomRightCorner(nu_, nu_);
+    qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nv_, nx_);
+    qp_.R[k] = Hz_.bottomRightCorner(nv_, nv_);
     qp_.q[k].head(nx_) = gz_.head(nx_);
-    qp_.r[k] = gz_.tail(nu_);
+    qp_.r[k] = gz_.tail(nv_);
 
     // Bounds as bounds on the step.
     for (std::size_t i = 0; i < bx_[k].size(); ++i) {
@@ -420,9 +437,21 @@ void SqpSolver::build_qp(const Vector& w) {
     for (std::size_t j = 0; j < bc_[k].size(); ++j) {
       const Index c = bc_[k][j], row = nr_ + static_cast<Index>(j), v = so + nx_ + c;
       qp_.C[k].row(row).head(nx_) = E_.row(c).head(nx_);
-      qp_.D[k].row(row) = E_.row(c).segment(nx_, nu_);
+      qp_.D[k].row(row) = E_.row(c).segment(nx_, nv_);
       qp_.lg[k][row] = lb[v] - w[v] - E_(c, nz_);
       qp_.ug[k][row] = ub[v] - w[v] - E_(c, nz_);
+    }
+    // Soft-bound rows: the point's state step (affine in (dx, du), as above) plus sign x ds_j.
+    const auto& soft = nlp_.soft_rows();
+    const Index soft0 = nr_ + static_cast<Index>(bc_[k].size());
+    for (int r = 0; r < nsr_; ++r) {
+      const Transcription::SoftRow& sr = soft[static_cast<std::size_t>(r)];
+      const Index e = eliminated_row(sr), row = soft0 + r, g = row0 + nlp_.soft_row_offset() + r;
+      qp_.C[k].row(row).head(nx_) = E_.row(e).head(nx_);
+      qp_.D[k].row(row) = E_.row(e).segment(nx_, nv_);
+      qp_.D[k](row, nu_ + sr.slack) += sr.sign;
+      qp_.lg[k][row] = glb[g] - g_[g] - E_(e, nz_);
+      qp_.ug[k][row] = gub[g] - g_[g] - E_(e, nz_);
     }
   }
   const Index soN = nlp_.state_offset(N_);
@@ -448,11 +477,11 @@ void SqpSolver::expand_step() {
   for (int k = 0; k < N_; ++k) {
     const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
     zz_.head(nx_) = sol_.x[k].head(nx_);
-    zz_.tail(nu_) = sol_.u[k];
+    zz_.tail(nv_) = sol_.u[k];
     dy_ = t_[k];
     dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k)
     p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
-    p_.segment(co, nu_) = sol_.u[k];
+    p_.segment(co, nv_) = sol_.u[k];
     for (std::size_t i = 0; i < bu_[k].size(); ++i)
       z_qp_[co + bu_[k][i]] = sol_.lam_ubu[k][static_cast<Index>(i)] - sol_.lam_lbu[k][static_cast<Index>(i)];
     for (int i = 0; i < nr_; ++i) lambda_qp_[row0 + nd_ + i] = sol_.lam_ug[k][i] - sol_.lam_lg[k][i];
@@ -466,6 +495,13 @@ void SqpSolver::expand_step() {
     gy_.noalias() += Hy * dy_;
     rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
     rc_.tail(nx_) = -sol_.pi[k].head(nx_);
+    // Soft rows act on the eliminated points too (d row / d point state = 1).
+    const Index soft0 = nr_ + static_cast<Index>(bc_[k].size());
+    for (int r = 0; r < nsr_; ++r) {
+      const double m = sol_.lam_ug[k][soft0 + r] - sol_.lam_lg[k][soft0 + r];
+      lambda_qp_[row0 + nlp_.soft_row_offset() + r] = m;
+      rc_[eliminated_row(nlp_.soft_rows()[static_cast<std::size_t>(r)])] -= m;
+    }
     // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
     // (PartialPivLU's own transposed solve permutes in place, which allocates).
     const Matrix& LU = lu_[k].matrixLU();
@@ -511,6 +547,14 @@ void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
       sol_.lam_ug[k][row] = std::max(m, 0.0);
       sol_.lam_lg[k][row] = std::max(-m, 0.0);
     }
+    const Index soft0 = nr_ + static_cast<Index>(bc_[k].size());
+    for (int r = 0; r < nsr_; ++r) {
+      const Transcription::SoftRow& sr = nlp_.soft_rows()[static_cast<std::size_t>(r)];
+      const double m = lambda[row0 + nlp_.soft_row_offset() + r];
+      sol_.lam_ug[k][soft0 + r] = std::max(m, 0.0);
+      sol_.lam_lg[k][soft0 + r] = std::max(-m, 0.0);
+      if (sr.point == nlp_.extra_states()) sol_.pi[k][sr.state] -= m;  // a row on x_{k+1}
+    }
   }
 }
 
@@ -535,6 +579,8 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     return r;
   }
   double mu = 0.0;  // merit penalty, nondecreasing within a solve
+  const auto start = std::chrono::steady_clock::now();
+  const double qp_time_cap = options_.qp.max_time_s;
   for (int it = 0;; ++it) {
     kkt_residuals(w, lambda, z, r);
     r.objective = f;
@@ -551,6 +597,17 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       return r;
     }
 
+    if (std::isfinite(options_.max_time_s)) {
+      const double left = options_.max_time_s -
+                          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      if (left <= 0.0) {
+        r.status = SolveStatus::TimeLimit;
+        r.message = "the time budget ran out";
+        return r;
+      }
+      ipm_.set_time_limit(std::min(left, qp_time_cap));
+    }
+
     // The Hessian only now: the point that passes the test above needs none.
     if (!evaluate_hessian(w, lambda)) {
       r.status = SolveStatus::EvaluationFailed;
@@ -559,6 +616,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     }
     build_qp(w);
     RiccatiIpmResult qr;
+    bool warm = true;
     if (options_.qp_warm_start && it == 0 && (lambda.any() || z.any())) {
       // A warm-started solve (the controller's shift): the QP multipliers from the guess.
       qp_guess_from(lambda, z);
@@ -572,14 +630,19 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       qr = ipm_.solve_warm(qp_, sol_);
     } else {
       qr = ipm_.solve(qp_, sol_);
+      warm = false;
     }
     r.qp_iterations += qr.iterations;
+    if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
+      // A warm start far from the QP's central path can stall the interior point (multipliers
+      // of 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
+      qr = ipm_.solve(qp_, sol_);
+      r.qp_iterations += qr.iterations;
+    }
     if (qr.status != SolveStatus::Solved) {
-      r.status = qr.status == SolveStatus::Infeasible         ? SolveStatus::Infeasible
-                 : qr.status == SolveStatus::NumericalFailure ? SolveStatus::NumericalFailure
-                                                              : SolveStatus::Failed;
-      r.message = qr.status == SolveStatus::Infeasible ? "the QP subproblem is infeasible"
-                                                       : "the QP subproblem was not solved";
+      // The QP's own outcome names the step's failure (an iteration cap, a time budget, ...).
+      r.status = qr.status;
+      r.message = qp_failure_message(qr.status);
       return r;
     }
     expand_step();

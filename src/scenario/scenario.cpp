@@ -352,14 +352,14 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.globalization = word("sqp.globalization", "merit-line-search", parse_sqp_globalization);
   sq.min_eigenvalue = in.real("sqp.min_eigenvalue", false, sq.min_eigenvalue);
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
-  // One budget for every solver's step: IPOPT's CPU-time limit and the wall-time limit of our QP
-  // solver (inside SQP, per QP subproblem).
+  // One budget for every solver's step: IPOPT's CPU-time limit, the wall-time limit of our QP
+  // solver, and that of the whole SQP solve (its QPs get what is left).
   if (in.has("time_budget")) {
     const double budget = in.real("time_budget", false, 0.0);
     if (!(budget > 0.0)) in.fail("time_budget", "must be a positive number of seconds", in.node("time_budget"));
     ip.max_cpu_time = budget;
     c.qp.max_time_s = budget;
-    c.sqp.qp.max_time_s = budget;
+    c.sqp.max_time_s = budget;
   }
   s.plant.rtol = in.real("plant.rtol", false, s.plant.rtol);
   s.plant.atol = in.real("plant.atol", false, s.plant.atol);

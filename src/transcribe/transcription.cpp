@@ -1,5 +1,7 @@
 #include "nmpc/transcribe/transcription.hpp"
 
+#include <cmath>
+
 namespace nmpc {
 
 InitialGuess parse_initial_guess(const std::string& word) {
@@ -26,37 +28,65 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   nu_ = problem_.nu();
   N_ = problem_.N;
   extra_ = extra_states * nx_;
-  stage_size_ = nx_ + extra_ + nu_;
+  const std::vector<int> soft_states = problem_.soft_state_bounds ? problem_.bounded_states() : std::vector<int>{};
+  nsl_ = static_cast<int>(soft_states.size());
+  // Every state point after x_k gets a row per finite side of each soft state (x_0 is fixed).
+  for (int point = 0; point <= extra_states; ++point) {
+    for (int j = 0; j < nsl_; ++j) {
+      const int i = soft_states[static_cast<std::size_t>(j)];
+      if (std::isfinite(problem_.x_min[i])) soft_rows_.push_back({point, i, j, +1.0});
+      if (std::isfinite(problem_.x_max[i])) soft_rows_.push_back({point, i, j, -1.0});
+    }
+  }
+  stage_size_ = nx_ + extra_ + nu_ + nsl_;
   nw_ = static_cast<Index>(N_) * stage_size_ + nx_;
   dyn_rows_ = dynamics_rows;
   rate_rows_ = problem_.has_rate_bounds() ? nu_ : 0;
-  block_rows_ = dyn_rows_ + rate_rows_;
+  block_rows_ = dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size());
   ng_ = static_cast<Index>(N_) * block_rows_;
   dx_.resize(nx_);
   qx_.resize(nx_);
   du_.resize(nu_);
   ru_.resize(nu_);
 
-  // Variable bounds: every state (mesh and extra) has the state bounds, every input the input bounds.
+  // Variable bounds: every state (mesh and extra) has the state bounds, every input the input
+  // bounds; with soft bounds the soft states' bounds move to the soft rows and slacks are >= 0.
+  Vector x_lb = problem_.x_min, x_ub = problem_.x_max;
+  for (const int i : soft_states) {
+    x_lb[i] = -kInf;
+    x_ub[i] = kInf;
+  }
   w_lb_.resize(nw_);
   w_ub_.resize(nw_);
   for (int k = 0; k <= N_; ++k) {
     const int points = k < N_ ? 1 + extra_states : 1;
     for (int j = 0; j < points; ++j) {
-      w_lb_.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.x_min;
-      w_ub_.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.x_max;
+      w_lb_.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = x_lb;
+      w_ub_.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = x_ub;
     }
     if (k < N_) {
       w_lb_.segment(control_offset(k), nu_) = problem_.u_min;
       w_ub_.segment(control_offset(k), nu_) = problem_.u_max;
+      w_lb_.segment(slack_offset(k), nsl_).setZero();
+      w_ub_.segment(slack_offset(k), nsl_).setConstant(kInf);
     }
   }
-  // Constraint bounds: dynamics are equalities; rate rows of k >= 1 hold u_k - u_{k-1}.
+  // Constraint bounds: dynamics are equalities; rate rows of k >= 1 hold u_k - u_{k-1}; a soft
+  // row has one finite side.
   g_lb_.setZero(ng_);
   g_ub_.setZero(ng_);
-  for (int k = 1; k < N_ && rate_rows_ > 0; ++k) {
-    g_lb_.segment(k * block_rows_ + dyn_rows_, nu_) = problem_.du_min;
-    g_ub_.segment(k * block_rows_ + dyn_rows_, nu_) = problem_.du_max;
+  for (int k = 0; k < N_; ++k) {
+    const Index row0 = k * block_rows_;
+    if (k > 0 && rate_rows_ > 0) {
+      g_lb_.segment(row0 + dyn_rows_, nu_) = problem_.du_min;
+      g_ub_.segment(row0 + dyn_rows_, nu_) = problem_.du_max;
+    }
+    for (std::size_t r = 0; r < soft_rows_.size(); ++r) {
+      const SoftRow& row = soft_rows_[r];
+      const Index g = row0 + soft_row_offset() + static_cast<Index>(r);
+      g_lb_[g] = row.sign > 0.0 ? problem_.x_min[row.state] : -kInf;
+      g_ub_[g] = row.sign > 0.0 ? kInf : problem_.x_max[row.state];
+    }
   }
   set_initial_state(Vector::Zero(nx_), problem_.us);
 }
@@ -65,15 +95,22 @@ void Transcription::finish_setup() {
   // Jacobian: interval by interval, the method's dynamics entries, then the rate entries.
   std::vector<std::pair<int, Index>> entries;
   jac_stage_start_.resize(N_);
+  jac_linear_start_.resize(N_);
   for (int k = 0; k < N_; ++k) {
     const int row0 = k * static_cast<int>(block_rows_);
     jac_stage_start_[k] = jac_.nnz();
     entries.clear();
     dynamics_jacobian_structure(k, entries);
     for (const auto& [r, c] : entries) jac_.push(row0 + r, static_cast<int>(c));
+    jac_linear_start_[k] = jac_.nnz();
     for (int i = 0; i < rate_rows_; ++i) {
       jac_.push(row0 + dyn_rows_ + i, static_cast<int>(control_offset(k) + i));
       if (k > 0) jac_.push(row0 + dyn_rows_ + i, static_cast<int>(control_offset(k - 1) + i));
+    }
+    for (std::size_t r = 0; r < soft_rows_.size(); ++r) {
+      const int row = row0 + static_cast<int>(soft_row_offset() + static_cast<Index>(r));
+      jac_.push(row, static_cast<int>(soft_row_state(k, soft_rows_[r])));
+      jac_.push(row, static_cast<int>(slack_offset(k) + soft_rows_[r].slack));
     }
   }
   // Hessian: the cost's blocks, then the method's.
@@ -94,6 +131,9 @@ void Transcription::finish_setup() {
   for (int i = 0; i < nx_; ++i) terminal.push_back(state_offset(N_) + i);
   terminal_table_ = hessian_block(terminal);
   for (int k = 0; k < N_; ++k) dynamics_hessian_structure(k);
+  slack_hess_.clear();
+  for (int k = 0; k < N_; ++k)
+    for (int j = 0; j < nsl_; ++j) slack_hess_.push_back(hessian_block({slack_offset(k) + j})(0, 0));
 
   const int nz = nx_ + nu_;
   cost_H_.setZero(nz, nz);
@@ -147,7 +187,10 @@ void Transcription::initial_guess(InitialGuess guess, const Vector* previous, Ve
     for (int k = 0; k <= N_; ++k) {
       for (int j = 0; j < (k < N_ ? points : 1); ++j)
         w0.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.xs;
-      if (k < N_) w0.segment(control_offset(k), nu_) = problem_.us;
+      if (k < N_) {
+        w0.segment(control_offset(k), nu_) = problem_.us;
+        w0.segment(slack_offset(k), nsl_).setZero();
+      }
     }
   }
   w0.head(nx_) = w_lb_.head(nx_);
@@ -179,6 +222,10 @@ bool Transcription::eval_objective(ConstVectorRef w, double& f) {
   dx_ = w.segment(state_offset(N_), nx_) - problem_.xs;
   qx_.noalias() = problem_.QN * dx_;
   f += dx_.dot(qx_);
+  for (int k = 0; k < N_ && nsl_ > 0; ++k) {
+    const auto s = w.segment(slack_offset(k), nsl_);
+    f += problem_.soft_l1 * s.sum() + problem_.soft_l2 * s.squaredNorm();
+  }
   return std::isfinite(f);
 }
 
@@ -198,6 +245,9 @@ bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
   }
   dx_ = w.segment(state_offset(N_), nx_) - problem_.xs;
   grad.segment(state_offset(N_), nx_).noalias() += 2.0 * (problem_.QN * dx_);
+  for (int k = 0; k < N_ && nsl_ > 0; ++k)
+    grad.segment(slack_offset(k), nsl_).array() =
+        problem_.soft_l1 + 2.0 * problem_.soft_l2 * w.segment(slack_offset(k), nsl_).array();
   return grad.allFinite();
 }
 
@@ -210,6 +260,11 @@ bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
       g.segment(row0 + dyn_rows_, nu_) = w.segment(control_offset(k), nu_);
       if (k > 0) g.segment(row0 + dyn_rows_, nu_) -= w.segment(control_offset(k - 1), nu_);
     }
+    for (std::size_t r = 0; r < soft_rows_.size(); ++r) {
+      const SoftRow& row = soft_rows_[r];
+      g[row0 + soft_row_offset() + static_cast<Index>(r)] =
+          w[soft_row_state(k, row)] + row.sign * w[slack_offset(k) + row.slack];
+    }
   }
   return ok;
 }
@@ -218,11 +273,14 @@ bool Transcription::eval_jacobian(ConstVectorRef w, VectorRef values) {
   bool ok = true;
   for (int k = 0; k < N_; ++k) {
     ok = eval_dynamics_jacobian(k, w, values.data() + jac_stage_start_[k]) && ok;
-    const Index end = k + 1 < N_ ? jac_stage_start_[k + 1] : jac_.nnz();
-    Index pos = end - (k > 0 ? 2 : 1) * rate_rows_;
+    Index pos = jac_linear_start_[k];
     for (int i = 0; i < rate_rows_; ++i) {
       values[pos++] = 1.0;
       if (k > 0) values[pos++] = -1.0;
+    }
+    for (const SoftRow& row : soft_rows_) {
+      values[pos++] = 1.0;
+      values[pos++] = row.sign;
     }
   }
   return ok;
@@ -242,6 +300,7 @@ bool Transcription::eval_hessian(ConstVectorRef w, double obj_factor, ConstVecto
     }
   }
   add_block(terminal_table_, problem_.QN, 2.0 * obj_factor, values);
+  for (const int v : slack_hess_) values[v] += 2.0 * problem_.soft_l2 * obj_factor;
   bool ok = true;
   for (int k = 0; k < N_; ++k)
     ok = eval_dynamics_hessian(k, w, lambda.segment(k * block_rows_, dyn_rows_), values) && ok;

@@ -65,6 +65,19 @@ struct Case {
   double spread;  // relative perturbation of x0 (absolute for components near zero)
 };
 
+// Largest |a - b| over the slacks of the soft state bounds, relative to max(1, largest |b|).
+double slack_difference(const Transcription& t, const Vector& a, const Vector& b) {
+  double diff = 0.0, scale = 1.0;
+  for (int k = 0; k < t.horizon(); ++k) {
+    for (int j = 0; j < t.slacks(); ++j) {
+      const Index v = t.slack_offset(k) + j;
+      diff = std::max(diff, std::abs(a[v] - b[v]));
+      scale = std::max(scale, std::abs(b[v]));
+    }
+  }
+  return diff / scale;
+}
+
 void compare(const Scenario& s, int kind, SqpHessian hessian, const Vector& x0, const std::string& label) {
   SCOPED_TRACE(label);
   std::unique_ptr<Transcription> t = make(s, kind);
@@ -85,6 +98,7 @@ void compare(const Scenario& s, int kind, SqpHessian hessian, const Vector& x0, 
   const NlpResult ri = ipopt.solve(*t, w0);
   ASSERT_EQ(ri.status, SolveStatus::Solved) << ri.message;
   EXPECT_LT(scaled_difference(*t, w, ri.w), kAgree);
+  EXPECT_LT(slack_difference(*t, w, ri.w), kAgree);
   const double lscale = std::max(1.0, ri.lambda.cwiseAbs().maxCoeff());
   EXPECT_LT((lambda - ri.lambda).cwiseAbs().maxCoeff() / lscale, kAgree);
   EXPECT_NEAR(r.objective, ri.objective, kAgree * std::max(1.0, std::abs(ri.objective)));
@@ -122,6 +136,64 @@ TEST(SqpVsIpopt, SameSolutionWithActiveStateBounds) {
     t->initial_guess(InitialGuess::Zeros, nullptr, w);
     ASSERT_EQ(sqp.solve(w, lambda, z).status, SolveStatus::Solved);
     EXPECT_LT(z.minCoeff(), -1e-3) << "a lower state bound is active (z = z_upper - z_lower)";
+  }
+}
+
+// The VdP with x1 >= -0.2 from x1 = -0.8: infeasible with hard bounds (no input brings x1 inside
+// within one sample), solvable with soft ones; every soft row sign and the collocation points'
+// rows are exercised (x_max on x2 gives upper rows).
+Scenario soft_vdp() {
+  Scenario s = scenario("vdp.toml");
+  s.problem.x_min = (Vector(2) << -0.2, -kInf).finished();
+  s.problem.x_max = (Vector(2) << kInf, 1.5).finished();
+  s.problem.soft_state_bounds = true;
+  s.x0 << -0.8, 1.0;
+  return s;
+}
+
+TEST(SqpVsIpopt, SameSolutionWithSoftStateBoundsFromAnInfeasibleStart) {
+  const Scenario s = soft_vdp();
+  for (int kind = 0; kind < 3; ++kind) {
+    for (SqpHessian h : {SqpHessian::Exact, SqpHessian::GaussNewton})
+      compare(s, kind, h, s.x0, "soft bounds, kind " + std::to_string(kind) + " " + to_string(h));
+    std::unique_ptr<Transcription> t = make(s, kind);
+    SqpSolver sqp(*t, {});
+    t->set_initial_state(s.x0, s.problem.us);
+    Vector w, lambda, z;
+    t->initial_guess(InitialGuess::Zeros, nullptr, w);
+    ASSERT_EQ(sqp.solve(w, lambda, z).status, SolveStatus::Solved);
+    // The bound is violated after the first sample: the slack says by how much.
+    const double violation = -0.2 - t->state(w, 1)[0];
+    EXPECT_GT(violation, 0.01);
+    EXPECT_GE(w[t->slack_offset(0)] + 1e-9, violation);
+  }
+}
+
+TEST(SqpVsIpopt, SoftStateBoundsGiveTheHardSolutionWhenItIsFeasible) {
+  // The active-bound case above (x1 >= -0.15 from the scenario's x0): the exact L1 penalty
+  // (1e3, far above the bound's multiplier) recovers the hard solution with zero slacks.
+  Scenario hard = scenario("vdp.toml");
+  hard.problem.x_min = (Vector(2) << -0.15, -kInf).finished();
+  Scenario soft = hard;
+  soft.problem.soft_state_bounds = true;
+  for (int kind = 0; kind < 3; ++kind) {
+    SCOPED_TRACE("kind " + std::to_string(kind));
+    std::unique_ptr<Transcription> th = make(hard, kind), ts = make(soft, kind);
+    SqpSolver sh(*th, {}), ss(*ts, {});
+    th->set_initial_state(hard.x0, hard.problem.us);
+    ts->set_initial_state(soft.x0, soft.problem.us);
+    Vector wh, ws, lh, ls, zh, zs;
+    th->initial_guess(InitialGuess::Zeros, nullptr, wh);
+    ts->initial_guess(InitialGuess::Zeros, nullptr, ws);
+    ASSERT_EQ(sh.solve(wh, lh, zh).status, SolveStatus::Solved);
+    ASSERT_EQ(ss.solve(ws, ls, zs).status, SolveStatus::Solved);
+    Matrix Xh, Uh, Xs, Us;
+    th->trajectory(wh, Xh, Uh);
+    ts->trajectory(ws, Xs, Us);
+    EXPECT_LT((Xh - Xs).cwiseAbs().maxCoeff(), kAgree);
+    EXPECT_LT((Uh - Us).cwiseAbs().maxCoeff(), kAgree);
+    EXPECT_LT(Xh.col(0).minCoeff(), -0.15 + 1e-6) << "the bound is active";
+    for (int k = 0; k < ts->horizon(); ++k) EXPECT_LT(ws[ts->slack_offset(k)], 1e-7) << "interval " << k;
   }
 }
 

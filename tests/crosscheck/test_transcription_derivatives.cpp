@@ -48,6 +48,18 @@ OcpProblem cstr_problem(int N) {
   return p;
 }
 
+// Soft state bounds on both problems: one-sided and two-sided bounds, so that soft rows of both
+// signs exist, with a quadratic penalty so that the slack Hessian is not zero.
+OcpProblem soft(OcpProblem p) {
+  p.x_min = p.xs - Vector::Constant(p.nx(), 0.5);
+  p.x_max = Vector::Constant(p.nx(), kInf);
+  p.x_max[0] = p.xs[0] + 0.5;
+  p.soft_state_bounds = true;
+  p.soft_l1 = 10.0;
+  p.soft_l2 = 3.0;
+  return p;
+}
+
 struct Case {
   std::string name;
   std::function<std::unique_ptr<Transcription>(int N)> make;
@@ -73,6 +85,16 @@ std::vector<Case> cases() {
          return std::make_unique<DirectCollocation>(cstr_problem(N),
                                                     DirectCollocationOptions{4, CollocationPoints::Radau});
        }},
+      {"ms_vdp_soft", [](int N) { return std::make_unique<MultipleShooting>(soft(vdp_problem(N)), MultipleShootingOptions{}); }},
+      {"ms_cstr_soft", [](int N) { return std::make_unique<MultipleShooting>(soft(cstr_problem(N)), MultipleShootingOptions{}); }},
+      {"dc_vdp_radau_soft", [](int N) {
+         return std::make_unique<DirectCollocation>(soft(vdp_problem(N)),
+                                                    DirectCollocationOptions{3, CollocationPoints::Radau});
+       }},
+      {"dc_cstr_legendre_quadrature_soft", [](int N) {
+         return std::make_unique<DirectCollocation>(
+             soft(cstr_problem(N)), DirectCollocationOptions{2, CollocationPoints::Legendre, CollocationCost::Quadrature});
+       }},
   };
 }
 
@@ -91,11 +113,13 @@ void random_point(const Transcription& t, std::mt19937& rng, Vector& w, Vector& 
   std::uniform_real_distribution<double> U(-1.0, 1.0);
   t.initial_guess(InitialGuess::Reference, nullptr, w);
   scale.resize(w.size());
-  const Index stage = t.control_offset(0) + t.nu();
+  const Index stage = t.stage_size();
   for (Index i = 0; i < w.size(); ++i) {
     const Index in_stage = i % stage;
-    const bool is_control = i < t.num_variables() - t.nx() && in_stage >= t.control_offset(0);
-    const double ref = is_control ? p.us[in_stage - t.control_offset(0)] : p.xs[in_stage % t.nx()];
+    const bool in_interval = i < t.num_variables() - t.nx();
+    const bool is_control = in_interval && in_stage >= t.control_offset(0) && in_stage < t.slack_offset(0);
+    const bool is_slack = in_interval && in_stage >= t.slack_offset(0);
+    const double ref = is_slack ? 0.5 : is_control ? p.us[in_stage - t.control_offset(0)] : p.xs[in_stage % t.nx()];
     scale[i] = std::max(0.1, 0.05 * std::abs(ref));
     w[i] = ref + scale[i] * U(rng);
   }
@@ -209,6 +233,48 @@ TEST(Transcription, ShiftGuessMovesEveryStageUpByOne) {
   ms.initial_guess(InitialGuess::Zeros, nullptr, w0);
   EXPECT_EQ(w0.tail(w0.size() - 2).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_EQ(ms.state(w0, 0), x0);
+}
+
+TEST(Transcription, SoftStateBoundsMoveTheStateBoundsToSoftRows) {
+  // x1 in [-0.2, 0.5] (two rows per point), x2 >= -1 (one row per point): 2 slacks per interval.
+  OcpProblem p = vdp_problem(3);
+  p.x_min << -0.2, -1.0;
+  p.x_max << 0.5, kInf;
+  p.soft_state_bounds = true;
+  MultipleShooting ms(p, {});
+  DirectCollocation dc(p, DirectCollocationOptions{2, CollocationPoints::Radau});
+  for (Transcription* t : {static_cast<Transcription*>(&ms), static_cast<Transcription*>(&dc)}) {
+    SCOPED_TRACE(t->method_name());
+    const int points = t->extra_states() + 1;  // the collocation states and x_{k+1}
+    ASSERT_EQ(t->slacks(), 2);
+    EXPECT_EQ(t->stage_size(), 2 + 2 * t->extra_states() + 1 + 2);
+    ASSERT_EQ(t->soft_rows().size(), static_cast<std::size_t>(3 * points));
+    EXPECT_EQ(t->block_rows(), t->dynamics_rows() + 3 * points);
+    for (int k = 0; k < 3; ++k) {
+      for (int j = 0; j < 2; ++j) {
+        EXPECT_EQ(t->variable_lower()[t->slack_offset(k) + j], 0.0);
+        EXPECT_EQ(t->variable_upper()[t->slack_offset(k) + j], kInf);
+      }
+      for (Index v = t->state_offset(k + 1); v < t->state_offset(k + 1) + 2; ++v) {
+        EXPECT_EQ(t->variable_lower()[v], -kInf) << "soft states have no hard bound";
+        EXPECT_EQ(t->variable_upper()[v], kInf);
+      }
+    }
+    // Row values and bounds at a point with x1 = -0.5 everywhere and slacks 0.25, 0.75.
+    Vector w = Vector::Constant(t->num_variables(), -0.5), g(t->num_constraints());
+    for (int k = 0; k < 3; ++k) w.segment(t->slack_offset(k), 2) << 0.25, 0.75;
+    ASSERT_TRUE(t->eval_constraints(w, g));
+    for (int k = 0; k < 3; ++k) {
+      for (std::size_t r = 0; r < t->soft_rows().size(); ++r) {
+        const auto& row = t->soft_rows()[r];
+        const Index gi = t->constraint_offset(k) + t->soft_row_offset() + static_cast<Index>(r);
+        EXPECT_DOUBLE_EQ(g[gi], -0.5 + row.sign * (row.slack == 0 ? 0.25 : 0.75));
+        EXPECT_EQ(t->constraint_lower()[gi], row.sign > 0 ? p.x_min[row.state] : -kInf);
+        EXPECT_EQ(t->constraint_upper()[gi], row.sign > 0 ? kInf : p.x_max[row.state]);
+        EXPECT_EQ(row.slack, row.state);  // both states are bounded, in order
+      }
+    }
+  }
 }
 
 }  // namespace

@@ -269,6 +269,82 @@ TEST(Faults, SoftBoundsRecoverTheHardSolutionWhenItIsFeasible) {
   EXPECT_LT(a.X.col(0).minCoeff(), -0.19);
 }
 
+// Multiple shooting and collocation, with IPOPT and with our SQP: the same soft bounds.
+struct NlpRun {
+  Method method;
+  SolverKind solver;
+};
+constexpr NlpRun kNlpRuns[] = {{Method::MultipleShooting, SolverKind::Ipopt},
+                               {Method::MultipleShooting, SolverKind::Sqp},
+                               {Method::Collocation, SolverKind::Ipopt},
+                               {Method::Collocation, SolverKind::Sqp}};
+
+Scenario with(Scenario s, const NlpRun& r) {
+  s.controller.method = r.method;
+  s.controller.solver = r.solver;
+  return s;
+}
+
+TEST(Faults, SoftStateBoundsSteerAnInfeasibleStartBackWithEveryNlpMethod) {
+  std::vector<ClosedLoopLog> logs;
+  for (const NlpRun& r : kNlpRuns) {
+    const Scenario s = with(vdp_outside_state_bound(true), r);
+    SCOPED_TRACE(std::string(to_string(r.method)) + "/" + to_string(r.solver));
+    logs.push_back(run(s));
+    const ClosedLoopLog& log = logs.back();
+    ASSERT_EQ(log.steps(), 30);
+    for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+    EXPECT_NEAR(log.U(0, 0), s.problem.u_max[0], 1e-6);
+    for (Index k = 15; k <= 30; ++k) EXPECT_GE(log.X(k, 0), -0.2 - 1e-3) << "step " << k;
+    expect_inputs_admissible(s.problem, log);
+  }
+  // The two solvers solve the same NLPs: the same closed loops.
+  EXPECT_LT((logs[0].U - logs[1].U).cwiseAbs().maxCoeff(), 1e-5);
+  EXPECT_LT((logs[2].U - logs[3].U).cwiseAbs().maxCoeff(), 1e-5);
+}
+
+TEST(Faults, HardStateBoundsFromAnInfeasibleStartFailAndFallBackWithEveryNlpMethod) {
+  for (const NlpRun& r : kNlpRuns) {
+    Scenario s = with(vdp_outside_state_bound(false), r);
+    s.steps = 3;
+    SCOPED_TRACE(std::string(to_string(r.method)) + "/" + to_string(r.solver));
+    const ClosedLoopLog log = run(s);
+    ASSERT_EQ(log.steps(), 3);
+    EXPECT_NE(log.status[0], "ok");
+    EXPECT_EQ(log.U(0, 0), 0.0);  // no plan yet: the reference
+    expect_inputs_admissible(s.problem, log);
+  }
+}
+
+TEST(Faults, SoftBoundsRecoverTheHardClosedLoopWithEveryNlpMethod) {
+  // From a feasible start, with x1 riding its bound -0.2: the hard-bound closed loop solved by
+  // IPOPT (whose restoration phase copes with the plant drifting 1e-6 outside the bound) against
+  // the soft-bound loops of both solvers.
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    Scenario hard = with(vdp_outside_state_bound(false), {method, SolverKind::Ipopt});
+    hard.x0 << 0.0, 1.0;
+    hard.steps = 15;
+    const ClosedLoopLog reference = run(hard);
+    for (const auto& st : reference.status) EXPECT_EQ(st, "ok");
+    EXPECT_LT(reference.X.col(0).minCoeff(), -0.19);  // the bound is active
+    for (SolverKind solver : {SolverKind::Ipopt, SolverKind::Sqp}) {
+      Scenario soft = with(vdp_outside_state_bound(true), {method, solver});
+      soft.x0 = hard.x0;
+      soft.steps = hard.steps;
+      const ClosedLoopLog log = run(soft);
+      for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+      // Multiple shooting bounds x_1 onwards: the same loop to solver accuracy. Collocation also
+      // bounds the first collocation point, Ts/9 after a measured x1 that is up to 1e-6 below
+      // -0.2: hard bounds must pull it back within that instant, soft ones pay 1e3 per unit
+      // instead, so the loops differ by a few 1e-5 (the single-NLP test in
+      // test_sqp_vs_ipopt.cpp shows them equal to 1e-6 from a state inside the bound).
+      const double agree = method == Method::MultipleShooting ? 1e-6 : 1e-4;
+      EXPECT_LT((log.U - reference.U).cwiseAbs().maxCoeff(), agree) << to_string(method) << "/" << to_string(solver);
+      EXPECT_GT(log.X.col(0).minCoeff(), -0.2 - 1e-5);
+    }
+  }
+}
+
 TEST(Faults, TimeBudgetStopsTheSolverWithAStatusThatSaysSo) {
   for (SolverKind solver : {SolverKind::Qp, SolverKind::Ipopt}) {
     Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml");
@@ -280,6 +356,17 @@ TEST(Faults, TimeBudgetStopsTheSolverWithAStatusThatSaysSo) {
     const ClosedLoopLog log = run(s);
     ASSERT_EQ(log.steps(), 5);
     for (const auto& st : log.status) EXPECT_EQ(st, "time_limit") << to_string(solver);
+    expect_inputs_admissible(s.problem, log);
+  }
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml");
+    s.steps = 5;
+    s.controller.method = method;
+    s.controller.solver = SolverKind::Sqp;
+    s.controller.sqp.max_time_s = 1e-9;  // the budget of the whole SQP solve, not of one QP
+    const ClosedLoopLog log = run(s);
+    ASSERT_EQ(log.steps(), 5);
+    for (const auto& st : log.status) EXPECT_EQ(st, "time_limit") << to_string(method);
     expect_inputs_admissible(s.problem, log);
   }
 }

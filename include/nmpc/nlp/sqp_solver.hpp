@@ -37,6 +37,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -72,6 +73,10 @@ struct SqpOptions {
   double tol_inequality = 1e-8;       ///< violation of the variable bounds and rate rows
   double tol_complementarity = 1e-8;  ///< |multiplier| x distance to its bound
   int max_iterations = 50;            ///< SQP iterations (QP subproblems) before MaxIterations
+  /// Wall-time budget of one solve, seconds (infinite: none). Checked before each iteration; the
+  /// QP subproblem gets what is left (and the smaller of that and qp.max_time_s). When it runs out
+  /// the solve stops with TimeLimit.
+  double max_time_s = std::numeric_limits<double>::infinity();
 
   SqpHessian hessian = SqpHessian::Exact;
   /// Each stage block of the QP Hessian (after the elimination of the collocation states) whose
@@ -100,9 +105,11 @@ struct SqpOptions {
 };
 
 struct SqpResult {
-  /// Solved, MaxIterations, EvaluationFailed (the model returned a non-finite value at an
-  /// accepted point), Infeasible (a QP subproblem was infeasible), NumericalFailure (a QP broke
-  /// down or the line search failed), Failed (another QP failure, or bad input sizes).
+  /// Solved; MaxIterations (the SQP's or a QP's iteration cap; `message` says which);
+  /// EvaluationFailed (the model returned a non-finite value at an accepted point); TimeLimit
+  /// (max_time_s ran out: w is the last accepted iterate); Infeasible or Unbounded (a QP
+  /// subproblem was); NumericalFailure (a QP broke down or the line search failed); Failed (bad
+  /// input sizes, or another QP failure).
   SolveStatus status = SolveStatus::Failed;
   const char* message = "";       ///< a static string: solve() allocates nothing
   int iterations = 0;             ///< SQP iterations (QP subproblems solved)
@@ -147,10 +154,15 @@ class SqpSolver {
   void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
   void expand_step();
   void qp_guess_from(const Vector& lambda, const Vector& z);
+  /// The row of a soft row's point in the eliminated unknowns [dc_k; dx_{k+1}].
+  Index eliminated_row(const Transcription::SoftRow& row) const {
+    return static_cast<Index>(row.point) * nx_ + row.state;
+  }
 
   Transcription& nlp_;
   SqpOptions options_;
   int nx_, nu_, N_, nc_, nd_, nr_;
+  int nsr_, nv_;  ///< soft-bound rows per interval; QP inputs per stage (u_k and the slacks s_k)
   Index ns_, nb_, nxa_, nz_, nw_, ng_;
 
   // Derivatives at the current point. The Gauss-Newton Hessian (the quadratic cost's) is

@@ -39,7 +39,8 @@ struct OcpProblem {
   Vector du_min, du_max;  ///< input-rate bounds per sample (nu)
 
   /// Soft state bounds: x_min - s <= x_k <= x_max + s with a slack s >= 0 per bounded state and
-  /// stage k >= 1, costing soft_l1 * s + soft_l2 * s^2. The L1 term makes the penalty exact (the
+  /// stage k >= 1 (for collocation, per interval, shared by its points), costing
+  /// soft_l1 * s + soft_l2 * s^2. The L1 term makes the penalty exact (the
   /// hard-bound solution is recovered whenever it exists and soft_l1 exceeds the bound's
   /// multiplier); the quadratic term keeps the problem strictly convex in s. With soft bounds an
   /// initial state outside the bounds is steered back instead of making the problem infeasible.

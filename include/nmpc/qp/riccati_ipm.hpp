@@ -136,6 +136,9 @@ class RiccatiIpm {
 
   const RiccatiIpmOptions& options() const { return options_; }
   const OcpQpDims& dims() const { return dims_; }
+  /// Sets options().max_time_s for the next solves (an SQP hands each QP what is left of its
+  /// own budget). seconds > 0; infinity removes the budget.
+  void set_time_limit(double seconds) { options_.max_time_s = seconds; }
 
  private:
   RiccatiIpmResult run(const OcpQp& qp, OcpQpSolution& solution, bool warm);

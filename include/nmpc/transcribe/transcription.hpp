@@ -3,8 +3,11 @@
 // The decision vector is laid out stage by stage,
 //     w = [x_0, c_0, u_0,  x_1, c_1, u_1,  ...,  x_{N-1}, c_{N-1}, u_{N-1},  x_N]
 // where c_k holds the method's extra states of interval k (none for multiple shooting, the d
-// collocation states for collocation). The constraints are stage by stage too: interval k's dynamics
-// block (defects), then, when the problem has rate bounds, its rate block u_k - u_{k-1}.
+// collocation states for collocation). With soft state bounds each interval's block ends with its
+// slacks s_k (one per bounded state), which soften the bounds of every state point of the
+// interval after x_k: c_k and x_{k+1}. The constraints are stage by stage too: interval k's
+// dynamics block (defects); then, when the problem has rate bounds, its rate block u_k - u_{k-1};
+// then, with soft bounds, its soft-bound rows x_p[i] + s_k[j] >= x_min[i], x_p[i] - s_k[j] <= x_max[i].
 // This base class owns everything the methods share (bounds, cost and its derivatives, rate
 // constraints, the initial guess, the sparsity bookkeeping); a method adds its dynamics.
 // The stage structure is public (state_offset, control_offset, ...), so that a structured solver
@@ -62,11 +65,15 @@ class Transcription : public NlpProblem {
   Index control_offset(int k) const { return state_offset(k) + nx_ + extra_; }
   /// Offset of extra state j (0-based) of interval k; collocation only.
   Index extra_state_offset(int k, int j) const { return state_offset(k) + nx_ + static_cast<Index>(j) * nx_; }
-  /// Variables of one interval's block [x_k, c_k, u_k]: nx + extra_states() * nx + nu.
+  /// Slacks of interval k (soft state bounds only): slacks() entries after u_k.
+  Index slack_offset(int k) const { return control_offset(k) + nu_; }
+  /// Slack variables per interval: the number of bounded states with soft bounds, else 0.
+  int slacks() const { return nsl_; }
+  /// Variables of one interval's block [x_k, c_k, u_k, s_k]: nx + extra_states() * nx + nu + slacks().
   Index stage_size() const { return stage_size_; }
   /// Extra state vectors per interval: 0 for multiple shooting, d for collocation.
   int extra_states() const { return static_cast<int>(extra_ / nx_); }
-  /// Constraint rows of one interval: its dynamics rows first, then its rate rows.
+  /// Constraint rows of one interval: its dynamics rows first, then its rate rows, then its soft rows.
   Index block_rows() const { return block_rows_; }
   /// Rows of one interval's dynamics block (nx for multiple shooting, (d + 1) nx for collocation).
   /// They involve only that interval's block and x_{k+1}: a structured solver can eliminate the
@@ -75,6 +82,21 @@ class Transcription : public NlpProblem {
   /// Rate rows per interval: nu when the problem has rate bounds, else 0. Row i of interval k is
   /// u_k[i] - u_{k-1}[i] (u_0[i] alone for k = 0, bounded around the previous input).
   int rate_rows() const { return rate_rows_; }
+  /// One soft-bound row of an interval: point_state[state] + sign * s_k[slack], where point is
+  /// j < extra_states() for the extra state j, extra_states() for x_{k+1}. sign = +1 is a lower
+  /// bound row (>= x_min), -1 an upper bound row (<= x_max). Only finite sides have a row.
+  struct SoftRow {
+    int point, state, slack;
+    double sign;
+  };
+  /// The soft-bound rows of every interval, in row order (after the rate rows); empty without soft bounds.
+  const std::vector<SoftRow>& soft_rows() const { return soft_rows_; }
+  /// First soft row of an interval, relative to the interval's first row.
+  Index soft_row_offset() const { return dyn_rows_ + rate_rows_; }
+  /// Offset of a soft row's state variable in interval k.
+  Index soft_row_state(int k, const SoftRow& row) const {
+    return (row.point < extra_states() ? extra_state_offset(k, row.point) : state_offset(k + 1)) + row.state;
+  }
   /// First constraint row of interval k.
   Index constraint_offset(int k) const { return static_cast<Index>(k) * block_rows_; }
   Eigen::VectorBlock<const Vector> state(const Vector& w, int k) const { return w.segment(state_offset(k), nx_); }
@@ -128,12 +150,16 @@ class Transcription : public NlpProblem {
   int nx_, nu_, N_, extra_;
   Index stage_size_, nw_, ng_;
   int dyn_rows_, rate_rows_;
-  Index block_rows_;  ///< dynamics + rate rows of one interval
+  int nsl_ = 0;                     ///< slacks per interval
+  std::vector<SoftRow> soft_rows_;  ///< soft-bound rows per interval
+  Index block_rows_;  ///< dynamics + rate + soft rows of one interval
 
  private:
   Vector w_lb_, w_ub_, g_lb_, g_ub_;
   SparsityPattern jac_, hess_;
   std::vector<Index> jac_stage_start_;   ///< first Jacobian value of interval k's dynamics block
+  std::vector<Index> jac_linear_start_;  ///< first Jacobian value of interval k's rate and soft rows
+  std::vector<int> slack_hess_;          ///< Hessian value of each slack's diagonal, interval-major
   std::map<std::pair<Index, Index>, int> hess_index_;
   std::vector<std::vector<Eigen::MatrixXi>> cost_tables_;  ///< [k][j] over (point j state, u_k)
   Eigen::MatrixXi terminal_table_;

@@ -83,6 +83,7 @@ TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
       {"tol_inequality", [](SqpOptions& o) { o.tol_inequality = kInf; }},
       {"tol_complementarity", [](SqpOptions& o) { o.tol_complementarity = std::nan(""); }},
       {"max_iterations", [](SqpOptions& o) { o.max_iterations = 0; }},
+      {"max_time_s", [](SqpOptions& o) { o.max_time_s = 0.0; }},
       {"min_eigenvalue", [](SqpOptions& o) { o.min_eigenvalue = 0.0; }},
       {"armijo", [](SqpOptions& o) { o.armijo = 0.5; }},
       {"backtracking", [](SqpOptions& o) { o.backtracking = 1.0; }},
@@ -341,6 +342,32 @@ TEST(SqpController, FallsBackAlongThePreviousPlanWhenTheModelFails) {
     fallback_input(s.problem, U.row(1).transpose(), u_prev, expected);
     EXPECT_EQ(u, expected);
   }
+}
+
+TEST(SqpSolver, AQpFailureIsNamedByTheQpsOwnStatus) {
+  // One interior-point iteration cannot solve a QP with active bounds: the step's status is the
+  // QP's (an iteration limit, not a generic failure) and the message says it was the QP.
+  const Scenario s = scenario("vdp.toml");
+  MultipleShooting ms(s.problem, s.controller.multiple_shooting);
+  SqpOptions options;
+  options.qp.max_iterations = 1;
+  SqpSolver sqp(ms, options);
+  ms.set_initial_state(s.x0, s.problem.us);
+  Vector w, lambda, z;
+  ms.initial_guess(InitialGuess::Zeros, nullptr, w);
+  SqpResult r = sqp.solve(w, lambda, z);
+  EXPECT_EQ(r.status, SolveStatus::MaxIterations);
+  EXPECT_STREQ(r.message, "the QP subproblem reached its iteration limit");
+  EXPECT_EQ(r.iterations, 0);
+
+  // The SQP's own time budget: nothing is left for the first QP.
+  SqpOptions timed;
+  timed.max_time_s = 1e-12;
+  SqpSolver sqp_timed(ms, timed);
+  ms.initial_guess(InitialGuess::Zeros, nullptr, w);
+  r = sqp_timed.solve(w, lambda, z);
+  EXPECT_EQ(r.status, SolveStatus::TimeLimit);
+  EXPECT_STREQ(r.message, "the time budget ran out");
 }
 
 TEST(SqpSolver, InfeasibleLinearizationIsReportedAsInfeasible) {
