@@ -20,6 +20,7 @@
 
 #include "nmpc/model/dual.hpp"
 #include "nmpc/model/model.hpp"
+#include "nmpc/model/second_order.hpp"
 
 #include <array>
 #include <cmath>
@@ -56,7 +57,7 @@ class OdeModel final : public Model {
   static constexpr int NU = Functor::nu;
   static constexpr int NZ = NX + NU;
   using D1 = Dual<double, NZ>;
-  using D2 = Dual<D1, NZ>;
+  using D2 = SecondOrder<NZ>;  // the gradient and one triangle of the Hessian
 
   explicit OdeModel(Functor functor = Functor()) : Model(Functor::info()), f_(functor) {}
 
@@ -130,8 +131,8 @@ class OdeModel final : public Model {
   }
   static void seed2(ConstVectorRef x, ConstVectorRef u, std::array<D2, NX>& xs,
                     std::array<D2, NU>& us) {
-    for (int i = 0; i < NX; ++i) xs[i] = D2(D1(x[i], i), i);
-    for (int i = 0; i < NU; ++i) us[i] = D2(D1(u[i], NX + i), NX + i);
+    for (int i = 0; i < NX; ++i) xs[i] = D2(x[i], i);
+    for (int i = 0; i < NU; ++i) us[i] = D2(u[i], NX + i);
   }
   static bool store_values(const std::array<double, NX>& out, VectorRef y) {
     bool finite = true;
@@ -155,10 +156,11 @@ class OdeModel final : public Model {
   }
   static bool store_hessian(const std::array<D2, NX>& out, ConstVectorRef lambda, MatrixRef H) {
     for (int i = 0; i < NZ; ++i) {
-      for (int j = 0; j < NZ; ++j) {
+      for (int j = 0; j <= i; ++j) {
         double s = 0.0;
-        for (int r = 0; r < NX; ++r) s += lambda[r] * out[r].d[j].d[i];
+        for (int r = 0; r < NX; ++r) s += lambda[r] * out[r].h[D2::at(i, j)];
         H(i, j) = s;
+        H(j, i) = s;
       }
     }
     return H.allFinite();
