@@ -2,7 +2,8 @@
 // (ms/ipopt), on both scenarios (examples/vdp.toml, examples/cstr.toml), in the same process run.
 //
 // Each benchmark runs the scenario's closed loop (controller + CVODES plant; the scenario's initial
-// guess, and for sqp also `shift`) over and over, a fresh controller per pass; the time of an iteration is the controller's
+// guess, and for sqp also `shift` and the real-time iteration) over and over, a fresh controller
+// per pass; the time of an iteration is the controller's
 // own ControlStep::time_s (the whole step: guess, solve, fallback), set as manual time, so neither
 // the plant nor the controller's construction is counted. Counters: `iters_per_step` (solver
 // iterations), and for sqp `ipopt_over_sqp`, the mean ms/ipopt step of the same scenario (measured
@@ -40,13 +41,19 @@ Scenario load(const std::string& file) {
   return nmpc::load_scenario(examples / file);
 }
 
+// How the solver is used: from the scenario's own initial guess, from the shifted previous
+// solution (primal and dual), or as a real-time iteration (shift, one QP step per MPC step).
+enum class Variant { ScenarioGuess, Shift, RealTimeIteration };
+
 void closed_loop_step(benchmark::State& state, const std::string& file, Method method, SolverKind solver,
-                      bool shift) {
+                      Variant variant) {
+  const bool shift = variant != Variant::ScenarioGuess;
   const Scenario s = load(file);
   ControllerOptions options = s.controller;
   options.method = method;
   options.solver = solver;
   if (shift) options.initial_guess = nmpc::InitialGuess::Shift;
+  options.sqp.real_time_iteration = variant == Variant::RealTimeIteration;
   nmpc::CvodesIntegrator plant(*s.problem.model, s.plant);
   std::unique_ptr<nmpc::MpcController> controller;
   nmpc::Vector x = s.x0, x_next(s.x0.size()), u(s.problem.nu()), u_prev = s.problem.us;
@@ -89,21 +96,24 @@ void closed_loop_step(benchmark::State& state, const std::string& file, Method m
   }
 }
 
-void add(const std::string& name, const std::string& file, Method method, SolverKind solver, bool shift) {
-  benchmark::RegisterBenchmark(name.c_str(), closed_loop_step, file, method, solver, shift)
+void add(const std::string& name, const std::string& file, Method method, SolverKind solver, Variant variant) {
+  benchmark::RegisterBenchmark(name.c_str(), closed_loop_step, file, method, solver, variant)
       ->UseManualTime()
       ->Unit(benchmark::kMicrosecond);
 }
 
 void register_scenario(const std::string& file, const std::string& tag) {
   // ms/ipopt first: the sqp rows divide by its mean. The scenario's own initial guess (VdP: zeros,
-  // CSTR: reference), then the sqp rows again with the shift warm start (primal and dual).
+  // CSTR: reference), then the sqp rows again with the shift warm start (primal and dual), then as
+  // real-time iterations.
   const std::string base = "ClosedLoopStep/" + tag + "/";
-  add(base + "ms_ipopt", file, Method::MultipleShooting, SolverKind::Ipopt, false);
-  add(base + "ms_sqp", file, Method::MultipleShooting, SolverKind::Sqp, false);
-  add(base + "dc_sqp", file, Method::Collocation, SolverKind::Sqp, false);
-  add(base + "ms_sqp_shift", file, Method::MultipleShooting, SolverKind::Sqp, true);
-  add(base + "dc_sqp_shift", file, Method::Collocation, SolverKind::Sqp, true);
+  add(base + "ms_ipopt", file, Method::MultipleShooting, SolverKind::Ipopt, Variant::ScenarioGuess);
+  add(base + "ms_sqp", file, Method::MultipleShooting, SolverKind::Sqp, Variant::ScenarioGuess);
+  add(base + "dc_sqp", file, Method::Collocation, SolverKind::Sqp, Variant::ScenarioGuess);
+  add(base + "ms_sqp_shift", file, Method::MultipleShooting, SolverKind::Sqp, Variant::Shift);
+  add(base + "dc_sqp_shift", file, Method::Collocation, SolverKind::Sqp, Variant::Shift);
+  add(base + "ms_sqp_rti", file, Method::MultipleShooting, SolverKind::Sqp, Variant::RealTimeIteration);
+  add(base + "dc_sqp_rti", file, Method::Collocation, SolverKind::Sqp, Variant::RealTimeIteration);
 }
 
 }  // namespace

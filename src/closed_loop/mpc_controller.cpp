@@ -241,7 +241,13 @@ std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const 
     nlp = std::make_unique<MultipleShooting>(problem, options.multiple_shooting);
   else
     nlp = std::make_unique<DirectCollocation>(problem, options.collocation);
-  if (options.solver == SolverKind::Sqp) return make_sqp_controller(std::move(nlp), options);
+  if (options.solver == SolverKind::Sqp) {
+    // One QP step per sample only tracks the solution when it starts from the last one.
+    if (options.sqp.real_time_iteration && options.initial_guess != InitialGuess::Shift)
+      throw SetupError(std::string("sqp.real_time_iteration needs initial_guess = \"shift\", not \"") +
+                       to_string(options.initial_guess) + "\"");
+    return make_sqp_controller(std::move(nlp), options);
+  }
   return std::make_unique<NlpIpoptController>(std::move(nlp), options);
 }
 

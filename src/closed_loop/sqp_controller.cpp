@@ -35,6 +35,8 @@ class SqpController final : public MpcController {
       lambda_.setZero();
       z_.setZero();
     }
+    // A real-time iteration tracks the last solution; without one, converge first.
+    sqp_.set_real_time_iteration(options_.sqp.real_time_iteration && have_solution_);
     const SqpResult r = sqp_.solve(w_, lambda_, z_);
     out.status = r.status;
     out.iterations = r.iterations;

@@ -648,6 +648,23 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     expand_step();
 
     double alpha = 1.0, f_trial = 0.0;
+    if (options_.real_time_iteration) {
+      w_trial_ = w + p_;
+      if (!evaluate_point(w_trial_, f_trial)) {
+        r.status = SolveStatus::EvaluationFailed;
+        r.message = "the model is not finite at the real-time iteration's step";
+        return r;
+      }
+      w = w_trial_;
+      lambda = lambda_qp_;
+      z = z_qp_;
+      r.iterations = 1;
+      r.objective = f_trial;
+      r.last_step = 1.0;
+      r.status = SolveStatus::Solved;
+      r.message = "one real-time iteration";
+      return r;
+    }
     if (options_.globalization == SqpGlobalization::MeritLineSearch) {
       const double largest = std::max(inf_norm(lambda_qp_), inf_norm(z_qp_));
       mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);

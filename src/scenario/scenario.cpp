@@ -58,7 +58,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
                  "bound_relax_factor"}},
       {"plant", {"rtol", "atol", "max_steps"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
-      {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue"}},
+      {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration"}},
   };
   return s;
 }
@@ -351,6 +351,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.hessian = word("sqp.hessian", "exact", parse_sqp_hessian);
   sq.globalization = word("sqp.globalization", "merit-line-search", parse_sqp_globalization);
   sq.min_eigenvalue = in.real("sqp.min_eigenvalue", false, sq.min_eigenvalue);
+  sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
   // One budget for every solver's step: IPOPT's CPU-time limit, the wall-time limit of our QP
   // solver, and that of the whole SQP solve (its QPs get what is left).

@@ -78,5 +78,32 @@ TEST(CstrSqp, ReachesTheSetpointWithinEveryBoundAndAgreesWithIpopt) {
   }
 }
 
+// Real-time iteration: one QP step per MPC step after a converged first step. It tracks the
+// converged closed loop (same method, shift guess) instead of reproducing it: measured here, VdP
+// inputs within 7.2e-4 and CSTR within 6e-7 of it, scaled per column; the bounds below leave
+// a margin of about 3x.
+TEST(SqpRealTimeIteration, TracksTheConvergedClosedLoop) {
+  struct Case {
+    const char* file;
+    double agree;
+  };
+  for (const Case& c : {Case{"vdp.toml", 2e-3}, Case{"cstr.toml", 2e-6}}) {
+    Scenario rti = scenario(c.file);
+    rti.controller.sqp.real_time_iteration = true;
+    for (Method m : {Method::MultipleShooting, Method::Collocation}) {
+      SCOPED_TRACE(std::string(c.file) + " " + to_string(m));
+      const ClosedLoopLog log = run_closed_loop(rti, m, SolverKind::Sqp, InitialGuess::Shift);
+      const ClosedLoopLog converged = run_closed_loop(scenario(c.file), m, SolverKind::Sqp, InitialGuess::Shift);
+      ASSERT_EQ(log.steps(), converged.steps());
+      for (const auto& st : log.status) EXPECT_EQ(st, "ok");
+      EXPECT_GT(log.iterations[0], 1) << "the first step converges";
+      for (int k = 1; k < log.steps(); ++k) EXPECT_EQ(log.iterations[k], 1) << "step " << k;
+      EXPECT_LT(test::scaled_difference(converged.U, log.U), c.agree);
+      EXPECT_LT(test::scaled_difference(converged.X, log.X), c.agree);
+      EXPECT_LT(compute_metrics(rti.problem, log).max_constraint_violation, test::kBoundViolation);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace nmpc

@@ -93,6 +93,15 @@ struct SqpOptions {
   /// direction of the merit function.
   double penalty_margin = 0.1;
 
+  /// Real-time iteration (acados' SQP-RTI, Diehl et al. 2005): each solve takes exactly one full
+  /// QP step from its guess and returns it as Solved, unless the guess already passes the
+  /// convergence test (no step) or the QP or the new point fails. Not a converged NLP solution:
+  /// it tracks one along the closed loop, which needs the guess of the previous step shifted
+  /// (the controller requires initial_guess = "shift", and converges its first step and every
+  /// step after a failure: there is no previous solution to track). The result's residuals are
+  /// the guess's.
+  bool real_time_iteration = false;
+
   /// Warm-start RiccatiIpm instead of its cold start, with a zero step guess: each QP after the
   /// first of a solve from the previous QP's multipliers; the first QP, when the multiplier guess
   /// is not all zero (the controller's shift), from those multipliers. Fewer interior-point
@@ -141,6 +150,9 @@ class SqpSolver {
   void shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda, Vector& z) const;
 
   const SqpOptions& options() const { return options_; }
+  /// Switches SqpOptions::real_time_iteration for the next solves (the controller converges its
+  /// first step, then iterates in real time).
+  void set_real_time_iteration(bool on) { options_.real_time_iteration = on; }
   /// The sizes of the QP subproblem (state [dx_k; du_{k-1}] when there are rate bounds).
   const OcpQpDims& qp_dims() const { return qp_.dims; }
 

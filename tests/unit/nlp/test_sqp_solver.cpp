@@ -251,11 +251,13 @@ TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
     GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
   for (const char* file : {"vdp.toml", "cstr.toml"}) {
     const Scenario s = scenario(file);
-    for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    for (const auto& [method, rti] : {std::pair{Method::MultipleShooting, false}, std::pair{Method::Collocation, false},
+                                      std::pair{Method::MultipleShooting, true}, std::pair{Method::Collocation, true}}) {
       ControllerOptions options = s.controller;
       options.method = method;
       options.solver = SolverKind::Sqp;
       options.initial_guess = InitialGuess::Shift;
+      options.sqp.real_time_iteration = rti;  // its steps after the first are one QP each
       auto controller = make_controller(s.problem, options);
       EXPECT_STREQ(controller->solver_name(), "sqp");
       EXPECT_STREQ(controller->method_name(), to_string(method));
@@ -270,10 +272,10 @@ TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
         test::NoAllocGuard guard;
         const ControlStep step = controller->step(x, u_prev, u);
         allocations += guard.allocations();
-        ASSERT_EQ(step.status_word, "ok") << file << " " << to_string(method);
+        ASSERT_EQ(step.status_word, "ok") << file << " " << to_string(method) << (rti ? " rti" : "");
         EXPECT_GT(step.time_s, 0.0);
       }
-      EXPECT_EQ(allocations, 0) << file << " " << to_string(method);
+      EXPECT_EQ(allocations, 0) << file << " " << to_string(method) << (rti ? " rti" : "");
     }
   }
 }
@@ -368,6 +370,43 @@ TEST(SqpSolver, AQpFailureIsNamedByTheQpsOwnStatus) {
   r = sqp_timed.solve(w, lambda, z);
   EXPECT_EQ(r.status, SolveStatus::TimeLimit);
   EXPECT_STREQ(r.message, "the time budget ran out");
+}
+
+TEST(SqpSolver, RealTimeIterationTakesExactlyOneFullQpStep) {
+  // The same step as the first iteration of a full-step SQP capped at one iteration.
+  const Scenario s = scenario("vdp.toml");
+  for (Kind kind : {Kind::Ms, Kind::DcMesh}) {
+    SCOPED_TRACE(name(kind));
+    std::unique_ptr<Transcription> nlp = transcription(s, kind);
+    SqpOptions rti_options;
+    rti_options.real_time_iteration = true;
+    SqpOptions one_step;
+    one_step.globalization = SqpGlobalization::FullStep;
+    one_step.max_iterations = 1;
+    SqpSolver rti(*nlp, rti_options), reference(*nlp, one_step);
+    nlp->set_initial_state(s.x0, s.problem.us);
+    Vector w, lambda, z, w_ref, lambda_ref, z_ref;
+    nlp->initial_guess(InitialGuess::Zeros, nullptr, w);
+    w_ref = w;
+    const SqpResult r = rti.solve(w, lambda, z);
+    EXPECT_EQ(r.status, SolveStatus::Solved);
+    EXPECT_STREQ(r.message, "one real-time iteration");
+    EXPECT_EQ(r.iterations, 1);
+    EXPECT_EQ(reference.solve(w_ref, lambda_ref, z_ref).status, SolveStatus::MaxIterations);
+    EXPECT_EQ(w, w_ref);
+    EXPECT_EQ(lambda, lambda_ref);
+    // The step moved the guess (zeros is not the solution), and a second call moves it again.
+    const Vector w1 = w;
+    EXPECT_EQ(rti.solve(w, lambda, z).iterations, 1);
+    EXPECT_GT((w - w1).cwiseAbs().maxCoeff(), 0.0);
+  }
+  // The controller refuses it without the shift guess it needs.
+  ControllerOptions options = s.controller;  // vdp.toml: initial_guess = "zeros"
+  options.solver = SolverKind::Sqp;
+  options.sqp.real_time_iteration = true;
+  EXPECT_THROW(make_controller(s.problem, options), SetupError);
+  options.initial_guess = InitialGuess::Shift;
+  EXPECT_NO_THROW(make_controller(s.problem, options));
 }
 
 TEST(SqpSolver, InfeasibleLinearizationIsReportedAsInfeasible) {
