@@ -104,6 +104,17 @@ void compare(const Scenario& s, int kind, SqpHessian hessian, const Vector& x0, 
   EXPECT_NEAR(r.objective, ri.objective, kAgree * std::max(1.0, std::abs(ri.objective)));
 }
 
+// Our SQP alone from the zero guess at the scenario's x0 (default options); null unless Solved.
+std::unique_ptr<Transcription> solve_from_zeros(const Scenario& s, int kind, Vector& w, Vector& lambda, Vector& z) {
+  std::unique_ptr<Transcription> t = make(s, kind);
+  SqpSolver sqp(*t, {});
+  t->set_initial_state(s.x0, s.problem.us);
+  t->initial_guess(InitialGuess::Zeros, nullptr, w);
+  const SqpResult r = sqp.solve(w, lambda, z);
+  EXPECT_EQ(r.status, SolveStatus::Solved) << r.message;
+  return r.status == SolveStatus::Solved ? std::move(t) : nullptr;
+}
+
 TEST(SqpVsIpopt, SameSolutionOnRandomInitialStates) {
   for (const Case& c : {Case{"vdp.toml", 0.5}, Case{"cstr.toml", 0.1}}) {
     const Scenario s = scenario(c.file);
@@ -129,12 +140,9 @@ TEST(SqpVsIpopt, SameSolutionWithActiveStateBounds) {
   s.problem.x_min[0] = -0.15;
   for (int kind = 0; kind < 3; ++kind) {
     compare(s, kind, SqpHessian::Exact, s.x0, "state bounds, kind " + std::to_string(kind));
-    std::unique_ptr<Transcription> t = make(s, kind);
-    SqpSolver sqp(*t, {});
-    t->set_initial_state(s.x0, s.problem.us);
     Vector w, lambda, z;
-    t->initial_guess(InitialGuess::Zeros, nullptr, w);
-    ASSERT_EQ(sqp.solve(w, lambda, z).status, SolveStatus::Solved);
+    const std::unique_ptr<Transcription> t = solve_from_zeros(s, kind, w, lambda, z);
+    ASSERT_TRUE(t);
     EXPECT_LT(z.minCoeff(), -1e-3) << "a lower state bound is active (z = z_upper - z_lower)";
   }
 }
@@ -156,12 +164,9 @@ TEST(SqpVsIpopt, SameSolutionWithSoftStateBoundsFromAnInfeasibleStart) {
   for (int kind = 0; kind < 3; ++kind) {
     for (SqpHessian h : {SqpHessian::Exact, SqpHessian::GaussNewton})
       compare(s, kind, h, s.x0, "soft bounds, kind " + std::to_string(kind) + " " + to_string(h));
-    std::unique_ptr<Transcription> t = make(s, kind);
-    SqpSolver sqp(*t, {});
-    t->set_initial_state(s.x0, s.problem.us);
     Vector w, lambda, z;
-    t->initial_guess(InitialGuess::Zeros, nullptr, w);
-    ASSERT_EQ(sqp.solve(w, lambda, z).status, SolveStatus::Solved);
+    const std::unique_ptr<Transcription> t = solve_from_zeros(s, kind, w, lambda, z);
+    ASSERT_TRUE(t);
     // The bound is violated after the first sample: the slack says by how much.
     const double violation = -0.2 - t->state(w, 1)[0];
     EXPECT_GT(violation, 0.01);
@@ -178,15 +183,10 @@ TEST(SqpVsIpopt, SoftStateBoundsGiveTheHardSolutionWhenItIsFeasible) {
   soft.problem.soft_state_bounds = true;
   for (int kind = 0; kind < 3; ++kind) {
     SCOPED_TRACE("kind " + std::to_string(kind));
-    std::unique_ptr<Transcription> th = make(hard, kind), ts = make(soft, kind);
-    SqpSolver sh(*th, {}), ss(*ts, {});
-    th->set_initial_state(hard.x0, hard.problem.us);
-    ts->set_initial_state(soft.x0, soft.problem.us);
     Vector wh, ws, lh, ls, zh, zs;
-    th->initial_guess(InitialGuess::Zeros, nullptr, wh);
-    ts->initial_guess(InitialGuess::Zeros, nullptr, ws);
-    ASSERT_EQ(sh.solve(wh, lh, zh).status, SolveStatus::Solved);
-    ASSERT_EQ(ss.solve(ws, ls, zs).status, SolveStatus::Solved);
+    const std::unique_ptr<Transcription> th = solve_from_zeros(hard, kind, wh, lh, zh);
+    const std::unique_ptr<Transcription> ts = solve_from_zeros(soft, kind, ws, ls, zs);
+    ASSERT_TRUE(th && ts);
     Matrix Xh, Uh, Xs, Us;
     th->trajectory(wh, Xh, Uh);
     ts->trajectory(ws, Xs, Us);
