@@ -2,6 +2,8 @@
 //  - VdP size: nx = 2, nu = 1, N = 10, input bounds -0.75 <= u <= 1;
 //  - CSTR size: nx = 3, nu = 2, N = 15, input bounds and nu general rows per stage (the rate
 //    limits |u_k - u_{k-1}| <= du, written on an input-increment form D u_k with bounds);
+//  - VdP with rate-bound augmentation: nx = 3 (x and the previous input), nu = 1, N = 40;
+//  - a wider CSTR-like size: nx = 5, nu = 4, N = 20, input bounds and nu general rows;
 //  - a horizon sweep N = 10 .. 1000 at nx = 4, nu = 2 with input bounds: time grows linearly in N.
 // Each benchmark solves the same QP from a cold start; setup() is outside the timed loop.
 #include "nmpc/qp/riccati_ipm.hpp"
@@ -69,6 +71,33 @@ OcpQp cstr_qp() {
   return make_qp(15, A, B, x0, -1.0, 1.0, true);
 }
 
+OcpQp vdp_rate_qp() {
+  // State [x; u_prev], input the increment: u = u_prev + du, so the bounds on du are rate bounds.
+  const double ts = 0.25;
+  Matrix A(3, 3), B(3, 1);
+  A << 1.0 + ts, -ts, ts, ts, 1.0, 0.0, 0.0, 0.0, 1.0;
+  B << ts, 0.0, 1.0;
+  Vector x0(3);
+  x0 << 0.0, 1.0, 0.0;
+  return make_qp(40, A, B, x0, -0.3, 0.3, false);
+}
+
+OcpQp cstr_wide_qp() {
+  const Index nx = 5, nu = 4;
+  Matrix A = 0.9 * Matrix::Identity(nx, nx), B = Matrix::Zero(nx, nu);
+  for (Index i = 0; i + 1 < nx; ++i) {
+    A(i, i + 1) = 0.05;
+    A(i + 1, i) = -0.03;
+  }
+  for (Index j = 0; j < nu; ++j) {
+    B(j, j) = 0.1;
+    B(j + 1, j) = -0.04;
+  }
+  Vector x0(nx);
+  x0 << -0.8, -1.5, -0.6, 1.0, 0.4;
+  return make_qp(20, A, B, x0, -1.0, 1.0, true);
+}
+
 OcpQp chain_qp(Index N) {
   // Two damped masses and springs, Ts = 0.1, forces on both masses.
   const double ts = 0.1;
@@ -106,6 +135,8 @@ void run(benchmark::State& state, const OcpQp& qp) {
 
 void BM_VdpSize(benchmark::State& state) { run(state, vdp_qp()); }
 void BM_CstrSize(benchmark::State& state) { run(state, cstr_qp()); }
+void BM_VdpRateSize(benchmark::State& state) { run(state, vdp_rate_qp()); }
+void BM_CstrWideSize(benchmark::State& state) { run(state, cstr_wide_qp()); }
 void BM_HorizonSweep(benchmark::State& state) {
   const OcpQp qp = chain_qp(state.range(0));
   run(state, qp);
@@ -114,6 +145,8 @@ void BM_HorizonSweep(benchmark::State& state) {
 
 BENCHMARK(BM_VdpSize)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_CstrSize)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_VdpRateSize)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CstrWideSize)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_HorizonSweep)
     ->Arg(10)
     ->Arg(20)

@@ -1,6 +1,6 @@
 #include "nmpc/qp/riccati_ipm.hpp"
 
-#include "core/detail/initialized_llt.hpp"
+#include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -20,26 +20,32 @@ namespace {
 constexpr double kBig = 1e300;
 constexpr std::size_t kStallWindow = 4;  // iterations over which the primal residual must stall
 
-double inf_norm(const Vector& v) { return v.size() > 0 ? v.cwiseAbs().maxCoeff() : 0.0; }
+namespace sd = detail::small;
 
-// Cholesky of m with the smallest diagonal shift from the sequence 0, (reg0, 10 reg0, ... <= reg_max)
-// times max(1, max |m_ii|) that makes it succeed. `work` receives m + shift I. Returns false if none does.
-bool regularized_llt(const Matrix& m, Matrix& work, Eigen::LLT<Matrix>& llt, double reg0,
-                     double reg_max, double& reg_used) {
-  work = m;
-  llt.compute(work);
-  if (llt.info() == Eigen::Success) return true;
+double inf_norm(const Vector& v) { return sd::amax(v.size(), v.data()); }
+
+// Partial Cholesky (first nc columns, sd::potrf_lower) of the symmetric n x n matrix whose lower
+// triangle is m (leading dimension ldm), into work (ldw), with the smallest shift of the first nc
+// diagonal entries from the sequence 0, (reg0, 10 reg0, ... <= reg_max) times max(1, max |m_ii|,
+// i < nc) that makes it succeed. Returns false if none does.
+bool regularized_potrf(Index n, Index nc, const double* m, Index ldm, double* work, Index ldw,
+                       double reg0, double reg_max, double& reg_used) {
+  auto load = [&]() {
+    for (Index j = 0; j < n; ++j) std::copy(m + j * ldm + j, m + j * ldm + n, work + j * ldw + j);
+  };
+  load();
+  if (sd::potrf_lower(n, nc, work, ldw)) return true;
   // A factor of a matrix that is not positive definite: the Newton step of a nonconvex or
   // dual-degenerate problem. Shift the diagonal until it is (the step stays a descent direction;
   // the residuals are computed from the unshifted data, so convergence is still to the true KKT).
   // The shift is relative to the largest diagonal entry: near the solution W = lam / t puts
   // entries of 1e15 and more on the diagonal, and rounding alone then makes a pivot negative.
-  const double scale = std::max(1.0, m.diagonal().cwiseAbs().maxCoeff());
+  double scale = 1.0;
+  for (Index i = 0; i < nc; ++i) scale = std::max(scale, std::abs(m[i + i * ldm]));
   for (double reg = reg0; reg <= reg_max; reg *= 10.0) {
-    work = m;
-    work.diagonal().array() += reg * scale;
-    llt.compute(work);
-    if (llt.info() == Eigen::Success) {
+    load();
+    for (Index i = 0; i < nc; ++i) work[i + i * ldw] += reg * scale;
+    if (sd::potrf_lower(n, nc, work, ldw)) {
       reg_used = std::max(reg_used, reg);
       return true;
     }
@@ -47,15 +53,12 @@ bool regularized_llt(const Matrix& m, Matrix& work, Eigen::LLT<Matrix>& llt, dou
   return false;
 }
 
-void symmetrize(Matrix& P) {
-  const Index n = P.rows();
-  for (Index j = 0; j < n; ++j) {
-    for (Index i = j + 1; i < n; ++i) {
-      const double a = 0.5 * (P(i, j) + P(j, i));
-      P(i, j) = a;
-      P(j, i) = a;
-    }
-  }
+// Views into a stage's factor F (column-major nz x nz, leading dimension nz), z = [u; x]:
+// L (nu x nu lower), Lk = St' L^{-T} (nx x nu) and P (nx x nx, full after mirror_lower).
+const double* fac_L(const detail::RiccatiStage& s) { return s.F.data(); }
+const double* fac_Lk(const detail::RiccatiStage& s) { return s.F.data() + s.nu; }
+const double* fac_P(const detail::RiccatiStage& s) {
+  return s.F.data() + (s.nx > 0 ? s.nu * s.nz + s.nu : 0);  // no offset past an empty block
 }
 
 }  // namespace
@@ -99,7 +102,7 @@ void RiccatiIpm::setup(const OcpQpDims& dims) {
   dims_ = dims;
   const auto n = static_cast<std::size_t>(dims.N + 1);
   st_.clear();
-  st_.resize(n);  // default-inserted in place: a never-computed Eigen::LLT must not be copied
+  st_.resize(n);
   for (std::size_t k = 0; k < n; ++k) {
     detail::RiccatiStage& s = st_[k];
     s.nx = dims.nx[k];
@@ -110,28 +113,24 @@ void RiccatiIpm::setup(const OcpQpDims& dims) {
     s.nb = s.nbx + s.nbu;
     s.ng = dims.ng[k];
     s.ni = s.nb + s.ng;
-    const Index nx = s.nx, nu = s.nu, nx1 = s.nx1, ni = s.ni, ng = s.ng;
-    for (Vector* v : {&s.x, &s.res_x, &s.dx, &s.qt, &s.p, &s.sx, &s.hx, &s.rho_x, &s.sdx}) v->setZero(nx);
-    for (Vector* v : {&s.u, &s.res_u, &s.du, &s.rt, &s.lsu, &s.su, &s.hu, &s.rho_u, &s.sdu}) v->setZero(nu);
+    s.nz = s.nu + s.nx;
+    const Index nx = s.nx, nx1 = s.nx1, ni = s.ni, ng = s.ng, nz = s.nz;
+    for (Vector* v : {&s.z, &s.res_z, &s.dz, &s.lp, &s.rho_z, &s.sdz, &s.sz, &s.hz}) {
+      v->setZero(nz);
+    }
     for (Vector* v : {&s.pi, &s.res_pi, &s.dpi, &s.Pbp, &s.rho_pi, &s.sdpi}) v->setZero(nx1);
     for (Vector* v : {&s.lam, &s.t, &s.mask, &s.d, &s.res_t, &s.res_c, &s.dlam, &s.dt,
                       &s.dlam_aff, &s.dt_aff, &s.sdlam, &s.sdt}) {
       v->setZero(2 * ni);
     }
     for (Vector* v : {&s.gz, &s.dgz, &s.w, &s.v}) v->setZero(ni);
-    s.Rt.setZero(nu, nu);
-    s.St.setZero(nu, nx);
-    s.Qt.setZero(nx, nx);
-    s.CW.setZero(ng, nx);
-    s.DW.setZero(ng, nu);
-    s.BtP.setZero(nu, nx1);
-    s.AtP.setZero(nx, nx1);
-    s.Ru.setZero(nu, nu);
-    s.Sk.setZero(nu, nx);
-    s.P.setZero(nx, nx);
-    s.llt = detail::initialized_llt(nu);
-    s.llt_p = detail::initialized_llt(k == 0 && !dims.x0_fixed ? nx : 0);
-    if (k == 0 && !dims.x0_fixed) s.P0.setZero(nx, nx);
+    for (Matrix* m : {&s.H, &s.H0, &s.M, &s.F}) m->setZero(nz, nz);
+    s.BA.setZero(nx1, nz);
+    s.PBA.setZero(nx1, nz);
+    s.DC.setZero(ng, nz);
+    s.GW.setZero(ng, nz);
+    const Index np0 = k == 0 && !dims.x0_fixed ? nx : 0;
+    s.P0.setZero(np0, np0);
   }
   is_setup_ = true;
 }
@@ -150,8 +149,9 @@ RiccatiIpmResult RiccatiIpm::solve_warm(const OcpQp& qp, OcpQpSolution& solution
   return run(qp, solution, true);
 }
 
-// The inequality data that the IPM needs each solve: which sides are finite (mask) and their
-// bound values (d, zero on absent sides so that no infinity enters an arithmetic expression).
+// The data that the IPM needs each solve: which inequality sides are finite (mask) and their
+// bound values (d, zero on absent sides so that no infinity enters an arithmetic expression); the
+// stage matrices on z = [u; x] in contiguous storage, so that each product is one small kernel.
 void RiccatiIpm::load_data(const OcpQp& qp) {
   n_active_ = 0;
   cost_scale_ = 1.0;
@@ -163,7 +163,7 @@ void RiccatiIpm::load_data(const OcpQp& qp) {
   }
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni;
+    const Index ni = s.ni, nu = s.nu, nx = s.nx;
     auto set_row = [&](Index i, double lb, double ub, bool use) {
       const bool has_l = use && std::isfinite(lb);
       const bool has_u = use && std::isfinite(ub);
@@ -178,30 +178,49 @@ void RiccatiIpm::load_data(const OcpQp& qp) {
     const bool use_x = !(k == 0 && dims_.x0_fixed);
     for (Index i = 0; i < s.nbx; ++i) set_row(s.nbu + i, qp.lbx[k][i], qp.ubx[k][i], use_x);
     for (Index i = 0; i < s.ng; ++i) set_row(s.nb + i, qp.lg[k][i], qp.ug[k][i], true);
+
+    s.H.topLeftCorner(nu, nu) = qp.R[k];
+    s.H.topRightCorner(nu, nx) = qp.S[k];
+    s.H.bottomLeftCorner(nx, nu) = qp.S[k].transpose();
+    s.H.bottomRightCorner(nx, nx) = qp.Q[k];
+    // The factorization reads lower triangles only; Q enters as (Q + Q')/2, as it did when P was
+    // symmetrized after the recursion (R: its lower triangle, as Eigen::LLT read it).
+    for (Index j = 0; j < nx; ++j) {
+      for (Index i = j; i < nx; ++i) {
+        s.H(nu + i, nu + j) = 0.5 * (qp.Q[k](i, j) + qp.Q[k](j, i));
+      }
+    }
+    s.H0.triangularView<Eigen::Lower>() = s.H;
+    s.H.bottomRightCorner(nx, nx) = qp.Q[k];  // the residuals use the data as given
+    if (k < dims_.N) {
+      s.BA.leftCols(nu) = qp.B[k];
+      s.BA.rightCols(nx) = qp.A[k];
+    }
+    if (s.ng > 0) {
+      s.DC.leftCols(nu) = qp.D[k];
+      s.DC.rightCols(nx) = qp.C[k];
+    }
   }
 }
 
-void RiccatiIpm::compute_gz(const OcpQp& qp, Index k, const Vector& x, const Vector& u,
-                            Vector& out) const {
+// out = g(z): the box rows pick components of z, the general rows are [D C] z.
+void RiccatiIpm::compute_gz(const OcpQp& qp, Index k, const Vector& z, Vector& out) const {
   const detail::RiccatiStage& s = st_[k];
-  for (Index i = 0; i < s.nbu; ++i) out[i] = u[qp.idxbu[k][i]];
-  for (Index i = 0; i < s.nbx; ++i) out[s.nbu + i] = x[qp.idxbx[k][i]];
+  for (Index i = 0; i < s.nbu; ++i) out[i] = z[qp.idxbu[k][i]];
+  for (Index i = 0; i < s.nbx; ++i) out[s.nbu + i] = z[s.nu + qp.idxbx[k][i]];
   if (s.ng > 0) {
-    out.segment(s.nb, s.ng).noalias() = qp.C[k] * x;
-    out.segment(s.nb, s.ng).noalias() += qp.D[k] * u;
+    double* g = out.data() + s.nb;
+    std::fill(g, g + s.ng, 0.0);
+    sd::gemv_n(s.ng, s.nz, 1.0, s.DC.data(), s.ng, z.data(), g);
   }
 }
 
-// out += G' y for y of size ni.
-void RiccatiIpm::add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_x,
-                        Vector& out_u) const {
+// out_z += G' y for y of size ni.
+void RiccatiIpm::add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_z) const {
   const detail::RiccatiStage& s = st_[k];
-  for (Index i = 0; i < s.nbu; ++i) out_u[qp.idxbu[k][i]] += y[i];
-  for (Index i = 0; i < s.nbx; ++i) out_x[qp.idxbx[k][i]] += y[s.nbu + i];
-  if (s.ng > 0) {
-    out_x.noalias() += qp.C[k].transpose() * y.segment(s.nb, s.ng);
-    out_u.noalias() += qp.D[k].transpose() * y.segment(s.nb, s.ng);
-  }
+  for (Index i = 0; i < s.nbu; ++i) out_z[qp.idxbu[k][i]] += y[i];
+  for (Index i = 0; i < s.nbx; ++i) out_z[s.nu + qp.idxbx[k][i]] += y[s.nbu + i];
+  if (s.ng > 0) sd::gemv_t(s.ng, s.nz, 1.0, s.DC.data(), s.ng, y.data() + s.nb, out_z.data());
 }
 
 void RiccatiIpm::init_cold(const OcpQp& qp) {
@@ -210,14 +229,13 @@ void RiccatiIpm::init_cold(const OcpQp& qp) {
   const double mu0 = options_.mu0 * cost_scale_;
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    s.x.setZero();
-    s.u.setZero();
+    s.z.setZero();
     s.pi.setZero();
   }
-  if (dims_.x0_fixed) st_[0].x = qp.x0;
+  if (dims_.x0_fixed) st_[0].xs(st_[0].z) = qp.x0;
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    compute_gz(qp, k, s.x, s.u, s.gz);
+    compute_gz(qp, k, s.z, s.gz);
     const Index ni = s.ni;
     for (Index i = 0; i < ni; ++i) {
       const double sl = s.gz[i] - s.d[i], su = s.d[ni + i] - s.gz[i];
@@ -232,11 +250,11 @@ void RiccatiIpm::init_warm(const OcpQp& qp, const OcpQpSolution& g) {
   const double push = options_.warm_start_push;
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    s.x = g.x[k];
-    s.u = g.u[k];
+    s.xs(s.z) = g.x[k];
+    s.us(s.z) = g.u[k];
     if (k < dims_.N) s.pi = g.pi[k];
   }
-  if (dims_.x0_fixed) st_[0].x = qp.x0;
+  if (dims_.x0_fixed) st_[0].xs(st_[0].z) = qp.x0;
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
     const Index ni = s.ni, nbu = s.nbu, nb = s.nb;
@@ -246,7 +264,7 @@ void RiccatiIpm::init_warm(const OcpQp& qp, const OcpQpSolution& g) {
     s.lam.segment(ni, nbu) = g.lam_ubu[k];
     s.lam.segment(ni + nbu, s.nbx) = g.lam_ubx[k];
     s.lam.segment(ni + nb, s.ng) = g.lam_ug[k];
-    compute_gz(qp, k, s.x, s.u, s.gz);
+    compute_gz(qp, k, s.z, s.gz);
     // The guess is pushed into the interior: an IPM cannot start on the boundary (t = 0 or
     // lam = 0 would freeze that side), and a guess with a large complementarity gap is not warm.
     for (Index i = 0; i < ni; ++i) {
@@ -266,36 +284,35 @@ void RiccatiIpm::compute_residuals(const OcpQp& qp) {
   double stat = 0.0, eq = 0.0, ineq = 0.0, comp = 0.0, gap = 0.0;
   for (Index k = 0; k <= N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni;
-    // Stationarity (formulation.md): H z + [q; r] + [A'pi_k - pi_{k-1}; B'pi_k] - G'(lam_l - lam_u).
-    s.res_u.noalias() = qp.R[k] * s.u;
-    s.res_u.noalias() += qp.S[k] * s.x;
-    s.res_u += qp.r[k];
-    s.res_x.noalias() = qp.Q[k] * s.x;
-    s.res_x.noalias() += qp.S[k].transpose() * s.u;
-    s.res_x += qp.q[k];
+    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
+    // Stationarity (formulation.md): H z + [r; q] + [B'pi_k; A'pi_k - pi_{k-1}] - G'(lam_l - lam_u).
+    s.res_z.setZero();
+    sd::gemv_n(nz, nz, 1.0, s.H.data(), nz, s.z.data(), s.res_z.data());
+    s.us(s.res_z) += qp.r[k];
+    s.xs(s.res_z) += qp.q[k];
     if (k < N) {
-      s.res_u.noalias() += qp.B[k].transpose() * s.pi;
-      s.res_x.noalias() += qp.A[k].transpose() * s.pi;
-      s.res_pi.noalias() = qp.A[k] * s.x;
-      s.res_pi.noalias() += qp.B[k] * s.u;
+      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, s.pi.data(), s.res_z.data());
+      s.res_pi.setZero();
+      sd::gemv_n(nx1, nz, 1.0, s.BA.data(), nx1, s.z.data(), s.res_pi.data());
       s.res_pi += qp.b[k];
-      s.res_pi -= st_[k + 1].x;
+      s.res_pi -= st_[k + 1].xs(st_[k + 1].z);
       eq = std::max(eq, inf_norm(s.res_pi));
     }
-    if (k > 0) s.res_x -= st_[k - 1].pi;
-    s.v = s.lam.tail(ni) - s.lam.head(ni);
-    add_gt(qp, k, s.v, s.res_x, s.res_u);
-    compute_gz(qp, k, s.x, s.u, s.gz);
-    s.res_t.head(ni) = s.mask.head(ni).cwiseProduct(s.gz - s.d.head(ni) - s.t.head(ni));
-    s.res_t.tail(ni) = s.mask.tail(ni).cwiseProduct(s.d.tail(ni) - s.gz - s.t.tail(ni));
-    if (!(k == 0 && dims_.x0_fixed)) stat = std::max(stat, inf_norm(s.res_x));
-    stat = std::max(stat, inf_norm(s.res_u));
+    if (k > 0) s.xs(s.res_z) -= st_[k - 1].pi;
+    for (Index i = 0; i < ni; ++i) s.v[i] = s.lam[ni + i] - s.lam[i];
+    add_gt(qp, k, s.v, s.res_z);
+    compute_gz(qp, k, s.z, s.gz);
+    for (Index i = 0; i < ni; ++i) {
+      s.res_t[i] = s.mask[i] * (s.gz[i] - s.d[i] - s.t[i]);
+      s.res_t[ni + i] = s.mask[ni + i] * (s.d[ni + i] - s.gz[i] - s.t[ni + i]);
+    }
+    if (!(k == 0 && dims_.x0_fixed)) stat = std::max(stat, sd::amax(nx, s.res_z.data() + nu));
+    stat = std::max(stat, sd::amax(nu, s.res_z.data()));
     ineq = std::max(ineq, inf_norm(s.res_t));
-    if (ni > 0) {
-      const double c = s.lam.cwiseProduct(s.t).maxCoeff();
-      comp = std::max(comp, c);
-      gap += s.lam.dot(s.t);
+    for (Index i = 0; i < 2 * ni; ++i) {
+      const double pair = s.lam[i] * s.t[i];
+      if (pair > comp || pair != pair) comp = pair;  // a NaN stays (non-finite iterate)
+      gap += pair;
     }
   }
   res_stat_ = stat;
@@ -307,129 +324,124 @@ void RiccatiIpm::compute_residuals(const OcpQp& qp) {
 
 // Condensed Hessians and the matrix part of the backward Riccati recursion (formulation.md):
 //   Ru = Rt + B'P B,  Sk = St + B'P A,  P = Qt + A'P A - Sk' Ru^{-1} Sk,  P_N = Qt_N.
+// On z = [u; x] this is one partial Cholesky of M = [Rt St'; St Qt] + [B A]' P_next [B A]: its
+// first nu columns are [L; Sk' L^{-T}] (Ru = L L') and its trailing block becomes P.
 bool RiccatiIpm::factorize(const OcpQp& qp, double& reg_used) {
   const Index N = dims_.N;
   const double reg0 = options_.regularization, reg_max = options_.max_regularization;
   for (Index k = N; k >= 0; --k) {
     detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni;
-    s.w = s.lam.head(ni).cwiseQuotient(s.t.head(ni)) + s.lam.tail(ni).cwiseQuotient(s.t.tail(ni));
-    s.Rt = qp.R[k];
-    s.St = qp.S[k];
-    s.Qt = qp.Q[k];
+    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1, ng = s.ng;
+    for (Index i = 0; i < ni; ++i) s.w[i] = s.lam[i] / s.t[i] + s.lam[ni + i] / s.t[ni + i];
+    s.M = s.H0;
     for (Index i = 0; i < s.nbu; ++i) {
       const Index j = qp.idxbu[k][i];
-      s.Rt(j, j) += s.w[i];
+      s.M(j, j) += s.w[i];
     }
     for (Index i = 0; i < s.nbx; ++i) {
-      const Index j = qp.idxbx[k][i];
-      s.Qt(j, j) += s.w[s.nbu + i];
+      const Index j = nu + qp.idxbx[k][i];
+      s.M(j, j) += s.w[s.nbu + i];
     }
-    if (s.ng > 0) {
-      s.CW.noalias() = s.w.segment(s.nb, s.ng).asDiagonal() * qp.C[k];
-      s.DW.noalias() = s.w.segment(s.nb, s.ng).asDiagonal() * qp.D[k];
-      s.Rt.noalias() += qp.D[k].transpose() * s.DW;
-      s.St.noalias() += qp.D[k].transpose() * s.CW;
-      s.Qt.noalias() += qp.C[k].transpose() * s.CW;
+    if (ng > 0) {
+      for (Index j = 0; j < nz; ++j) {
+        for (Index r = 0; r < ng; ++r) s.GW(r, j) = s.w[s.nb + r] * s.DC(r, j);
+      }
+      sd::gemm_tn_lower(nz, ng, s.DC.data(), ng, s.GW.data(), ng, s.M.data(), nz);
     }
     if (k < N) {
-      const Matrix& P1 = st_[k + 1].P;
-      s.BtP.noalias() = qp.B[k].transpose() * P1;
-      s.AtP.noalias() = qp.A[k].transpose() * P1;
-      s.Rt.noalias() += s.BtP * qp.B[k];
-      s.St.noalias() += s.BtP * qp.A[k];
-      s.P = s.Qt;
-      s.P.noalias() += s.AtP * qp.A[k];
-    } else {
-      s.P = s.Qt;
+      const detail::RiccatiStage& n1 = st_[k + 1];
+      s.PBA.setZero();
+      sd::gemm_nn(nx1, nz, nx1, fac_P(n1), n1.nz, s.BA.data(), nx1, s.PBA.data(), nx1);
+      sd::gemm_tn_lower(nz, nx1, s.BA.data(), nx1, s.PBA.data(), nx1, s.M.data(), nz);
     }
-    if (s.nu > 0) {
-      if (!regularized_llt(s.Rt, s.Ru, s.llt, reg0, reg_max, reg_used)) return false;
-      s.Sk = s.St;
-      s.llt.matrixL().solveInPlace(s.Sk);
-      s.P.noalias() -= s.Sk.transpose() * s.Sk;
+    if (!regularized_potrf(nz, nu, s.M.data(), nz, s.F.data(), nz, reg0, reg_max, reg_used)) {
+      return false;
     }
-    symmetrize(s.P);
-    if (k == 0 && !dims_.x0_fixed && s.nx > 0) {
-      if (!regularized_llt(s.P, s.P0, s.llt_p, reg0, reg_max, reg_used)) return false;
+    double* P = s.F.data() + (nx > 0 ? nu * nz + nu : 0);
+    sd::mirror_lower(nx, P, nz);
+    if (k == 0 && !dims_.x0_fixed && nx > 0) {
+      if (!regularized_potrf(nx, nx, P, nz, s.P0.data(), nx, reg0, reg_max, reg_used)) return false;
     }
   }
   return true;
 }
 
 // Vector part of the recursion and the forward substitution; then the slack and multiplier steps
-// (formulation.md, "Newton step"). The right-hand side is (res_x, res_u, res_pi, res_t, res_c), or
-// for `correction` the Newton-system residual (rho_x, rho_u, rho_pi, 0, 0) of the last step.
-void RiccatiIpm::solve_newton(const OcpQp& qp, bool correction) {
+// (formulation.md, "Newton step"). The right-hand side is (res_z, res_pi, res_t, res_c), or for
+// `correction` the Newton-system residual (rho_z, rho_pi, 0, 0) of the last step. `need_dpi`
+// false skips dpi (the predictor's dpi is never used).
+void RiccatiIpm::solve_newton(const OcpQp& qp, bool correction, bool need_dpi) {
   const Index N = dims_.N;
   for (Index k = N; k >= 0; --k) {
     detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni;
-    const Vector& bb = correction ? s.rho_pi : s.res_pi;
+    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
+    // lp = [rt; qt] + [B A]' (P_next bb + p_next), then lsu = L^{-1} (...), p -= Sk' lsu.
     if (correction) {
-      s.rt = s.rho_u;
-      s.qt = s.rho_x;
+      s.lp = s.rho_z;
     } else {
       // v = (rc_l + lam_l r_tl) / t_l - (rc_u + lam_u r_tu) / t_u; absent sides give 0.
-      s.v = (s.res_c.head(ni) + s.lam.head(ni).cwiseProduct(s.res_t.head(ni)))
-                .cwiseQuotient(s.t.head(ni)) -
-            (s.res_c.tail(ni) + s.lam.tail(ni).cwiseProduct(s.res_t.tail(ni)))
-                .cwiseQuotient(s.t.tail(ni));
-      s.rt = s.res_u;
-      s.qt = s.res_x;
-      add_gt(qp, k, s.v, s.qt, s.rt);
+      for (Index i = 0; i < ni; ++i) {
+        s.v[i] = (s.res_c[i] + s.lam[i] * s.res_t[i]) / s.t[i] -
+                 (s.res_c[ni + i] + s.lam[ni + i] * s.res_t[ni + i]) / s.t[ni + i];
+      }
+      s.lp = s.res_z;
+      add_gt(qp, k, s.v, s.lp);
     }
     if (k < N) {
       const detail::RiccatiStage& n1 = st_[k + 1];
-      s.Pbp = n1.p;
-      s.Pbp.noalias() += n1.P * bb;
-      s.lsu = s.rt;
-      s.lsu.noalias() += qp.B[k].transpose() * s.Pbp;
-      s.p = s.qt;
-      s.p.noalias() += qp.A[k].transpose() * s.Pbp;
-    } else {
-      s.lsu = s.rt;
-      s.p = s.qt;
+      const Vector& bb = correction ? s.rho_pi : s.res_pi;
+      s.Pbp = n1.xs(n1.lp);
+      sd::gemv_n(nx1, nx1, 1.0, fac_P(n1), n1.nz, bb.data(), s.Pbp.data());
+      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, s.Pbp.data(), s.lp.data());
     }
-    if (s.nu > 0) {
-      s.llt.matrixL().solveInPlace(s.lsu);
-      s.p.noalias() -= s.Sk.transpose() * s.lsu;
+    if (nu > 0) {
+      sd::trsv_ln(nu, fac_L(s), nz, s.lp.data());
+      sd::gemv_n(nx, nu, -1.0, fac_Lk(s), nz, s.lp.data(), s.lp.data() + nu);
     }
   }
   detail::RiccatiStage& s0 = st_[0];
   if (dims_.x0_fixed || s0.nx == 0) {
-    s0.dx.setZero();
+    s0.xs(s0.dz).setZero();
   } else {
-    s0.dx = -s0.p;
-    s0.llt_p.solveInPlace(s0.dx);
+    double* dx0 = s0.dz.data() + s0.nu;
+    for (Index i = 0; i < s0.nx; ++i) dx0[i] = -s0.lp[s0.nu + i];
+    sd::trsv_ln(s0.nx, s0.P0.data(), s0.nx, dx0);
+    sd::trsv_lt(s0.nx, s0.P0.data(), s0.nx, dx0);
   }
   for (Index k = 0; k <= N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    if (s.nu > 0) {
+    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
+    if (nu > 0) {
       // du = -L^{-T} (L^{-1} Sk dx + L^{-1} su)
-      s.du = s.lsu;
-      s.du.noalias() += s.Sk * s.dx;
-      s.llt.matrixU().solveInPlace(s.du);
-      s.du = -s.du;
+      double* du = s.dz.data();
+      std::copy(s.lp.data(), s.lp.data() + nu, du);
+      sd::gemv_t(nx, nu, 1.0, fac_Lk(s), nz, du + nu, du);
+      sd::trsv_lt(nu, fac_L(s), nz, du);
+      for (Index i = 0; i < nu; ++i) du[i] = -du[i];
     }
     if (k < N) {
       detail::RiccatiStage& n1 = st_[k + 1];
-      n1.dx = correction ? s.rho_pi : s.res_pi;
-      n1.dx.noalias() += qp.A[k] * s.dx;
-      n1.dx.noalias() += qp.B[k] * s.du;
-      s.dpi = n1.p;
-      s.dpi.noalias() += n1.P * n1.dx;
+      auto dx1 = n1.xs(n1.dz);
+      dx1 = correction ? s.rho_pi : s.res_pi;
+      sd::gemv_n(nx1, nz, 1.0, s.BA.data(), nx1, s.dz.data(), dx1.data());
+      if (need_dpi) {
+        s.dpi = n1.xs(n1.lp);
+        sd::gemv_n(nx1, nx1, 1.0, fac_P(n1), n1.nz, dx1.data(), s.dpi.data());
+      }
     }
-    const Index ni = s.ni;
-    compute_gz(qp, k, s.dx, s.du, s.dgz);
+    compute_gz(qp, k, s.dz, s.dgz);
     if (correction) {
-      s.dt.head(ni) = s.mask.head(ni).cwiseProduct(s.dgz);
-      s.dt.tail(ni) = -s.mask.tail(ni).cwiseProduct(s.dgz);
-      s.dlam = -s.lam.cwiseProduct(s.dt).cwiseQuotient(s.t);
+      for (Index i = 0; i < ni; ++i) {
+        s.dt[i] = s.mask[i] * s.dgz[i];
+        s.dt[ni + i] = -s.mask[ni + i] * s.dgz[i];
+      }
+      for (Index i = 0; i < 2 * ni; ++i) s.dlam[i] = -(s.lam[i] * s.dt[i]) / s.t[i];
     } else {
-      s.dt.head(ni) = s.mask.head(ni).cwiseProduct(s.dgz + s.res_t.head(ni));
-      s.dt.tail(ni) = s.mask.tail(ni).cwiseProduct(s.res_t.tail(ni) - s.dgz);
-      s.dlam = -(s.res_c + s.lam.cwiseProduct(s.dt)).cwiseQuotient(s.t);
+      for (Index i = 0; i < ni; ++i) {
+        s.dt[i] = s.mask[i] * (s.dgz[i] + s.res_t[i]);
+        s.dt[ni + i] = s.mask[ni + i] * (s.res_t[ni + i] - s.dgz[i]);
+      }
+      for (Index i = 0; i < 2 * ni; ++i) s.dlam[i] = -(s.res_c[i] + s.lam[i] * s.dt[i]) / s.t[i];
     }
   }
 }
@@ -443,39 +455,34 @@ void RiccatiIpm::refine(const OcpQp& qp) {
   const Index N = dims_.N;
   for (Index k = 0; k <= N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni;
-    s.rho_u = s.res_u;
-    s.rho_u.noalias() += qp.R[k] * s.du;
-    s.rho_u.noalias() += qp.S[k] * s.dx;
-    s.rho_x = s.res_x;
-    s.rho_x.noalias() += qp.Q[k] * s.dx;
-    s.rho_x.noalias() += qp.S[k].transpose() * s.du;
+    const Index ni = s.ni, nz = s.nz, nx1 = s.nx1;
+    s.rho_z = s.res_z;
+    sd::gemv_n(nz, nz, 1.0, s.H.data(), nz, s.dz.data(), s.rho_z.data());
     if (k < N) {
-      s.rho_u.noalias() += qp.B[k].transpose() * s.dpi;
-      s.rho_x.noalias() += qp.A[k].transpose() * s.dpi;
+      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, s.dpi.data(), s.rho_z.data());
       s.rho_pi = s.res_pi;
-      s.rho_pi.noalias() += qp.A[k] * s.dx;
-      s.rho_pi.noalias() += qp.B[k] * s.du;
-      s.rho_pi -= st_[k + 1].dx;
+      sd::gemv_n(nx1, nz, 1.0, s.BA.data(), nx1, s.dz.data(), s.rho_pi.data());
+      s.rho_pi -= st_[k + 1].xs(st_[k + 1].dz);
     }
-    if (k > 0) s.rho_x -= st_[k - 1].dpi;
-    s.v = s.dlam.tail(ni) - s.dlam.head(ni);
-    add_gt(qp, k, s.v, s.rho_x, s.rho_u);
-    s.sdx = s.dx;
-    s.sdu = s.du;
-    s.sdpi = s.dpi;
-    s.sdlam = s.dlam;
-    s.sdt = s.dt;
+    if (k > 0) s.xs(s.rho_z) -= st_[k - 1].dpi;
+    for (Index i = 0; i < ni; ++i) s.v[i] = s.dlam[ni + i] - s.dlam[i];
+    add_gt(qp, k, s.v, s.rho_z);
   }
-  solve_newton(qp, true);
+  // Keep the first solution (the correction solve overwrites every entry of the step): swapping
+  // the buffers is free, copying them is not.
+  for (detail::RiccatiStage& s : st_) {
+    s.sdz.swap(s.dz);
+    s.sdpi.swap(s.dpi);
+    s.sdlam.swap(s.dlam);
+    s.sdt.swap(s.dt);
+  }
+  solve_newton(qp, true, true);
   for (Index k = 0; k <= N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    s.dx += s.sdx;
-    s.du += s.sdu;
+    s.dz += s.sdz;
     s.dpi += s.sdpi;
     s.dlam += s.sdlam;
     s.dt += s.sdt;
-    compute_gz(qp, k, s.dx, s.du, s.dgz);  // G dz of the refined step, for the certificates
   }
 }
 
@@ -506,8 +513,11 @@ double RiccatiIpm::max_step() const {
   double alpha = kBig;
   for (const detail::RiccatiStage& s : st_) {
     for (Index i = 0; i < 2 * s.ni; ++i) {
-      if (s.dt[i] < 0.0) alpha = std::min(alpha, -s.t[i] / s.dt[i]);
-      if (s.dlam[i] < 0.0) alpha = std::min(alpha, -s.lam[i] / s.dlam[i]);
+      // Selects instead of branches: the signs of the step are unpredictable.
+      const double at = s.dt[i] < 0.0 ? -s.t[i] / s.dt[i] : kBig;
+      const double al = s.dlam[i] < 0.0 ? -s.lam[i] / s.dlam[i] : kBig;
+      alpha = std::min(alpha, at);
+      alpha = std::min(alpha, al);
     }
   }
   return alpha;
@@ -533,33 +543,34 @@ bool RiccatiIpm::infeasibility_certificate(const OcpQp& qp, bool use_step) {
     detail::RiccatiStage& s = st_[k];
     const Vector& pi = use_step ? s.dpi : s.pi;
     const Vector& lam = use_step ? s.dlam : s.lam;
-    const Index ni = s.ni;
+    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
     const bool fixed0 = (k == 0 && dims_.x0_fixed);
-    s.sx.setZero();
-    s.su.setZero();
+    s.sz.setZero();  // [su; sx] = E'pi - G'(lam_l - lam_u) on the stage's variables
     if (k < N) {
-      s.sx.noalias() += qp.A[k].transpose() * pi;
-      s.su.noalias() += qp.B[k].transpose() * pi;
+      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, pi.data(), s.sz.data());
       value += pi.dot(qp.b[k]);
       if (fixed0) {
-        s.Pbp.noalias() = qp.A[k] * s.x;  // the constant A_0 x0
+        s.Pbp.setZero();  // the constant A_0 x0
+        sd::gemv_n(nx1, nx, 1.0, s.BA.data() + nu * nx1, nx1, s.z.data() + nu, s.Pbp.data());
         value += pi.dot(s.Pbp);
       }
     }
-    if (k > 0) s.sx -= use_step ? st_[k - 1].dpi : st_[k - 1].pi;
+    if (k > 0) s.xs(s.sz) -= use_step ? st_[k - 1].dpi : st_[k - 1].pi;
     s.v = lam.tail(ni) - lam.head(ni);
-    add_gt(qp, k, s.v, s.sx, s.su);
+    add_gt(qp, k, s.v, s.sz);
     for (Index i = 0; i < ni; ++i) value += lam[i] * s.d[i] - lam[ni + i] * s.d[ni + i];
     if (fixed0 && s.ng > 0) {
       // g = C x0 + D u: the bounds on D u are lb - C x0 and ub - C x0.
-      s.dgz.segment(s.nb, s.ng).noalias() = qp.C[k] * s.x;
+      double* cx0 = s.dgz.data() + s.nb;
+      std::fill(cx0, cx0 + s.ng, 0.0);
+      sd::gemv_n(s.ng, nx, 1.0, s.DC.data() + nu * s.ng, s.ng, s.z.data() + nu, cx0);
       value += s.v.segment(s.nb, s.ng).dot(s.dgz.segment(s.nb, s.ng));
     } else if (!fixed0) {
-      z1 += s.x.lpNorm<1>();
+      z1 += s.xs(s.z).lpNorm<1>();
     }
-    if (!fixed0) sn = std::max(sn, inf_norm(s.sx));
-    sn = std::max(sn, inf_norm(s.su));
-    z1 += s.u.lpNorm<1>();
+    if (!fixed0) sn = std::max(sn, sd::amax(nx, s.sz.data() + nu));
+    sn = std::max(sn, sd::amax(nu, s.sz.data()));
+    z1 += s.us(s.z).lpNorm<1>();
   }
   sn /= ny;
   value /= ny;
@@ -570,32 +581,37 @@ bool RiccatiIpm::infeasibility_certificate(const OcpQp& qp, bool use_step) {
 
 // A recession direction d (the Newton step, normalized) with H d = 0, E d = 0, G d >= 0 on the
 // finite lower sides and <= 0 on the finite upper sides, and a negative slope [q; r]'d makes the
-// cost unbounded below (formulation.md, "Certificates").
+// cost unbounded below (formulation.md, "Certificates"). The cheap tests run first: on most
+// iterations the slope or E d already rules the certificate out and H d is never formed.
 bool RiccatiIpm::unboundedness_certificate(const OcpQp& qp) {
   const Index N = dims_.N;
   double nd = 0.0;
-  for (const detail::RiccatiStage& s : st_) nd = std::max({nd, inf_norm(s.dx), inf_norm(s.du)});
+  for (const detail::RiccatiStage& s : st_) nd = std::max(nd, inf_norm(s.dz));
   if (!(nd > 0.0) || !std::isfinite(nd)) return false;
-  double hn = 0.0, en = 0.0, rec = 0.0, slope = 0.0;
+  double en = 0.0, rec = 0.0, slope = 0.0;
+  for (Index k = 0; k <= N; ++k) {
+    const detail::RiccatiStage& s = st_[k];
+    slope += qp.q[k].dot(s.xs(s.dz)) + qp.r[k].dot(s.us(s.dz));
+    // E dz = -res_pi by construction of the forward substitution.
+    if (k < N) en = std::max(en, inf_norm(s.res_pi));
+  }
+  const double tol = options_.unboundedness_tolerance;
+  if (!(en / nd <= tol && slope / nd < -std::sqrt(tol))) return false;
+  double hn = 0.0;
   for (Index k = 0; k <= N; ++k) {
     detail::RiccatiStage& s = st_[k];
     const Index ni = s.ni;
-    s.hu.noalias() = qp.R[k] * s.du;
-    s.hu.noalias() += qp.S[k] * s.dx;
-    s.hx.noalias() = qp.Q[k] * s.dx;
-    s.hx.noalias() += qp.S[k].transpose() * s.du;
-    if (!(k == 0 && dims_.x0_fixed)) hn = std::max(hn, inf_norm(s.hx));
-    hn = std::max(hn, inf_norm(s.hu));
-    slope += qp.q[k].dot(s.dx) + qp.r[k].dot(s.du);
-    // E dz = -res_pi by construction of the forward substitution.
-    if (k < N) en = std::max(en, inf_norm(s.res_pi));
+    compute_gz(qp, k, s.dz, s.dgz);  // G dz of the refined step (refine() leaves it stale)
     for (Index i = 0; i < ni; ++i) {
       if (s.mask[i] > 0.0) rec = std::max(rec, -s.dgz[i]);
       if (s.mask[ni + i] > 0.0) rec = std::max(rec, s.dgz[i]);
     }
+    s.hz.setZero();
+    sd::gemv_n(s.nz, s.nz, 1.0, s.H.data(), s.nz, s.dz.data(), s.hz.data());
+    if (!(k == 0 && dims_.x0_fixed)) hn = std::max(hn, sd::amax(s.nx, s.hz.data() + s.nu));
+    hn = std::max(hn, sd::amax(s.nu, s.hz.data()));
   }
-  const double tol = options_.unboundedness_tolerance;
-  return hn / nd <= tol && en / nd <= tol && rec / nd <= tol && slope / nd < -std::sqrt(tol);
+  return hn / nd <= tol && rec / nd <= tol;
 }
 
 // The cost at the current iterate, with the preallocated scratch (OcpQp::objective allocates).
@@ -603,11 +619,9 @@ double RiccatiIpm::objective_value(const OcpQp& qp) {
   double f = 0.0;
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
-    s.hx.noalias() = qp.Q[k] * s.x;
-    s.hu.noalias() = qp.R[k] * s.u;
-    s.hu *= 0.5;
-    s.hu.noalias() += qp.S[k] * s.x;
-    f += 0.5 * s.x.dot(s.hx) + s.u.dot(s.hu) + qp.q[k].dot(s.x) + qp.r[k].dot(s.u);
+    s.hz.setZero();
+    sd::gemv_n(s.nz, s.nz, 0.5, s.H.data(), s.nz, s.z.data(), s.hz.data());
+    f += s.z.dot(s.hz) + qp.q[k].dot(s.xs(s.z)) + qp.r[k].dot(s.us(s.z));
   }
   return f;
 }
@@ -617,8 +631,8 @@ void RiccatiIpm::store(const OcpQp& qp, OcpQpSolution& sol) const {
   for (Index k = 0; k <= dims_.N; ++k) {
     const detail::RiccatiStage& s = st_[k];
     const Index ni = s.ni, nbu = s.nbu, nb = s.nb;
-    sol.x[k] = s.x;
-    sol.u[k] = s.u;
+    sol.x[k] = s.xs(s.z);
+    sol.u[k] = s.us(s.z);
     if (k < dims_.N) sol.pi[k] = s.pi;
     sol.lam_lbu[k] = s.lam.segment(0, nbu);
     sol.lam_lbx[k] = s.lam.segment(nbu, s.nbx);
@@ -696,13 +710,15 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     double sigma = 0.0;
     if (n_active_ > 0) {
       for (detail::RiccatiStage& s : st_) s.res_c = s.lam.cwiseProduct(s.t);
-      solve_newton(qp, false);
+      solve_newton(qp, false, false);
       const double a_aff = std::min(1.0, max_step());
       double gap_aff = 0.0;
       for (detail::RiccatiStage& s : st_) {
-        gap_aff += (s.lam + a_aff * s.dlam).dot(s.t + a_aff * s.dt);
-        s.dlam_aff = s.dlam;
-        s.dt_aff = s.dt;
+        for (Index i = 0; i < 2 * s.ni; ++i) {
+          gap_aff += (s.lam[i] + a_aff * s.dlam[i]) * (s.t[i] + a_aff * s.dt[i]);
+        }
+        s.dlam_aff.swap(s.dlam);  // the corrector solve overwrites dlam and dt
+        s.dt_aff.swap(s.dt);
       }
       const double mu_aff = gap_aff / m;
       sigma = mu_ > 0.0 ? std::clamp(std::pow(mu_aff / mu_, 3.0), 0.0, 1.0) : 0.0;
@@ -718,7 +734,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     } else {
       for (detail::RiccatiStage& s : st_) s.res_c.setZero();
     }
-    solve_newton(qp, false);
+    solve_newton(qp, false, true);
     // A regularized factorization is only an approximation of the Newton matrix: refine more.
     const int refinements = reg_now > 0.0 ? 1 + o.extra_refinement_steps : 1;
     for (int r = 0; r < refinements; ++r) refine(qp);
@@ -733,12 +749,11 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     double zmax = 0.0;
     for (Index k = 0; k <= N; ++k) {
       detail::RiccatiStage& s = st_[k];
-      s.x += alpha * s.dx;
-      s.u += alpha * s.du;
+      s.z += alpha * s.dz;
       s.pi += alpha * s.dpi;
       s.lam += alpha * s.dlam;
       s.t += alpha * s.dt;
-      zmax = std::max({zmax, inf_norm(s.x), inf_norm(s.u), inf_norm(s.pi), inf_norm(s.lam)});
+      zmax = std::max({zmax, inf_norm(s.z), inf_norm(s.pi), inf_norm(s.lam)});
     }
     if (!(zmax <= o.divergence_limit)) {
       res.iterations = it + 1;

@@ -32,7 +32,7 @@
 #include "nmpc/core/types.hpp"
 #include "nmpc/qp/ocp_qp.hpp"
 
-#include <Eigen/Cholesky>
+#include <Eigen/Cholesky>  // kept: includers may rely on it
 
 #include <limits>
 #include <string>
@@ -90,30 +90,36 @@ namespace detail {
 /// can hold them by value).
 struct RiccatiStage {
   Index nx = 0, nu = 0, nx1 = 0, nbx = 0, nbu = 0, nb = 0, ng = 0, ni = 0;
-  // Iterate: primal, dynamics multiplier, and per inequality side [lower (ni); upper (ni)].
-  Vector x, u, pi, lam, t;
+  Index nz = 0;  // nu + nx: the stage's primal vectors are stacked as z = [u; x]
+  // Iterate: primal z = [u; x], dynamics multiplier, and per inequality side [lower (ni); upper (ni)].
+  Vector z, pi, lam, t;
   // Problem-side data of the inequalities: mask (1 active, 0 absent side) and bound d.
   Vector mask, d;
-  // Residuals.
-  Vector res_x, res_u, res_pi, res_t, res_c;
+  // Residuals (res_z = [res_u; res_x]: stationarity).
+  Vector res_z, res_pi, res_t, res_c;
   // Step.
-  Vector dx, du, dpi, dlam, dt, dlam_aff, dt_aff;
+  Vector dz, dpi, dlam, dt, dlam_aff, dt_aff;
   // g(z), g(dz), barrier weight W = lam_l/t_l + lam_u/t_u and its right-hand side v.
   Vector gz, dgz, w, v;
-  // Condensed stage Hessian / gradient and the Riccati quantities.
-  Matrix Rt, St, Qt;   // nu x nu, nu x nx, nx x nx
-  Vector rt, qt;       // nu, nx
-  Matrix CW, DW;       // ng x nx, ng x nu: diag(w_g) C, diag(w_g) D
-  Matrix BtP, AtP;     // nu x nx1, nx x nx1
-  Matrix Ru, Sk, P;    // nu x nu, nu x nx (becomes L^{-1} Sk), nx x nx
-  Vector p, lsu, Pbp;  // nx, nu, nx1
-  Eigen::LLT<Matrix> llt;
-  Eigen::LLT<Matrix> llt_p;  // stage 0 with free x_0 only
-  Matrix P0;                 // nx x nx, stage 0 with free x_0 only
+  // Stage data on z, contiguous (per solve): H = [R S; S' Q], H0 its lower triangle with Q
+  // symmetrized, BA = [B A] (nx1 x nz), DC = [D C] (ng x nz).
+  Matrix H, H0, BA, DC;
+  // Riccati factorization: M = [Rt St'; St Qt] + [B A]' P_next [B A] (lower), its partial
+  // Cholesky F = [L; St' L^{-T}] with P in the trailing block (mirrored to full), scratch
+  // PBA = P_next [B A] and GW = diag(w_g) [D C], and P0 = chol(P_0) (stage 0, free x_0 only).
+  Matrix M, F, PBA, GW, P0;
+  // Vector recursion: lp = [L^{-1} (rt + B' Pbp); p], Pbp = P_next b + p_next.
+  Vector lp, Pbp;
   // Iterative refinement: residual of the Newton system and the saved first solution.
-  Vector rho_x, rho_u, rho_pi, sdx, sdu, sdpi, sdlam, sdt;
+  Vector rho_z, rho_pi, sdz, sdpi, sdlam, sdt;
   // Scratch for the certificates.
-  Vector sx, su, hx, hu;
+  Vector sz, hz;
+
+  // The u and x parts of a vector on z = [u; x].
+  auto us(Vector& a) const { return a.head(nu); }
+  auto us(const Vector& a) const { return a.head(nu); }
+  auto xs(Vector& a) const { return a.segment(nu, nx); }
+  auto xs(const Vector& a) const { return a.segment(nu, nx); }
 };
 }  // namespace detail
 
@@ -146,11 +152,11 @@ class RiccatiIpm {
   void load_data(const OcpQp& qp);
   void init_cold(const OcpQp& qp);
   void init_warm(const OcpQp& qp, const OcpQpSolution& guess);
-  void compute_gz(const OcpQp& qp, Index k, const Vector& x, const Vector& u, Vector& out) const;
-  void add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_x, Vector& out_u) const;
+  void compute_gz(const OcpQp& qp, Index k, const Vector& z, Vector& out) const;
+  void add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_z) const;
   void compute_residuals(const OcpQp& qp);
   bool factorize(const OcpQp& qp, double& reg_used);
-  void solve_newton(const OcpQp& qp, bool correction);
+  void solve_newton(const OcpQp& qp, bool correction, bool need_dpi);
   void refine(const OcpQp& qp);
   double max_step() const;
   double centred_step(double alpha) const;
