@@ -79,21 +79,27 @@ TEST(CstrSqp, ReachesTheSetpointWithinEveryBoundAndAgreesWithIpopt) {
 }
 
 // Real-time iteration: one QP step per MPC step after a converged first step. It tracks the
-// converged closed loop (same method, shift guess) instead of reproducing it: measured here, VdP
-// inputs within 7.2e-4 and CSTR within 6e-7 of it, scaled per column; the bounds below leave
-// a margin of about 3x.
+// converged closed loop (same method, Hessian and shift guess) instead of reproducing it; with
+// the exact Hessian a step is a Newton step and tracks closer than a Gauss-Newton one. Measured
+// here (largest scaled input difference, ms / dc): VdP exact 7.2e-4 / 7.2e-4; CSTR exact
+// 5.4e-7 / 6.1e-9, Gauss-Newton (its scenario's choice) 5.1e-5 / 4.7e-7. The bounds leave a margin
+// of about 3x.
 TEST(SqpRealTimeIteration, TracksTheConvergedClosedLoop) {
   struct Case {
     const char* file;
+    SqpHessian hessian;
     double agree;
   };
-  for (const Case& c : {Case{"vdp.toml", 2e-3}, Case{"cstr.toml", 2e-6}}) {
-    Scenario rti = scenario(c.file);
+  for (const Case& c : {Case{"vdp.toml", SqpHessian::Exact, 2e-3}, Case{"cstr.toml", SqpHessian::Exact, 2e-6},
+                        Case{"cstr.toml", SqpHessian::GaussNewton, 2e-4}}) {
+    Scenario converged_scenario = scenario(c.file);
+    converged_scenario.controller.sqp.hessian = c.hessian;
+    Scenario rti = converged_scenario;
     rti.controller.sqp.real_time_iteration = true;
     for (Method m : {Method::MultipleShooting, Method::Collocation}) {
-      SCOPED_TRACE(std::string(c.file) + " " + to_string(m));
+      SCOPED_TRACE(std::string(c.file) + " " + to_string(m) + " " + to_string(c.hessian));
       const ClosedLoopLog log = run_closed_loop(rti, m, SolverKind::Sqp, InitialGuess::Shift);
-      const ClosedLoopLog converged = run_closed_loop(scenario(c.file), m, SolverKind::Sqp, InitialGuess::Shift);
+      const ClosedLoopLog converged = run_closed_loop(converged_scenario, m, SolverKind::Sqp, InitialGuess::Shift);
       ASSERT_EQ(log.steps(), converged.steps());
       for (const auto& st : log.status) EXPECT_EQ(st, "ok");
       EXPECT_GT(log.iterations[0], 1) << "the first step converges";
