@@ -66,6 +66,18 @@ std::string SqpOptions::validate() const {
 
 namespace {
 
+// The QP solver's options for this transcription. Soft-bound rows carry multipliers up to about
+// soft_l1 (1e3 by default); warm-started next to them, the other multipliers' floor of 1e-2 leaves
+// the interior point far off its central path and it stalls (41 of 89 warm starts hit the
+// iteration cap on the soft VdP scenario, 0.9 ms per step). A floor of 1e-4 soft_l1 (0.1) removes
+// that (0.14 ms); without soft rows the 1e-2 floor is faster (a floor of 0.1 costs the CSTR 10%).
+RiccatiIpmOptions qp_options(const Transcription& problem, const SqpOptions& options) {
+  RiccatiIpmOptions o = options.qp;
+  if (!problem.soft_rows().empty())
+    o.warm_start_multiplier_push = std::max(o.warm_start_multiplier_push, 1e-4 * problem.problem().soft_l1);
+  return o;
+}
+
 const SqpOptions& checked(const SqpOptions& options) {
   const std::string message = options.validate();
   if (!message.empty()) throw SetupError(message);
@@ -153,7 +165,7 @@ void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work) {
 }  // namespace detail
 
 SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
-    : nlp_(problem), options_(checked(options)), ipm_(options_.qp) {
+    : nlp_(problem), options_(checked(options)), ipm_(qp_options(problem, options_)) {
   nx_ = nlp_.nx();
   nu_ = nlp_.nu();
   N_ = nlp_.horizon();

@@ -77,6 +77,7 @@ std::string RiccatiIpmOptions::validate() const {
     return "RiccatiIpmOptions: step_fraction must be in (0, 1)";
   }
   if (!positive(warm_start_push)) return "RiccatiIpmOptions: warm_start_push must be > 0";
+  if (!positive(warm_start_multiplier_push)) return "RiccatiIpmOptions: warm_start_multiplier_push must be > 0";
   if (!positive(regularization)) return "RiccatiIpmOptions: regularization must be > 0";
   if (!(std::isfinite(max_regularization) && max_regularization >= regularization)) {
     return "RiccatiIpmOptions: max_regularization must be finite and >= regularization";
@@ -247,7 +248,9 @@ void RiccatiIpm::init_cold(const OcpQp& qp) {
 }
 
 void RiccatiIpm::init_warm(const OcpQp& qp, const OcpQpSolution& g) {
+  // Slacks are in the constraints' units, multipliers in the cost's: separate floors.
   const double push = options_.warm_start_push;
+  const double push_lam = options_.warm_start_multiplier_push;
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[k];
     s.xs(s.z) = g.x[k];
@@ -272,9 +275,9 @@ void RiccatiIpm::init_warm(const OcpQp& qp, const OcpQpSolution& g) {
       const bool al = s.mask[i] > 0.0, au = s.mask[ni + i] > 0.0;
       s.t[i] = al ? std::max(sl, push) : 1.0;
       s.t[ni + i] = au ? std::max(su, push) : 1.0;
-      s.lam[i] = al && std::isfinite(s.lam[i]) ? std::max(s.lam[i], push) : (al ? push : 0.0);
+      s.lam[i] = al && std::isfinite(s.lam[i]) ? std::max(s.lam[i], push_lam) : (al ? push_lam : 0.0);
       s.lam[ni + i] =
-          au && std::isfinite(s.lam[ni + i]) ? std::max(s.lam[ni + i], push) : (au ? push : 0.0);
+          au && std::isfinite(s.lam[ni + i]) ? std::max(s.lam[ni + i], push_lam) : (au ? push_lam : 0.0);
     }
   }
 }

@@ -55,7 +55,10 @@ struct RiccatiIpmOptions {
   double initial_slack = 1.0;        ///< cold start: smallest slack t_i
   double step_fraction = 0.995;      ///< fraction-to-the-boundary factor tau in (0, 1)
   double centrality = 1e-3;          ///< keep every lam_i t_i >= centrality * mean (0: off)
-  double warm_start_push = 1e-2;     ///< warm start: slacks and multipliers at least this
+  double warm_start_push = 1e-2;     ///< warm start: slacks at least this
+  /// Warm start: multipliers at least this. Multipliers are in the cost's units: a problem whose
+  /// active multipliers are large (an L1 penalty of 1e3) wants a larger floor (see SqpSolver).
+  double warm_start_multiplier_push = 1e-2;
   /// First diagonal shift tried on a Riccati factor that is not positive definite, relative to
   /// max(1, its largest diagonal entry); multiplied by 10 until the Cholesky succeeds.
   double regularization = 1e-12;

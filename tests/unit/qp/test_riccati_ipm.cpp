@@ -43,6 +43,9 @@ TEST(RiccatiIpmOptions, DefaultsAreValidAndBadValuesAreNamed) {
   o.step_fraction = 1.0;
   EXPECT_NE(o.validate().find("step_fraction"), std::string::npos);
   o = {};
+  o.warm_start_multiplier_push = 0.0;
+  EXPECT_NE(o.validate().find("warm_start_multiplier_push"), std::string::npos);
+  o = {};
   o.max_iterations = 0;
   EXPECT_NE(o.validate().find("max_iterations"), std::string::npos);
   EXPECT_THROW(RiccatiIpm{o}, SetupError);
