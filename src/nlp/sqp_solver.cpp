@@ -491,7 +491,7 @@ void SqpSolver::expand_step() {
     zz_.head(nx_) = sol_.x[k].head(nx_);
     zz_.tail(nv_) = sol_.u[k];
     dy_ = t_[k];
-    dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k)
+    dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k, ds_k)
     p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
     p_.segment(co, nv_) = sol_.u[k];
     for (std::size_t i = 0; i < bu_[k].size(); ++i)
