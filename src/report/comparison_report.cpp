@@ -129,8 +129,14 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
     md << "| weights | Q = " << mat(p.Q) << ", R = " << mat(p.R) << ", QN = " << mat(p.QN) << " |\n";
     md << "| input bounds | " << vec(p.u_min) << " <= u <= " << vec(p.u_max) << " |\n";
     md << "| rate bounds | " << vec(p.du_min) << " <= u_k - u_{k-1} <= " << vec(p.du_max) << " |\n";
-    md << "| state bounds | " << vec(p.x_min) << " <= x <= " << vec(p.x_max) << " |\n";
-    md << "| initial guess | " << to_string(s.controller.initial_guess) << " |\n\n";
+    md << "| state bounds | " << vec(p.x_min) << " <= x <= " << vec(p.x_max)
+       << (p.soft_state_bounds ? " (soft: L1 " + fmt("%g", p.soft_l1) + ", quadratic " + fmt("%g", p.soft_l2) + ")"
+                               : std::string())
+       << " |\n";
+    md << "| initial guess | " << to_string(s.controller.initial_guess) << " |\n";
+    const SqpOptions& sq = s.controller.sqp;
+    md << "| our SQP | " << to_string(sq.hessian) << " Hessian, " << to_string(sq.globalization)
+       << (sq.real_time_iteration ? ", real-time iteration" : "") << " |\n\n";
 
     md << "### Time per MPC step\n\n";
     md << "| method | solver | mean [ms] | median [ms] | p95 [ms] | max [ms] | iterations mean / max | "
