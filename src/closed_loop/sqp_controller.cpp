@@ -55,7 +55,10 @@ class SqpController final : public MpcController {
       plan_.fallback(nlp_->problem(), u_prev, u);
       have_solution_ = false;  // an unconverged iterate is not a warm start
       out.fallback = true;
-      out.status_word = to_string(r.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed : r.status);
+      // A QP's iteration cap is not the SQP's: the word says which option to raise.
+      out.status_word = r.qp_failed && r.status == SolveStatus::MaxIterations
+                            ? "qp_max_iterations"
+                            : to_string(r.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed : r.status);
     }
     out.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return out;

@@ -655,6 +655,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       // The QP's own outcome names the step's failure (an iteration cap, a time budget, ...).
       r.status = qr.status;
       r.message = qp_failure_message(qr.status);
+      r.qp_failed = true;
       return r;
     }
     expand_step();

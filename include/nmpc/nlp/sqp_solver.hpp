@@ -129,6 +129,7 @@ struct SqpResult {
   double res_inequality = 0.0;
   double res_complementarity = 0.0;
   double last_step = 0.0;         ///< the line search's last step length
+  bool qp_failed = false;         ///< the status is a QP subproblem's (its iteration cap, say)
 };
 
 class SqpSolver {

@@ -360,7 +360,18 @@ TEST(SqpSolver, AQpFailureIsNamedByTheQpsOwnStatus) {
   SqpResult r = sqp.solve(w, lambda, z);
   EXPECT_EQ(r.status, SolveStatus::MaxIterations);
   EXPECT_STREQ(r.message, "the QP subproblem reached its iteration limit");
+  EXPECT_TRUE(r.qp_failed);
   EXPECT_EQ(r.iterations, 0);
+  // In trajectory.csv the word tells it from the SQP's own cap (sqp.max_iterations).
+  ControllerOptions capped = s.controller;
+  capped.solver = SolverKind::Sqp;
+  capped.sqp.qp.max_iterations = 1;
+  auto controller = make_controller(s.problem, capped);
+  Vector u(1);
+  const ControlStep step = controller->step(s.x0, s.problem.us, u);
+  EXPECT_EQ(step.status, SolveStatus::MaxIterations);
+  EXPECT_EQ(step.status_word, "qp_max_iterations");
+  EXPECT_TRUE(step.fallback);
 
   // The SQP's own time budget: nothing is left for the first QP.
   SqpOptions timed;
