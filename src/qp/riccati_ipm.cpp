@@ -57,9 +57,10 @@ bool regularized_potrf(Index n, Index nc, const double* m, Index ldm, double* wo
 // L (nu x nu lower), Lk = St' L^{-T} (nx x nu) and P (nx x nx, full after mirror_lower).
 const double* fac_L(const detail::RiccatiStage& s) { return s.F.data(); }
 const double* fac_Lk(const detail::RiccatiStage& s) { return s.F.data() + s.nu; }
-const double* fac_P(const detail::RiccatiStage& s) {
-  return s.F.data() + (s.nx > 0 ? s.nu * s.nz + s.nu : 0);  // no offset past an empty block
+Index fac_P_offset(const detail::RiccatiStage& s) {
+  return s.nx > 0 ? s.nu * s.nz + s.nu : 0;  // no offset past an empty block
 }
+const double* fac_P(const detail::RiccatiStage& s) { return s.F.data() + fac_P_offset(s); }
 
 }  // namespace
 
@@ -360,7 +361,7 @@ bool RiccatiIpm::factorize(const OcpQp& qp, double& reg_used) {
     if (!regularized_potrf(nz, nu, s.M.data(), nz, s.F.data(), nz, reg0, reg_max, reg_used)) {
       return false;
     }
-    double* P = s.F.data() + (nx > 0 ? nu * nz + nu : 0);
+    double* P = s.F.data() + fac_P_offset(s);
     sd::mirror_lower(nx, P, nz);
     if (k == 0 && !dims_.x0_fixed && nx > 0) {
       if (!regularized_potrf(nx, nx, P, nz, s.P0.data(), nx, reg0, reg_max, reg_used)) return false;

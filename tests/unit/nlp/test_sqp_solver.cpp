@@ -281,26 +281,32 @@ TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
 }
 
 TEST(SqpSolver, MaxIterationsIsReportedAndTheControllerFallsBack) {
+  // The SQP's own iteration cap, and a QP subproblem's: trajectory.csv's word tells which option
+  // to raise (sqp.max_iterations or the QP's).
   const Scenario s = scenario("vdp.toml");
-  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
-    ControllerOptions options = s.controller;
-    options.method = method;
-    options.solver = SolverKind::Sqp;
-    options.sqp.max_iterations = 1;
-    auto controller = make_controller(s.problem, options);
-    Vector u(1);
-    const ControlStep step = controller->step(s.x0, s.problem.us, u);
-    EXPECT_EQ(step.status, SolveStatus::MaxIterations);
-    EXPECT_EQ(step.status_word, "max_iterations");
-    EXPECT_TRUE(step.fallback);
-    EXPECT_EQ(step.iterations, 1);
-    // No plan yet: the fallback is us clipped to the bounds.
-    Vector expected(1);
-    fallback_input(s.problem, Vector(), s.problem.us, expected);
-    EXPECT_EQ(u[0], expected[0]);
-    Matrix X, U;
-    controller->prediction(X, U);
-    EXPECT_EQ(X.size(), 0);
+  for (const bool qp_cap : {false, true}) {
+    for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+      SCOPED_TRACE(std::string(to_string(method)) + (qp_cap ? ", QP cap" : ", SQP cap"));
+      ControllerOptions options = s.controller;
+      options.method = method;
+      options.solver = SolverKind::Sqp;
+      if (qp_cap) options.sqp.qp.max_iterations = 1;
+      else options.sqp.max_iterations = 1;
+      auto controller = make_controller(s.problem, options);
+      Vector u(1);
+      const ControlStep step = controller->step(s.x0, s.problem.us, u);
+      EXPECT_EQ(step.status, SolveStatus::MaxIterations);
+      EXPECT_EQ(step.status_word, qp_cap ? "qp_max_iterations" : "max_iterations");
+      EXPECT_TRUE(step.fallback);
+      EXPECT_EQ(step.iterations, qp_cap ? 0 : 1);
+      // No plan yet: the fallback is us clipped to the bounds.
+      Vector expected(1);
+      fallback_input(s.problem, Vector(), s.problem.us, expected);
+      EXPECT_EQ(u[0], expected[0]);
+      Matrix X, U;
+      controller->prediction(X, U);
+      EXPECT_EQ(X.size(), 0);
+    }
   }
   // The solver itself, and an input of the wrong size.
   MultipleShooting ms(s.problem, s.controller.multiple_shooting);
@@ -362,16 +368,6 @@ TEST(SqpSolver, AQpFailureIsNamedByTheQpsOwnStatus) {
   EXPECT_STREQ(r.message, "the QP subproblem reached its iteration limit");
   EXPECT_TRUE(r.qp_failed);
   EXPECT_EQ(r.iterations, 0);
-  // In trajectory.csv the word tells it from the SQP's own cap (sqp.max_iterations).
-  ControllerOptions capped = s.controller;
-  capped.solver = SolverKind::Sqp;
-  capped.sqp.qp.max_iterations = 1;
-  auto controller = make_controller(s.problem, capped);
-  Vector u(1);
-  const ControlStep step = controller->step(s.x0, s.problem.us, u);
-  EXPECT_EQ(step.status, SolveStatus::MaxIterations);
-  EXPECT_EQ(step.status_word, "qp_max_iterations");
-  EXPECT_TRUE(step.fallback);
 
   // The SQP's own time budget: nothing is left for the first QP.
   SqpOptions timed;
