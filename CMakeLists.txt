@@ -60,6 +60,15 @@ target_link_libraries(nmpc PUBLIC Eigen3::Eigen
   ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE})
 nmpc_set_warnings(nmpc)
 target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
+# The compiler and flags that build a scenario file's text model (src/model/model_jit.cpp): the
+# Release flags of this build, whatever the build type of the library itself.
+get_target_property(NMPC_JIT_EIGEN_INCLUDE Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+list(GET NMPC_JIT_EIGEN_INCLUDE 0 NMPC_JIT_EIGEN_INCLUDE)
+set(NMPC_JIT_FLAGS -std=c++20 -O2 -DNDEBUG -fPIC -shared -fvisibility=hidden -fvisibility-inlines-hidden)
+string(REPLACE ";" "\\n" NMPC_JIT_FLAGS_LINES "${NMPC_JIT_FLAGS}")
+configure_file(cmake/nmpc_jit_config.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/nmpc_jit_config.hpp @ONLY)
+target_include_directories(nmpc PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_link_libraries(nmpc PRIVATE ${CMAKE_DL_LIBS})
 set_target_properties(nmpc PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 # The command-line program.

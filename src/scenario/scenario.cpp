@@ -1,5 +1,7 @@
 #include "nmpc/scenario/scenario.hpp"
 
+#include "nmpc/core/names.hpp"
+
 #include <toml++/toml.h>
 
 #include <algorithm>
@@ -28,18 +30,6 @@ std::string one_line(const std::string& text) {
     } else out += static_cast<char>(c);
   }
   return out;
-}
-
-size_t edit_distance(const std::string& a, const std::string& b) {
-  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
-  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
-  for (size_t i = 1; i <= a.size(); ++i) {
-    cur[0] = i;
-    for (size_t j = 1; j <= b.size(); ++j)
-      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
-    std::swap(prev, cur);
-  }
-  return prev[b.size()];
 }
 
 // The keys each table may hold; "" is the top level.
@@ -87,12 +77,9 @@ class Reader {
         const std::string key(k.str());
         if (std::find(allowed.begin(), allowed.end(), key) != allowed.end()) continue;
         if (table_name == "parameters") continue;
-        std::string best;
-        size_t best_d = 1000;
-        for (const auto& a : allowed)
-          if (size_t d = edit_distance(key, a); d < best_d) best_d = d, best = a;
+        const std::string best = closest_name(key, allowed);
         const std::string full = table_name.empty() ? key : table_name + "." + key;
-        fail(full, "unknown key" + (best_d <= 3 ? " (did you mean '" + best + "'?)" : std::string()), &node);
+        fail(full, "unknown key" + (best.empty() ? std::string() : " (did you mean '" + best + "'?)"), &node);
       }
     }
   }
@@ -203,7 +190,144 @@ class Reader {
   std::string source_;
 };
 
+std::string safe_file_name(const std::string& stem) {
+  std::string out;
+  for (char c : stem.substr(0, 100)) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '.' ||
+                    c == '-' || c == '_';
+    out += ok ? c : '_';
+  }
+  if (out.empty() || out == "." || out == "..") out = "scenario";
+  return out;
+}
+
+// The keys of a [model] table that defines a model.
+const std::vector<std::string>& text_model_keys() {
+  static const std::vector<std::string> k = {"name",          "states",    "controls",    "state_units",
+                                             "control_units", "time_unit", "parameters", "definitions",
+                                             "ode"};
+  return k;
+}
+
+std::vector<std::string> string_array(const Reader& in, const toml::table& table, const std::string& key,
+                                      bool required) {
+  const std::string full = "model." + key;
+  const toml::node* n = table.get(key);
+  if (n == nullptr) {
+    if (required) in.fail(full, "missing required key", &table);
+    return {};
+  }
+  const toml::array* a = n->as_array();
+  if (a == nullptr) in.fail(full, "must be an array of strings", n);
+  std::vector<std::string> out;
+  for (size_t i = 0; i < a->size(); ++i) {
+    const toml::node* e = a->get(i);
+    if (!e->is_string()) in.fail(full + "[" + std::to_string(i + 1) + "]", "must be a string", e);
+    out.push_back(e->value<std::string>().value());
+  }
+  return out;
+}
+
+// A [model] table: the names, parameters, definitions and equations, parsed into a graph and
+// compiled (or found in the cache).
+std::unique_ptr<Model> read_text_model(const Reader& in, const toml::table& table, Scenario& s,
+                                       const ScenarioLimits& limits) {
+  std::map<std::string, const toml::node*> where;  // scenario key -> node, for line numbers
+  for (const auto& [k, node] : table) {
+    const std::string key(k.str());
+    const auto& allowed = text_model_keys();
+    if (std::find(allowed.begin(), allowed.end(), key) == allowed.end()) {
+      const std::string best = closest_name(key, allowed);
+      in.fail("model." + key, "unknown key" + (best.empty() ? std::string() : " (did you mean '" + best + "'?)"),
+              &node);
+    }
+  }
+  TextModelSpec spec;
+  spec.name = s.name;
+  if (const toml::node* n = table.get("name")) {
+    if (!n->is_string()) in.fail("model.name", "must be a string", n);
+    spec.name = n->value<std::string>().value();
+  }
+  spec.states = string_array(in, table, "states", true);
+  spec.controls = string_array(in, table, "controls", true);
+  spec.state_units = string_array(in, table, "state_units", false);
+  spec.control_units = string_array(in, table, "control_units", false);
+  if (const toml::node* n = table.get("time_unit")) {
+    if (!n->is_string()) in.fail("model.time_unit", "must be a string", n);
+    spec.time_unit = n->value<std::string>().value();
+  }
+  where["model.states"] = table.get("states");
+  where["model.controls"] = table.get("controls");
+  where["model.state_units"] = table.get("state_units");
+  where["model.control_units"] = table.get("control_units");
+  // name = value or name = "expression" tables, in the file's order.
+  const auto entries = [&](const char* sub, bool strings, bool required) {
+    const std::string key = std::string("model.") + sub;
+    const toml::node* n = table.get(sub);
+    if (n == nullptr) {
+      if (required) in.fail(key, std::string("missing required table ([model.") + sub + "])", &table);
+      return;
+    }
+    const toml::table* t = n->as_table();
+    if (t == nullptr) in.fail(key, std::string("must be a table ([model.") + sub + "])", n);
+    where[key] = n;
+    for (const auto& [k, node] : *t) {
+      const std::string name(k.str());
+      const std::string full = key + "." + name;
+      where[full] = &node;
+      if (strings) {
+        if (!node.is_string()) in.fail(full, "must be a string (an expression)", &node);
+        const std::string text = node.value<std::string>().value();
+        (std::string(sub) == "ode" ? spec.ode : spec.definitions).emplace_back(name, text);
+      } else {
+        const double v = in.number(full, &node);
+        if (!std::isfinite(v)) in.fail(full, "must be finite", &node);
+        spec.parameters.emplace_back(name, v);
+      }
+    }
+  };
+  entries("parameters", false, false);
+  entries("definitions", true, false);
+  entries("ode", true, true);
+  // toml++ orders a table's keys alphabetically; keep the file's order of declaration where it
+  // matters to the user (parameters are listed in reports in the order written).
+  const auto line_of = [&](const std::string& name, const std::string& table_key) {
+    auto it = where.find(table_key + "." + name);
+    return it == where.end() ? 0u : it->second->source().begin.line;
+  };
+  std::stable_sort(spec.parameters.begin(), spec.parameters.end(), [&](const auto& a, const auto& b) {
+    return line_of(a.first, "model.parameters") < line_of(b.first, "model.parameters");
+  });
+
+  TextModelGraph graph;
+  try {
+    graph = build_text_model_graph(spec, limits.text_model);
+  } catch (const TextModelError& e) {
+    std::string key = e.key();
+    const std::string what = e.column() > 0 ? "column " + std::to_string(e.column()) + ": " + e.problem()
+                                            : e.problem();
+    // model.states[2] -> the line of model.states
+    const std::string base = key.substr(0, key.find('['));
+    auto it = where.find(key);
+    if (it == where.end()) it = where.find(base);
+    in.fail(key, what, it == where.end() ? &table : it->second);
+  }
+  s.text_model = spec;
+  if (limits.build_text_model) {
+    try {
+      return limits.build_text_model(graph, s.model_load);
+    } catch (const SetupError& e) {
+      in.fail("model", e.what(), &table);
+    }
+  }
+  return compile_text_model(graph, JitOptions::from_environment(), &s.model_load);
+}
+
 }  // namespace
+
+bool is_safe_file_name(const std::string& name) {
+  return !name.empty() && name.size() <= 100 && name != "." && name != ".." && safe_file_name(name) == name;
+}
 
 ScenarioError::ScenarioError(const std::string& message) : SetupError(one_line(message)) {}
 
@@ -222,13 +346,31 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   in.check_keys();
 
   Scenario s;
-  s.name = in.text("name", false, std::filesystem::path(source).stem().string());
-  const std::string model_name = in.text("model", true, "");
+  if (in.has("name")) {
+    s.name = in.text("name", true, "");
+    if (!is_safe_file_name(s.name))
+      in.fail("name", "'" + s.name + "' cannot name an output folder: use letters, digits, '.', '-' and '_' (at "
+                      "most 100 characters, not '.' or '..')", in.node("name"));
+  } else {
+    s.name = safe_file_name(std::filesystem::path(source).stem().string());
+  }
   std::unique_ptr<Model> model;
-  try {
-    model = make_builtin_model(model_name);
-  } catch (const SetupError& e) {
-    in.fail("model", e.what(), in.node("model"));
+  const toml::node* model_node = in.node("model");
+  if (model_node == nullptr) in.fail("model", "missing required key");
+  if (const toml::table* table = model_node->as_table()) {
+    model = read_text_model(in, *table, s, limits);
+  } else if (model_node->is_string()) {
+    try {
+      model = make_builtin_model(model_node->value<std::string>().value());
+    } catch (const SetupError& e) {
+      in.fail("model", e.what(), model_node);
+    }
+  } else {
+    in.fail("model", "must be the name of a built-in model (" + [] {
+      std::string n;
+      for (const std::string& m : builtin_model_names()) n += (n.empty() ? "" : ", ") + m;
+      return n;
+    }() + ") or a table defining one ([model] with states, controls and ode)", model_node);
   }
   if (const toml::table* params = root["parameters"].as_table()) {
     for (const auto& [k, node] : *params) {

@@ -19,12 +19,19 @@
 namespace nmpc {
 
 // So that model code inside namespace nmpc calls the same unqualified name for double and Dual.
+using std::abs;
+using std::acos;
+using std::asin;
 using std::atan;
+using std::atan2;
 using std::cos;
+using std::cosh;
 using std::exp;
 using std::log;
+using std::log10;
 using std::pow;
 using std::sin;
+using std::sinh;
 using std::sqrt;
 using std::tan;
 using std::tanh;
@@ -178,6 +185,70 @@ template <class T, int N>
 Dual<T, N> pow(const Dual<T, N>& a, double p) {
   using std::pow;
   return chain(a, pow(a.v, p), p * pow(a.v, p - 1.0));
+}
+template <class T, int N>
+Dual<T, N> asin(const Dual<T, N>& a) {
+  using std::asin;
+  using std::sqrt;
+  return chain(a, asin(a.v), T(1.0) / sqrt(T(1.0) - a.v * a.v));
+}
+template <class T, int N>
+Dual<T, N> acos(const Dual<T, N>& a) {
+  using std::acos;
+  using std::sqrt;
+  return chain(a, acos(a.v), T(-1.0) / sqrt(T(1.0) - a.v * a.v));
+}
+template <class T, int N>
+Dual<T, N> sinh(const Dual<T, N>& a) {
+  using std::cosh;
+  using std::sinh;
+  return chain(a, sinh(a.v), cosh(a.v));
+}
+template <class T, int N>
+Dual<T, N> cosh(const Dual<T, N>& a) {
+  using std::cosh;
+  using std::sinh;
+  return chain(a, cosh(a.v), sinh(a.v));
+}
+template <class T, int N>
+Dual<T, N> log10(const Dual<T, N>& a) {
+  using std::log10;
+  return chain(a, log10(a.v), T(1.0 / std::log(10.0)) / a.v);
+}
+/// |a|; at a = 0 the derivative of the branch a >= 0 (+1), as every branch of forward mode.
+template <class T, int N>
+Dual<T, N> abs(const Dual<T, N>& a) {
+  return value_of(a) < 0.0 ? -a : a;
+}
+
+/// f(a, b) from its value fv and partial derivatives fa, fb at (a.v, b.v).
+template <class T, int N>
+Dual<T, N> chain2(const Dual<T, N>& a, const Dual<T, N>& b, const T& fv, const T& fa, const T& fb) {
+  Dual<T, N> r;
+  r.v = fv;
+  for (int i = 0; i < N; ++i) r.d[i] = fa * a.d[i] + fb * b.d[i];
+  return r;
+}
+template <class T, int N>
+Dual<T, N> atan2(const Dual<T, N>& y, const Dual<T, N>& x) {
+  using std::atan2;
+  const T r2 = x.v * x.v + y.v * y.v;
+  return chain2(y, x, atan2(y.v, x.v), x.v / r2, -y.v / r2);
+}
+/// a^b with both varying: d/da = b a^(b-1), d/db = a^b log a (finite for a > 0 only, as log).
+template <class T, int N>
+Dual<T, N> pow(const Dual<T, N>& a, const Dual<T, N>& b) {
+  using std::log;
+  using std::pow;
+  const T f = pow(a.v, b.v);
+  return chain2(a, b, f, b.v * pow(a.v, b.v - 1.0), f * log(a.v));
+}
+/// c^b for a constant base c > 0.
+template <class T, int N>
+Dual<T, N> pow(double c, const Dual<T, N>& b) {
+  using std::pow;
+  const T f = pow(c, b.v);
+  return chain(b, f, f * std::log(c));
 }
 
 }  // namespace nmpc

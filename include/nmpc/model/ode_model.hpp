@@ -23,6 +23,7 @@
 #include "nmpc/model/second_order.hpp"
 
 #include <array>
+#include <utility>
 #include <cmath>
 
 namespace nmpc {
@@ -60,6 +61,8 @@ class OdeModel final : public Model {
   using D2 = SecondOrder<NZ>;  // the gradient and one triangle of the Hessian
 
   explicit OdeModel(Functor functor = Functor()) : Model(Functor::info()), f_(functor) {}
+  /// With names, units and parameters given at run time (text models, model_jit.hpp).
+  OdeModel(Functor functor, ModelInfo info) : Model(std::move(info)), f_(functor) {}
 
   int nx() const override { return NX; }
   int nu() const override { return NU; }

@@ -163,5 +163,68 @@ template <int N>
 SecondOrder<N> pow(const SecondOrder<N>& a, double p) {
   return chain(a, std::pow(a.v, p), p * std::pow(a.v, p - 1.0), p * (p - 1.0) * std::pow(a.v, p - 2.0));
 }
+template <int N>
+SecondOrder<N> asin(const SecondOrder<N>& a) {
+  const double w = 1.0 - a.v * a.v, d = 1.0 / std::sqrt(w);
+  return chain(a, std::asin(a.v), d, a.v * d / w);
+}
+template <int N>
+SecondOrder<N> acos(const SecondOrder<N>& a) {
+  const double w = 1.0 - a.v * a.v, d = 1.0 / std::sqrt(w);
+  return chain(a, std::acos(a.v), -d, -a.v * d / w);
+}
+template <int N>
+SecondOrder<N> sinh(const SecondOrder<N>& a) {
+  const double s = std::sinh(a.v), c = std::cosh(a.v);
+  return chain(a, s, c, s);
+}
+template <int N>
+SecondOrder<N> cosh(const SecondOrder<N>& a) {
+  const double s = std::sinh(a.v), c = std::cosh(a.v);
+  return chain(a, c, s, c);
+}
+template <int N>
+SecondOrder<N> log10(const SecondOrder<N>& a) {
+  const double inv = 1.0 / (a.v * std::log(10.0));
+  return chain(a, std::log10(a.v), inv, -inv / a.v);
+}
+/// |a|; at a = 0 the derivatives of the branch a >= 0, as every branch of forward mode.
+template <int N>
+SecondOrder<N> abs(const SecondOrder<N>& a) {
+  return a.v < 0.0 ? -a : a;
+}
+
+/// f(a, b) from its value f0, gradient (fa, fb) and Hessian (faa, fab, fbb) at (a.v, b.v).
+template <int N>
+SecondOrder<N> chain2(const SecondOrder<N>& a, const SecondOrder<N>& b, double f0, double fa, double fb,
+                      double faa, double fab, double fbb) {
+  SecondOrder<N> r;
+  r.v = f0;
+  for (int i = 0, t = 0; i < N; ++i)
+    for (int j = 0; j <= i; ++j, ++t)
+      r.h[t] = fa * a.h[t] + fb * b.h[t] + faa * a.g[i] * a.g[j] + fbb * b.g[i] * b.g[j] +
+               fab * (a.g[i] * b.g[j] + b.g[i] * a.g[j]);
+  for (int i = 0; i < N; ++i) r.g[i] = fa * a.g[i] + fb * b.g[i];
+  return r;
+}
+template <int N>
+SecondOrder<N> atan2(const SecondOrder<N>& y, const SecondOrder<N>& x) {
+  const double r2 = x.v * x.v + y.v * y.v, r4 = r2 * r2;
+  return chain2(y, x, std::atan2(y.v, x.v), x.v / r2, -y.v / r2, -2.0 * x.v * y.v / r4,
+                (y.v * y.v - x.v * x.v) / r4, 2.0 * x.v * y.v / r4);
+}
+/// a^b with both varying (finite for a > 0 only, as log a).
+template <int N>
+SecondOrder<N> pow(const SecondOrder<N>& a, const SecondOrder<N>& b) {
+  const double f = std::pow(a.v, b.v), la = std::log(a.v), g = std::pow(a.v, b.v - 1.0);
+  return chain2(a, b, f, b.v * g, f * la, b.v * (b.v - 1.0) * std::pow(a.v, b.v - 2.0), g * (1.0 + b.v * la),
+                f * la * la);
+}
+/// c^b for a constant base c > 0.
+template <int N>
+SecondOrder<N> pow(double c, const SecondOrder<N>& b) {
+  const double f = std::pow(c, b.v), lc = std::log(c);
+  return chain(b, f, f * lc, f * lc * lc);
+}
 
 }  // namespace nmpc

@@ -13,8 +13,13 @@
 
 #include "nmpc/closed_loop/mpc_controller.hpp"
 #include "nmpc/integrate/cvodes_integrator.hpp"
+#include "nmpc/model/model_jit.hpp"
+#include "nmpc/model/text_model.hpp"
 
 #include <filesystem>
+#include <functional>
+#include <memory>
+#include <optional>
 #include <string>
 
 namespace nmpc {
@@ -31,10 +36,20 @@ struct ScenarioLimits {
   int max_horizon = 10000;         ///< N
   int max_steps = 1000000;         ///< closed-loop steps
   std::uintmax_t max_file_bytes = 1 << 20;
+  TextModelLimits text_model;      ///< sizes of a model written in the file
+  /// Turns a text model's graph into a Model; empty: the jit (compile_text_model with
+  /// JitOptions::from_environment()). A SetupError it throws is reported against `model`.
+  std::function<std::unique_ptr<Model>(const TextModelGraph&, JitLoad&)> build_text_model;
 };
 
+/// True for a name that can be a file-name component: letters, digits, '.', '-' and '_', at most
+/// 100 characters, not "." or "..".
+bool is_safe_file_name(const std::string& name);
+
 struct Scenario {
-  std::string name;            ///< `name`, or the file's stem
+  /// `name`, or the file's stem with every character that is not safe in a file name replaced
+  /// by '_': it names output folders (is_safe_file_name holds).
+  std::string name;
   std::filesystem::path path;
   OcpProblem problem;          ///< with model (parameters applied), weights, bounds
   Vector x0;                   ///< initial plant state
@@ -43,6 +58,8 @@ struct Scenario {
   bool method_given = false;   ///< the file chose the method (`method` key)
   bool solver_given = false;   ///< the file chose the solver (`solver` key)
   CvodesOptions plant;
+  std::optional<TextModelSpec> text_model;  ///< the model as written, when the file defines it
+  JitLoad model_load;                       ///< how the text model was obtained (compiled or cached)
 };
 
 /// Reads and validates a scenario file. Throws ScenarioError.
