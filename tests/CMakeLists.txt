@@ -14,7 +14,9 @@ function(nmpc_add_test_tree name label)
   target_compile_definitions(${name} PRIVATE NMPC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_CLI="$<TARGET_FILE:nmpc_cli>")
   nmpc_set_warnings(${name})
-  gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+  # Text models compiled by the tests share one cache in the build tree (safe across processes).
+  gtest_discover_tests(${name} PROPERTIES LABELS ${label} ENVIRONMENT NMPC_CACHE_DIR=${PROJECT_BINARY_DIR}/jit-cache
+    DISCOVERY_TIMEOUT 60)
 endfunction()
 
 nmpc_add_test_tree(nmpc_unit_tests unit)
