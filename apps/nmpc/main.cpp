@@ -77,7 +77,10 @@ int main(int argc, char** argv) {
   paper->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios' (a shortened run)")
       ->check(CLI::Range(1, 1000000));
 
-  auto* bench = app.add_subcommand("bench", "Per-step timing of every method x solver on both paper scenarios");
+  auto* bench = app.add_subcommand(
+      "bench", "Per-step timing of every method x solver on the given scenarios (default: both paper scenarios)");
+  std::vector<std::string> bench_files;
+  bench->add_option("scenarios", bench_files, "Scenario files (TOML); none: the paper's vdp.toml and cstr.toml");
   std::string bench_out = "bench";
   bench->add_option("--out", bench_out, "Output directory for bench.json")->capture_default_str();
   int repeats = 5;
@@ -119,7 +122,9 @@ int main(int argc, char** argv) {
     }
     if (*bench) {
       const auto dir = shipped_dir("examples");
-      std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+      std::vector<Scenario> scenarios;
+      if (bench_files.empty()) bench_files = {(dir / "vdp.toml").string(), (dir / "cstr.toml").string()};
+      for (const std::string& f : bench_files) scenarios.push_back(load_scenario(f));
       for (Scenario& sc : scenarios)
         if (steps_override > 0) sc.steps = steps_override;
       run_bench(scenarios, repeats, bench_out);

@@ -134,6 +134,10 @@ void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::f
   std::printf("%-6s %-26s %-6s %12s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]", "p95 [ms]",
               "max [ms]", "vs authors", "u_diff_ipopt");
   for (const Scenario& s : scenarios) {
+    if (s.text_model)
+      std::printf("%s: text model %s in %.3f s (%s)\n", s.name.c_str(),
+                  s.model_load.cache_hit ? "loaded from the cache" : "compiled", s.model_load.seconds,
+                  s.model_load.library.c_str());
     // The IPOPT run of each method is the reference of that method's other solvers.
     std::map<std::string, Matrix> ipopt_inputs;
     std::vector<std::pair<RunRecord, std::vector<double>>> results;
@@ -166,11 +170,13 @@ void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::f
                       {"mean_step_s", st.mean},
                       {"steps", times.size()},
                       {"u_diff_vs_ipopt", diff},
-                      {"failures", r.metrics.failures}});
+                      {"failures", r.metrics.failures},
+                      {"text_model", s.text_model.has_value()}});
       const TimeBaseline b = paper_baseline(s.problem.model->info().name, r.method);
-      std::printf("%-6s %-26s %-6s %12.4f %12.4f %12.4f %9.1fx %14s\n", s.name.c_str(), r.method.c_str(),
-                  r.solver.c_str(), 1e3 * st.median, 1e3 * st.p95, 1e3 * st.max,
-                  b.authors_median_ms > 0 ? b.authors_median_ms / (1e3 * st.median) : 0.0,
+      char versus[16] = "-";
+      if (b.authors_median_ms > 0) std::snprintf(versus, sizeof versus, "%.1fx", b.authors_median_ms / (1e3 * st.median));
+      std::printf("%-6s %-26s %-6s %12.4f %12.4f %12.4f %10s %14s\n", s.name.c_str(), r.method.c_str(),
+                  r.solver.c_str(), 1e3 * st.median, 1e3 * st.p95, 1e3 * st.max, versus,
                   diff.is_null() ? "-" : fmt_g(diff.get<double>()).c_str());
     }
   }

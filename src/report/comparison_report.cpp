@@ -116,6 +116,20 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
     md << "| | |\n|---|---|\n";
     md << "| model | `" << mi.name << "`: states " << names(mi.state_names, mi.state_units) << "; inputs "
        << names(mi.control_names, mi.control_units) << " |\n";
+    if (s.text_model) {
+      // The expressions passed the parser: no character that could break the table.
+      const auto one_line = [](const std::string& e) {
+        std::string out;
+        for (char c : e) out += (c == '\n' || c == '\r' || c == '\t') ? ' ' : c;
+        return out;
+      };
+      md << "| text model | from the scenario file, " << (s.model_load.cache_hit ? "loaded from the cache" : "compiled")
+         << " in " << fmt("%.3f", s.model_load.seconds) << " s |\n";
+      for (const auto& [name, expr] : s.text_model->definitions)
+        md << "| definition | `" << name << " = " << one_line(expr) << "` |\n";
+      for (const auto& [state, expr] : s.text_model->ode)
+        md << "| equation | `d" << state << "/dt = " << one_line(expr) << "` |\n";
+    }
     if (!mi.parameter_names.empty()) {
       md << "| parameters |";
       for (size_t i = 0; i < mi.parameter_names.size(); ++i)

@@ -1,4 +1,5 @@
 // The command-line contract of SPEC.md, exercised on the real `nmpc` program.
+#include "support/cli_runner.hpp"
 #include "support/reference_csv.hpp"
 
 #include <gtest/gtest.h>
@@ -16,35 +17,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct Outcome {
-  int exit_code = -1;
-  std::string out, err;
-};
-
-// Runs the program with arguments (a shell-quoted string), capturing stdout and stderr.
-Outcome nmpc(const std::string& args) {
-  const fs::path err_file = fs::temp_directory_path() / ("nmpc_cli_test_" + std::to_string(::getpid()) + ".err");
-  const std::string cmd = std::string(NMPC_CLI) + " " + args + " 2>" + err_file.string() + " </dev/null";
-  Outcome o;
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return o;
-  std::array<char, 4096> buf;
-  for (size_t n; (n = std::fread(buf.data(), 1, buf.size(), p)) > 0;) o.out.append(buf.data(), n);
-  const int status = ::pclose(p);
-  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  std::ifstream e(err_file);
-  o.err.assign(std::istreambuf_iterator<char>(e), {});
-  fs::remove(err_file);
-  return o;
-}
-
-std::string example(const std::string& name) { return std::string(NMPC_SOURCE_DIR) + "/examples/" + name; }
-
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("nmpc_cli_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  return d;
-}
+using nmpc::test::example;
+using nmpc::test::fresh_dir;
+using nmpc::test::nmpc;
+using nmpc::test::Outcome;
 
 TEST(Cli, VersionAndHelpExitZero) {
   const Outcome v = nmpc("--version");
