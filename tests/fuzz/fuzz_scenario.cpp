@@ -10,6 +10,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);
   nmpc::ScenarioLimits limits;
   limits.max_horizon = 200;  // keep valid inputs cheap to construct
+  // A text model is parsed, validated and turned into its graph; compiling it runs the C++
+  // compiler (seconds), which fuzz_expression and the tests cover instead.
+  limits.build_text_model = [](const nmpc::TextModelGraph& g, nmpc::JitLoad&) -> std::unique_ptr<nmpc::Model> {
+    if (g.outputs.size() != g.info.state_names.size()) std::abort();
+    throw nmpc::SetupError("fuzzing: a valid text model, not compiled");
+  };
   try {
     const nmpc::Scenario s = nmpc::parse_scenario(text, "fuzz.toml", limits);
     // A scenario that parsed must describe a consistent problem.
