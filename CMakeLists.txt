@@ -97,7 +97,8 @@ install(TARGETS nmpc EXPORT nmpcTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(FILES examples/vdp.toml examples/cstr.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
+install(FILES examples/vdp.toml examples/cstr.toml examples/vdp_text.toml examples/cstr_text.toml
+  examples/quadrotor.toml examples/quadruple_tank.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
 install(PROGRAMS scripts/plot_runs.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
 include(CMakePackageConfigHelpers)

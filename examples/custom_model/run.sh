@@ -16,3 +16,8 @@ for f in report.md pendulum/multiple-shooting-ipopt/trajectory.csv pendulum/coll
 done
 grep -q "| multiple-shooting | ipopt |" "$scratch/out/report.md"
 "$scratch/prefix/bin/nmpc" --version
+# The installed program compiles a scenario file's text model against the installed headers.
+NMPC_CACHE_DIR="$scratch/jit-cache" "$scratch/prefix/bin/nmpc" run \
+  "$scratch/prefix/share/nmpc/examples/quadruple_tank.toml" --method sl --out "$scratch/text-model" > /dev/null
+[ -s "$scratch/text-model/summary.json" ] || { echo "missing text-model summary.json"; exit 1; }
+ls "$scratch/jit-cache"/*.so > /dev/null

@@ -3,6 +3,7 @@
 // once); a compiler that fails or is missing; files written only under --out.
 #include "nmpc/closed_loop/closed_loop_simulator.hpp"
 #include "nmpc/model/model_jit.hpp"
+#include "nmpc/report/metrics.hpp"
 #include "nmpc/scenario/scenario.hpp"
 #include "support/cli_runner.hpp"
 #include "support/closed_loop_runs.hpp"
@@ -61,6 +62,39 @@ INSTANTIATE_TEST_SUITE_P(EveryMethodAndSolver, TextTwinClosedLoop, ::testing::Va
                            const TwinCase& c = param_info.param;
                            return c.builtin_file.substr(0, c.builtin_file.find('.')) + "_" +
                                   std::string(to_string(c.method)) .substr(0, 4) + "_" + to_string(c.solver);
+                         });
+
+// The two text-model examples beyond the paper (examples/quadrotor.toml: trigonometric dynamics,
+// a height bound active on arrival; examples/quadruple_tank.toml: square roots, level bounds):
+// every method x solver reaches the setpoint without a failed step.
+class BeyondThePaper : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(BeyondThePaper, EveryMethodAndSolverReachesTheSetpointWithoutAFailure) {
+  const Scenario s = test::load_example(GetParam());
+  ASSERT_TRUE(s.text_model.has_value());
+  const std::vector<std::pair<Method, SolverKind>> pairs = {
+      {Method::MultipleShooting, SolverKind::Ipopt},     {Method::MultipleShooting, SolverKind::Sqp},
+      {Method::Collocation, SolverKind::Ipopt},          {Method::Collocation, SolverKind::Sqp},
+      {Method::SuccessiveLinearization, SolverKind::Qp}, {Method::SuccessiveLinearization, SolverKind::Ipopt}};
+  // Each state's scale: its reference's magnitude, at least 1 (positions, angles and rates at 0).
+  const Vector scale = s.problem.xs.cwiseAbs().cwiseMax(1.0);
+  for (const auto& [method, solver] : pairs) {
+    const ClosedLoopLog log = test::run_closed_loop(s, method, solver, s.controller.initial_guess);
+    const ClosedLoopMetrics m = compute_metrics(s.problem, log);
+    const std::string label = std::string(to_string(method)) + "/" + to_string(solver);
+    EXPECT_EQ(m.failures, 0) << label;
+    ASSERT_EQ(log.steps(), s.steps) << label << ": " << log.termination;
+    const Vector x_final = log.X.row(log.X.rows() - 1).transpose();
+    const Vector error = (x_final - s.problem.xs).cwiseQuotient(scale);
+    EXPECT_LT(error.cwiseAbs().maxCoeff(), 1e-3) << label << ": final state " << x_final.transpose();
+    // Successive linearization predicts with a linear model: the plant may cross a bound by a little.
+    EXPECT_LT(m.max_constraint_violation, method == Method::SuccessiveLinearization ? 1e-4 : 1e-7) << label;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Examples, BeyondThePaper, ::testing::Values("quadrotor.toml", "quadruple_tank.toml"),
+                         [](const auto& param_info) {
+                           return param_info.param.substr(0, param_info.param.find('.'));
                          });
 
 TextModelSpec small_model(const std::string& rhs) {
