@@ -57,9 +57,11 @@ target_include_directories(nmpc PUBLIC
 target_include_directories(nmpc PRIVATE ${SUNDIALS_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(nmpc PUBLIC Eigen3::Eigen
   PRIVATE PkgConfig::IPOPT tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json
-  ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE})
+  ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE}
+  ${CMAKE_DL_LIBS})
 nmpc_set_warnings(nmpc)
-target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
+target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
+  NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(nmpc PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 # The command-line program.

@@ -99,27 +99,20 @@ int main(int argc, char** argv) {
     if (*compare) {
       std::vector<Scenario> scenarios{load_scenario(scenario)};
       if (steps_override > 0) scenarios[0].steps = steps_override;
-      ReportOptions options;
-      options.title = "nmpc compare: " + scenarios[0].name;
-      print_medians(compare_scenarios(scenarios, compare_out, options));
+      print_medians(compare_scenarios(scenarios, compare_out, compare_report_options(scenarios[0])));
       std::printf("report: %s\n", (std::filesystem::path(compare_out) / "report.md").c_str());
       return kExitOk;
     }
     if (*paper) {
-      const auto dir = shipped_dir("examples");
-      std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+      std::vector<Scenario> scenarios = paper_scenarios();
       for (Scenario& sc : scenarios)
         if (steps_override > 0) sc.steps = steps_override;
-      ReportOptions options;
-      options.title = "nmpc paper: the comparison of Sanchez et al. (2017), reproduced";
-      options.paper_baselines = true;
-      print_medians(compare_scenarios(scenarios, paper_out, options));
+      print_medians(compare_scenarios(scenarios, paper_out, paper_report_options()));
       std::printf("report: %s\n", (std::filesystem::path(paper_out) / "report.md").c_str());
       return kExitOk;
     }
     if (*bench) {
-      const auto dir = shipped_dir("examples");
-      std::vector<Scenario> scenarios{load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+      std::vector<Scenario> scenarios = paper_scenarios();
       for (Scenario& sc : scenarios)
         if (steps_override > 0) sc.steps = steps_override;
       run_bench(scenarios, repeats, bench_out);

@@ -20,27 +20,10 @@ nlohmann::json finite_or_null(double v) { return std::isfinite(v) ? nlohmann::js
 
 }  // namespace
 
-void write_run_output(const std::filesystem::path& dir, const RunInfo& info, const OcpProblem& problem,
-                      const ClosedLoopLog& log, const ClosedLoopMetrics& metrics) {
-  std::filesystem::create_directories(dir);
+std::string summary_json(const RunInfo& info, const OcpProblem& problem, const ClosedLoopLog& log,
+                         const ClosedLoopMetrics& metrics) {
   const ModelInfo& mi = problem.model->info();
   const int steps = log.steps();
-
-  const auto csv_path = dir / "trajectory.csv";
-  std::ofstream csv(csv_path);
-  if (!csv) throw std::runtime_error(csv_path.string() + ": cannot open for writing");
-  csv << "step,t";
-  for (Index i = 0; i < log.X.cols(); ++i) csv << ",x" << i + 1;
-  for (Index i = 0; i < log.U.cols(); ++i) csv << ",u" << i + 1;
-  csv << ",solve_time_s,iterations,status\n";
-  for (int k = 0; k < steps; ++k) {
-    csv << k << ',' << num(k * log.Ts);
-    for (Index i = 0; i < log.X.cols(); ++i) csv << ',' << num(log.X(k, i));
-    for (Index i = 0; i < log.U.cols(); ++i) csv << ',' << num(log.U(k, i));
-    csv << ',' << num(log.solve_time_s[k]) << ',' << log.iterations[k] << ',' << log.status[k] << '\n';
-  }
-  if (!csv) throw std::runtime_error(csv_path.string() + ": write failed");
-
   nlohmann::json j;
   j["scenario"] = info.scenario;
   j["method"] = info.method;
@@ -76,10 +59,33 @@ void write_run_output(const std::filesystem::path& dir, const RunInfo& info, con
   j["completed"] = log.termination.empty();
   if (!log.termination.empty()) j["termination"] = log.termination;
 
+  return j.dump(2) + '\n';
+}
+
+void write_run_output(const std::filesystem::path& dir, const RunInfo& info, const OcpProblem& problem,
+                      const ClosedLoopLog& log, const ClosedLoopMetrics& metrics) {
+  std::filesystem::create_directories(dir);
+  const int steps = log.steps();
+
+  const auto csv_path = dir / "trajectory.csv";
+  std::ofstream csv(csv_path);
+  if (!csv) throw std::runtime_error(csv_path.string() + ": cannot open for writing");
+  csv << "step,t";
+  for (Index i = 0; i < log.X.cols(); ++i) csv << ",x" << i + 1;
+  for (Index i = 0; i < log.U.cols(); ++i) csv << ",u" << i + 1;
+  csv << ",solve_time_s,iterations,status\n";
+  for (int k = 0; k < steps; ++k) {
+    csv << k << ',' << num(k * log.Ts);
+    for (Index i = 0; i < log.X.cols(); ++i) csv << ',' << num(log.X(k, i));
+    for (Index i = 0; i < log.U.cols(); ++i) csv << ',' << num(log.U(k, i));
+    csv << ',' << num(log.solve_time_s[k]) << ',' << log.iterations[k] << ',' << log.status[k] << '\n';
+  }
+  if (!csv) throw std::runtime_error(csv_path.string() + ": write failed");
+
   const auto json_path = dir / "summary.json";
   std::ofstream js(json_path);
   if (!js) throw std::runtime_error(json_path.string() + ": cannot open for writing");
-  js << j.dump(2) << '\n';
+  js << summary_json(info, problem, log, metrics);
   if (!js) throw std::runtime_error(json_path.string() + ": write failed");
 }
 

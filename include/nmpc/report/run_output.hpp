@@ -18,6 +18,11 @@ struct RunInfo {
   std::string solver;
 };
 
+/// The text of summary.json (SPEC.md's keys, and the model, bounds and horizon), as
+/// write_run_output writes it.
+std::string summary_json(const RunInfo& info, const OcpProblem& problem, const ClosedLoopLog& log,
+                         const ClosedLoopMetrics& metrics);
+
 /// Creates `dir` if needed and writes trajectory.csv and summary.json. Throws std::runtime_error
 /// naming the file when it cannot be written.
 void write_run_output(const std::filesystem::path& dir, const RunInfo& info, const OcpProblem& problem,

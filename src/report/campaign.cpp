@@ -1,18 +1,20 @@
-#include "runner.hpp"
+#include "nmpc/report/campaign.hpp"
 
 #include <nlohmann/json.hpp>
 
-#include <chrono>
-#include <fstream>
-#include <cstdio>
 #include <algorithm>
+#include <chrono>
+#include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <map>
 #include <sstream>
+
+#include <dlfcn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
-namespace nmpc::cli {
+namespace nmpc {
 
 std::vector<std::pair<Method, SolverKind>> available_pairs() {
   return {{Method::MultipleShooting, SolverKind::Ipopt},
@@ -23,7 +25,7 @@ std::vector<std::pair<Method, SolverKind>> available_pairs() {
           {Method::SuccessiveLinearization, SolverKind::Ipopt}};
 }
 
-RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver) {
+RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver, bool progress) {
   ControllerOptions options = scenario.controller;
   options.method = method;
   options.solver = solver;
@@ -37,19 +39,21 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
   CvodesIntegrator plant(*scenario.problem.model, scenario.plant);
 
   RunRecord r{scenario.name, to_string(method), to_string(solver), {}, {}};
-  const bool tty = isatty(fileno(stderr)) != 0;
+  const bool tty = progress && isatty(fileno(stderr)) != 0;
   const auto start = std::chrono::steady_clock::now();
   const auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
   const std::string label = "[" + r.scenario + "] " + r.method + "/" + r.solver;
   // Live progress: rewritten in place on a terminal, a line every quarter of the run otherwise.
   const int quarter = std::max(1, scenario.steps / 4);
   r.log = simulate_closed_loop(scenario.problem, *controller, plant, scenario.x0, scenario.steps, [&](int k) {
+    if (!progress) return;
     if (tty)
       std::fprintf(stderr, "\r%s: step %d/%d, %.1f s", label.c_str(), k + 1, scenario.steps, elapsed());
     else if ((k + 1) % quarter == 0 && k + 1 < scenario.steps)
       std::fprintf(stderr, "%s: step %d/%d, %.1f s\n", label.c_str(), k + 1, scenario.steps, elapsed());
   });
   r.metrics = compute_metrics(scenario.problem, r.log);
+  if (!progress) return r;
   std::fprintf(stderr, "%s%s: %d steps in %.2f s, median step %.3f ms, %d failures%s\n", tty ? "\r" : "",
                label.c_str(), r.log.steps(), elapsed(), 1e3 * r.metrics.solve_time.median, r.metrics.failures,
                r.log.termination.empty() ? "" : (", " + r.log.termination).c_str());
@@ -61,14 +65,34 @@ void write_record(const std::filesystem::path& dir, const Scenario& scenario, co
                    record.metrics);
 }
 
+namespace {
+
+// Where this library's file is (libnmpc.so), empty when unknown.
+std::filesystem::path library_file() {
+  Dl_info info{};
+  if (dladdr(reinterpret_cast<void*>(&available_pairs), &info) == 0 || info.dli_fname == nullptr) return {};
+  std::error_code ec;
+  const auto p = std::filesystem::canonical(info.dli_fname, ec);
+  return ec ? std::filesystem::path() : p;
+}
+
+}  // namespace
+
 std::filesystem::path shipped_dir(const std::string& sub) {
   namespace fs = std::filesystem;
   std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec) {
-    const fs::path installed = exe.parent_path().parent_path() / "share" / "nmpc" / sub;
-    if (fs::is_directory(installed, ec)) return installed;
+  // Installed: PREFIX/bin/nmpc or PREFIX/<libdir>/libnmpc.so, with PREFIX/share/nmpc/<sub>.
+  // The library first: a Python interpreter's /proc/self/exe says nothing about where nmpc is.
+  std::vector<fs::path> candidates;
+  if (const fs::path lib = library_file(); !lib.empty()) {
+    // libdir is lib/ or lib/<multiarch>/.
+    candidates.push_back(lib.parent_path().parent_path() / "share" / "nmpc" / sub);
+    candidates.push_back(lib.parent_path().parent_path().parent_path() / "share" / "nmpc" / sub);
   }
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) candidates.push_back(exe.parent_path().parent_path() / "share" / "nmpc" / sub);
+  for (const fs::path& c : candidates)
+    if (fs::is_directory(c, ec)) return c;
   return fs::path(NMPC_SOURCE_DIR) / sub;
 }
 
@@ -110,14 +134,32 @@ std::vector<std::string> draw_figures(const std::filesystem::path& out, std::str
 
 }  // namespace
 
+std::vector<Scenario> paper_scenarios() {
+  const auto dir = shipped_dir("examples");
+  return {load_scenario(dir / "vdp.toml"), load_scenario(dir / "cstr.toml")};
+}
+
+ReportOptions compare_report_options(const Scenario& scenario) {
+  ReportOptions options;
+  options.title = "nmpc compare: " + scenario.name;
+  return options;
+}
+
+ReportOptions paper_report_options() {
+  ReportOptions options;
+  options.title = "nmpc paper: the comparison of Sanchez et al. (2017), reproduced";
+  options.paper_baselines = true;
+  return options;
+}
+
 std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenarios, const std::filesystem::path& out,
-                                            const ReportOptions& base_options) {
+                                            const ReportOptions& base_options, bool progress) {
   std::vector<ScenarioRuns> all;
   const auto pairs = available_pairs();
   for (const Scenario& s : scenarios) {
     ScenarioRuns sr;
     sr.scenario = &s;
-    for (const auto& [method, solver] : pairs) sr.runs.push_back(run_scenario(s, method, solver));
+    for (const auto& [method, solver] : pairs) sr.runs.push_back(run_scenario(s, method, solver, progress));
     all.push_back(std::move(sr));
   }
   // Files only once every run completed: an error above leaves `out` untouched.
@@ -129,9 +171,11 @@ std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenari
   return all;
 }
 
-void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::filesystem::path& out) {
+std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::filesystem::path& out,
+                      bool verbose) {
   nlohmann::json rows = nlohmann::json::array();
-  std::printf("%-6s %-26s %-6s %12s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]", "p95 [ms]",
+  if (verbose)
+    std::printf("%-6s %-26s %-6s %12s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]", "p95 [ms]",
               "max [ms]", "vs authors", "u_diff_ipopt");
   for (const Scenario& s : scenarios) {
     // The IPOPT run of each method is the reference of that method's other solvers.
@@ -143,7 +187,7 @@ void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::f
       std::vector<double> times;
       RunRecord last;
       for (int r = 0; r < repeats; ++r) {
-        last = run_scenario(s, method, solver);
+        last = run_scenario(s, method, solver, verbose);
         times.insert(times.end(), last.log.solve_time_s.begin(), last.log.solve_time_s.end());
       }
       if (solver == SolverKind::Ipopt) ipopt_inputs[last.method] = last.log.U;
@@ -167,6 +211,7 @@ void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::f
                       {"steps", times.size()},
                       {"u_diff_vs_ipopt", diff},
                       {"failures", r.metrics.failures}});
+      if (!verbose) continue;
       const TimeBaseline b = paper_baseline(s.problem.model->info().name, r.method);
       std::printf("%-6s %-26s %-6s %12.4f %12.4f %12.4f %9.1fx %14s\n", s.name.c_str(), r.method.c_str(),
                   r.solver.c_str(), 1e3 * st.median, 1e3 * st.p95, 1e3 * st.max,
@@ -175,11 +220,14 @@ void run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::f
     }
   }
   std::filesystem::create_directories(out);
+  const std::string text = rows.dump(2) + '\n';
   std::ofstream f(out / "bench.json");
-  f << rows.dump(2) << '\n';
+  f << text;
   if (!f) throw std::runtime_error((out / "bench.json").string() + ": write failed");
-  std::printf("bench: %s (%d closed loops per row; 'vs authors' = the authors' median per step / ours)\n",
+  if (verbose)
+    std::printf("bench: %s (%d closed loops per row; 'vs authors' = the authors' median per step / ours)\n",
               (out / "bench.json").c_str(), repeats);
+  return text;
 }
 
-}  // namespace nmpc::cli
+}  // namespace nmpc
