@@ -4,7 +4,12 @@
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${NMPC_ASAN_BUILD_DIR:-$root/build-asan}"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNMPC_SANITIZE=ON -DNMPC_BUILD_BENCHMARKS=OFF > /dev/null
+# The Python package stays out (NMPC_BUILD_PYTHON=OFF, also CMake's default with NMPC_SANITIZE): Debian's
+# python3 is not built with ASan, so an ASan libnmpc can only be loaded into it with libasan
+# preloaded into the whole interpreter, which then reports on CPython and numpy rather than on us.
+# The Python tests (label `python`) run in the Release suite.
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNMPC_SANITIZE=ON -DNMPC_BUILD_BENCHMARKS=OFF \
+  -DNMPC_BUILD_PYTHON=OFF > /dev/null
 cmake --build "$build" -j "$(nproc)"
 # IPOPT, MUMPS and the Fortran runtime are not instrumented; their allocations are not ours to
 # report as leaks, so leak detection stays off; every other ASan and UBSan check is on.
