@@ -27,3 +27,17 @@ add_test(NAME install_consumer
   COMMAND bash ${PROJECT_SOURCE_DIR}/examples/custom_model/run.sh ${PROJECT_BINARY_DIR}
           ${PROJECT_BINARY_DIR}/install_consumer_scratch)
 set_tests_properties(install_consumer PROPERTIES LABELS regression TIMEOUT 300)
+
+# The Python package (label `python`): pytest with Debian's python3 on the build tree's package,
+# one ctest test per file; they compare with the command line (NMPC_CLI).
+if(NMPC_BUILD_PYTHON)
+  file(GLOB NMPC_PYTHON_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/test_*.py)
+  foreach(f ${NMPC_PYTHON_TESTS})
+    get_filename_component(n ${f} NAME_WE)
+    add_test(NAME python_${n}
+      COMMAND ${NMPC_PYTHON} -m pytest -q -p no:cacheprovider ${f}
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/python)
+    set_tests_properties(python_${n} PROPERTIES LABELS python TIMEOUT 600
+      ENVIRONMENT "PYTHONPATH=${NMPC_PYTHON_BUILD_DIR};NMPC_CLI=$<TARGET_FILE:nmpc_cli>;NMPC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NMPC_BUILD_DIR=${PROJECT_BINARY_DIR};PYTHONDONTWRITEBYTECODE=1")
+  endforeach()
+endif()

@@ -10,8 +10,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
+#include <pybind11/stl/filesystem.h>
 
-#include <cerrno>
 #include <cmath>
 #include <filesystem>
 #include <mutex>
@@ -154,18 +154,15 @@ std::pair<Method, SolverKind> resolve(const Scenario& s, const std::optional<std
   return {m, k};
 }
 
-Scenario load(const std::string& path) {
+Scenario load(const std::filesystem::path& path) {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) {
     // The library's message, as an OSError (FileNotFoundError) with errno set.
     try {
       load_scenario(path);
     } catch (const ScenarioError& e) {
-      // str(error) is the message alone; errno and filename are set as open() sets them.
-      py::object error = py::reinterpret_borrow<py::object>(PyExc_FileNotFoundError)(std::string(e.what()));
-      error.attr("errno") = ENOENT;
-      error.attr("filename") = path;
-      PyErr_SetObject(PyExc_FileNotFoundError, error.ptr());
+      // str(error) is the message alone (no "[Errno 2]" prefix), as the command line prints it.
+      PyErr_SetString(PyExc_FileNotFoundError, e.what());
       throw py::error_already_set();
     }
   }
