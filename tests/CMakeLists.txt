@@ -41,3 +41,12 @@ if(NMPC_BUILD_PYTHON)
       ENVIRONMENT "PYTHONPATH=${NMPC_PYTHON_BUILD_DIR};NMPC_CLI=$<TARGET_FILE:nmpc_cli>;NMPC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NMPC_BUILD_DIR=${PROJECT_BINARY_DIR};PYTHONDONTWRITEBYTECODE=1")
   endforeach()
 endif()
+if(NMPC_BUILD_PYTHON)
+  # The example script runs (shortened) and saves its figure.
+  add_test(NAME python_example_compare_methods
+    COMMAND ${NMPC_PYTHON} ${PROJECT_SOURCE_DIR}/examples/python/compare_methods.py --steps 10
+            --out ${PROJECT_BINARY_DIR}/python_example_compare_methods.png)
+  set_tests_properties(python_example_compare_methods PROPERTIES LABELS python TIMEOUT 300
+    ENVIRONMENT "PYTHONPATH=${NMPC_PYTHON_BUILD_DIR}"
+    PASS_REGULAR_EXPRESSION "figure: .*compare_methods.png|matplotlib is not installed")
+endif()

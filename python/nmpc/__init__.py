@@ -24,11 +24,11 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ._nmpc import Controller, Plant, Scenario, __version__, load_scenario
+from ._nmpc import Controller, Plant, Scenario, __version__, keep_heap_mapped, load_scenario
 from . import _nmpc
 
 __all__ = ["Scenario", "Result", "Controller", "Plant", "load_scenario", "run", "compare", "paper", "bench",
-           "__version__"]
+           "keep_heap_mapped", "__version__"]
 
 
 # --- Scenario.from_dict: a dict becomes TOML text, read by the same parser as a file -------------

@@ -5,6 +5,7 @@
 // Conventions: every solve and closed loop runs with the GIL released; arrays cross the boundary as
 // copies with their shape checked (a wrong shape raises ValueError, a non-number TypeError, never a
 // silent conversion); ScenarioError/SetupError become ValueError with the C++ message.
+#include "nmpc/core/process_tuning.hpp"
 #include "nmpc/report/campaign.hpp"
 
 #include <pybind11/numpy.h>
@@ -12,6 +13,7 @@
 #include <pybind11/stl.h>
 #include <pybind11/stl/filesystem.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <mutex>
@@ -45,9 +47,13 @@ std::string shape_text(const py::array& a) {
 py::array_t<double> number_array(py::handle obj, const std::string& name) {
   if (py::isinstance<py::str>(obj) || py::isinstance<py::bytes>(obj) || obj.is_none())
     throw py::type_error(name + ": expected numbers, got " + std::string(py::str(py::type::of(obj).attr("__name__"))));
+  // A float64 array is taken as it is (the fast path of Controller.step).
+  if (py::isinstance<py::array_t<double>>(obj)) return py::reinterpret_borrow<py::array_t<double>>(obj);
+  // numpy.asarray, looked up once (a leaked reference: the module outlives every call).
+  static const py::handle asarray = py::object(py::module_::import("numpy").attr("asarray")).release();
   py::array a;
   try {
-    a = py::module_::import("numpy").attr("asarray")(obj);
+    a = asarray(obj);
   } catch (py::error_already_set& e) {
     if (e.matches(PyExc_ValueError)) throw py::value_error(name + ": not a rectangular array of numbers");
     throw py::type_error(name + ": expected numbers");
@@ -231,7 +237,9 @@ class Controller {
       py::gil_scoped_release release;
       std::unique_lock<std::mutex> lock(ipopt_mutex(), std::defer_lock);
       if (uses_ipopt(options_.solver)) lock.lock();
+      const auto start = std::chrono::steady_clock::now();
       st = controller_->step(x, u_prev, u);
+      call_time_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     }
     last_ = st;
     u_prev_ = u;
@@ -259,6 +267,7 @@ class Controller {
 
   const ControlStep& last() const { return last_; }
   int steps() const { return steps_; }
+  double call_time_s() const { return call_time_s_; }
   const Vector& u_prev() const { return u_prev_; }
   const ControllerOptions& options() const { return options_; }
   const Scenario& scenario() const { return scenario_; }
@@ -291,6 +300,7 @@ class Controller {
   Vector u_prev_;
   ControlStep last_;
   int steps_ = 0;
+  double call_time_s_ = 0.0;  // the C++ call of the last step, destructors included
   std::mutex busy_;
 };
 
@@ -558,6 +568,9 @@ during the solve; one controller serves one thread at a time (a concurrent call 
       .def_property_readonly("iterations", [](const Controller& c) { return c.last().iterations; })
       .def_property_readonly("fallback", [](const Controller& c) { return c.last().fallback; },
                              "True when the last input is the fallback, not the solver's.")
+      .def_property_readonly("_call_time_s", &Controller::call_time_s,
+                             "Wall time of the last step's C++ call, seconds, measured around it in C++ "
+                             "(solve_time_s is measured inside the controller; benchmarks compare the two).")
       .def_property_readonly("steps", &Controller::steps, "Steps since construction or reset().")
       .def_property_readonly("u_prev", [](const Controller& c) { return to_numpy(c.u_prev()); },
                              "The input the next step's rate bounds are measured from.")
@@ -604,5 +617,10 @@ x_next = plant.step(x, u) integrates over one sample Ts with u held.)doc")
       },
       py::arg("scenarios"), py::arg("out"), py::arg("repeat"), py::arg("steps") = py::none(),
       py::arg("verbose") = false);
+  m.def("keep_heap_mapped", &keep_heap_mapped,
+        "Tells glibc to keep freed memory mapped, as the command line does at its start: IPOPT and MUMPS "
+        "allocate and free megabytes per solve, and returning them to the system costs up to 40% of an "
+        "IPOPT step. Process-wide, so never done on import; call it once in a control process that uses "
+        "IPOPT. Returns True when glibc took every setting.");
   m.def("_shipped_dir", [](const std::string& sub) { return shipped_dir(sub).string(); }, py::arg("sub"));
 }
