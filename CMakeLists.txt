@@ -16,6 +16,32 @@ option(NMPC_BUILD_BENCHMARKS "Build the Google Benchmark executables" ON)
 option(NMPC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(NMPC_WERROR "Treat warnings as errors" OFF)
 option(NMPC_FUZZ "Build the libFuzzer targets (clang only)" OFF)
+# The Python package needs Debian's python3 with numpy, and pybind11 (python3-numpy, pybind11-dev).
+# Sanitized builds leave it out: an uninstrumented interpreter cannot load an ASan library.
+if(EXISTS /usr/bin/python3)
+  set(_nmpc_python_default /usr/bin/python3)
+else()
+  find_program(_nmpc_python_default python3)
+endif()
+set(NMPC_PYTHON "${_nmpc_python_default}" CACHE FILEPATH "The Python interpreter the package is built for")
+set(_nmpc_python_ok OFF)
+if(NMPC_PYTHON AND NOT NMPC_SANITIZE AND NOT NMPC_FUZZ)
+  execute_process(COMMAND ${NMPC_PYTHON} -c "import numpy, sys; print('%d.%d' % sys.version_info[:2])"
+    RESULT_VARIABLE _rc OUTPUT_VARIABLE NMPC_PYTHON_VERSION OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+  if(_rc EQUAL 0)
+    set(Python_EXECUTABLE ${NMPC_PYTHON})
+    set(PYBIND11_FINDPYTHON ON)
+    find_package(pybind11 2.6 CONFIG QUIET)
+    if(pybind11_FOUND)
+      set(_nmpc_python_ok ON)
+    endif()
+  endif()
+endif()
+option(NMPC_BUILD_PYTHON "Build the Python package nmpc (on when pybind11 and numpy are found)" ${_nmpc_python_ok})
+if(NMPC_BUILD_PYTHON AND NOT _nmpc_python_ok)
+  message(FATAL_ERROR "NMPC_BUILD_PYTHON needs pybind11 and ${NMPC_PYTHON} with numpy "
+                      "(Debian: apt-get install pybind11-dev python3-pybind11 python3-numpy)")
+endif()
 
 include(cmake/nmpc_warnings.cmake)
 include(GNUInstallDirs)
@@ -57,9 +83,11 @@ target_include_directories(nmpc PUBLIC
 target_include_directories(nmpc PRIVATE ${SUNDIALS_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(nmpc PUBLIC Eigen3::Eigen
   PRIVATE PkgConfig::IPOPT tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json
-  ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE})
+  ${SUNDIALS_CVODES} ${SUNDIALS_NVECSERIAL} ${SUNDIALS_SUNMATRIXDENSE} ${SUNDIALS_SUNLINSOLDENSE}
+  ${CMAKE_DL_LIBS})
 nmpc_set_warnings(nmpc)
-target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
+target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
+  NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 # The compiler and flags that build a scenario file's text model (src/model/model_jit.cpp): the
 # Release flags of this build, whatever the build type of the library itself.
 get_target_property(NMPC_JIT_EIGEN_INCLUDE Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
@@ -68,7 +96,6 @@ set(NMPC_JIT_FLAGS -std=c++20 -O2 -DNDEBUG -fPIC -shared -fvisibility=hidden -fv
 string(REPLACE ";" "\\n" NMPC_JIT_FLAGS_LINES "${NMPC_JIT_FLAGS}")
 configure_file(cmake/nmpc_jit_config.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/nmpc_jit_config.hpp @ONLY)
 target_include_directories(nmpc PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
-target_link_libraries(nmpc PRIVATE ${CMAKE_DL_LIBS})
 set_target_properties(nmpc PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 # The command-line program.
@@ -80,6 +107,10 @@ target_compile_definitions(nmpc_cli PRIVATE NMPC_VERSION="${PROJECT_VERSION}"
   NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 nmpc_set_warnings(nmpc_cli)
 
+if(NMPC_BUILD_PYTHON)
+  set(NMPC_PYTHON_BUILD_DIR ${PROJECT_BINARY_DIR}/python)
+  add_subdirectory(python)
+endif()
 if(NMPC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

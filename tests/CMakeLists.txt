@@ -29,3 +29,26 @@ add_test(NAME install_consumer
   COMMAND bash ${PROJECT_SOURCE_DIR}/examples/custom_model/run.sh ${PROJECT_BINARY_DIR}
           ${PROJECT_BINARY_DIR}/install_consumer_scratch)
 set_tests_properties(install_consumer PROPERTIES LABELS regression TIMEOUT 300)
+
+# The Python package (label `python`): pytest with Debian's python3 on the build tree's package,
+# one ctest test per file; they compare with the command line (NMPC_CLI).
+if(NMPC_BUILD_PYTHON)
+  file(GLOB NMPC_PYTHON_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/test_*.py)
+  foreach(f ${NMPC_PYTHON_TESTS})
+    get_filename_component(n ${f} NAME_WE)
+    add_test(NAME python_${n}
+      COMMAND ${NMPC_PYTHON} -m pytest -q -p no:cacheprovider ${f}
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/python)
+    set_tests_properties(python_${n} PROPERTIES LABELS python TIMEOUT 600
+      ENVIRONMENT "PYTHONPATH=${NMPC_PYTHON_BUILD_DIR};NMPC_CLI=$<TARGET_FILE:nmpc_cli>;NMPC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NMPC_BUILD_DIR=${PROJECT_BINARY_DIR};PYTHONDONTWRITEBYTECODE=1")
+  endforeach()
+endif()
+if(NMPC_BUILD_PYTHON)
+  # The example script runs (shortened) and saves its figure.
+  add_test(NAME python_example_compare_methods
+    COMMAND ${NMPC_PYTHON} ${PROJECT_SOURCE_DIR}/examples/python/compare_methods.py --steps 10
+            --out ${PROJECT_BINARY_DIR}/python_example_compare_methods.png)
+  set_tests_properties(python_example_compare_methods PROPERTIES LABELS python TIMEOUT 300
+    ENVIRONMENT "PYTHONPATH=${NMPC_PYTHON_BUILD_DIR}"
+    PASS_REGULAR_EXPRESSION "figure: .*compare_methods.png|matplotlib is not installed")
+endif()
