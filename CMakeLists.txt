@@ -106,6 +106,17 @@ target_link_libraries(nmpc_cli PRIVATE nmpc CLI11::CLI11 nlohmann_json::nlohmann
 target_compile_definitions(nmpc_cli PRIVATE NMPC_VERSION="${PROJECT_VERSION}"
   NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 nmpc_set_warnings(nmpc_cli)
+# Open MPI for `mpirun -n K nmpc sweep`; without it the sweep runs on worker processes only.
+# The C API through the C++ compiler (the project enables no C); MPI's C++ bindings are not used.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI COMPONENTS CXX QUIET)
+if(MPI_CXX_FOUND)
+  target_link_libraries(nmpc_cli PRIVATE MPI::MPI_CXX)
+  target_compile_definitions(nmpc_cli PRIVATE NMPC_WITH_MPI=1)
+  message(STATUS "nmpc sweep: MPI found (${MPI_CXX_LIBRARIES})")
+else()
+  message(STATUS "nmpc sweep: MPI not found, mpirun is not supported")
+endif()
 
 if(NMPC_BUILD_PYTHON)
   set(NMPC_PYTHON_BUILD_DIR ${PROJECT_BINARY_DIR}/python)
@@ -130,7 +141,7 @@ install(TARGETS nmpc EXPORT nmpcTargets
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES examples/vdp.toml examples/cstr.toml examples/vdp_text.toml examples/cstr_text.toml
   examples/quadrotor.toml examples/quadruple_tank.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
-install(PROGRAMS scripts/plot_runs.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
+install(PROGRAMS scripts/plot_runs.py scripts/plot_sweep.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
 include(CMakePackageConfigHelpers)
 configure_package_config_file(cmake/nmpcConfig.cmake.in

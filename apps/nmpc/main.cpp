@@ -1,4 +1,4 @@
-// The nmpc command line (SPEC.md): run, compare, paper, bench.
+// The nmpc command line (SPEC.md): run, compare, paper, bench, sweep.
 #include "runner.hpp"
 
 #include <CLI/CLI.hpp>
@@ -90,6 +90,16 @@ int main(int argc, char** argv) {
   bench->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios'")
       ->check(CLI::Range(1, 1000000));
 
+  auto* sweep = app.add_subcommand(
+      "sweep", "A campaign over the scenario's [sweep] table: initial states, plant parameters, method x solver "
+               "pairs; resumable; under mpirun, across the ranks");
+  sweep->add_option("scenario", scenario, "Scenario file (TOML) with a [sweep] table")->required();
+  std::string sweep_out = "sweep";
+  sweep->add_option("--out", sweep_out, "Output directory (a stopped sweep continues there)")->capture_default_str();
+  int jobs = 0;
+  sweep->add_option("--jobs", jobs, "Worker processes (default: every core; 1 under mpirun)")
+      ->check(CLI::Range(1, 1024));
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -114,6 +124,7 @@ int main(int argc, char** argv) {
       std::printf("report: %s\n", (std::filesystem::path(paper_out) / "report.md").c_str());
       return kExitOk;
     }
+    if (*sweep) return command_sweep(scenario, sweep_out, jobs);
     if (*bench) {
       std::vector<Scenario> scenarios;
       if (bench_files.empty()) scenarios = paper_scenarios();

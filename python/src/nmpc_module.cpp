@@ -307,7 +307,7 @@ class Controller {
 /// The scenario's plant (CVODES over one sample), for a Python loop around a Controller.
 class Plant {
  public:
-  explicit Plant(const Scenario& s) : problem_(s.problem), integrator_(*s.problem.model, s.plant) {}
+  explicit Plant(const Scenario& s) : problem_(s.problem), integrator_(s.plant_or_model(), s.plant) {}
   py::array_t<double> step(py::handle x_obj, py::handle u_obj) {
     const Vector x = vector_arg(x_obj, problem_.nx(), "x", "one per state", false);
     const Vector u = vector_arg(u_obj, problem_.nu(), "u", "one per input", false);

@@ -1,10 +1,18 @@
 #include "nmpc/closed_loop/closed_loop_simulator.hpp"
 
+#include <random>
+
 namespace nmpc {
 
 ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,
                                    CvodesIntegrator& plant, ConstVectorRef x0, int steps,
                                    const std::function<void(int)>& progress) {
+  return simulate_closed_loop(problem, controller, plant, x0, steps, PlantDisturbance{}, progress);
+}
+
+ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,
+                                   CvodesIntegrator& plant, ConstVectorRef x0, int steps,
+                                   const PlantDisturbance& disturbance, const std::function<void(int)>& progress) {
   const Index nx = x0.size(), nu = problem.us.size();
   ClosedLoopLog log;
   log.Ts = problem.Ts;
@@ -15,14 +23,26 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
   log.status.reserve(steps);
 
   Vector x = x0, x_next(nx), u(nu), u_prev = problem.us;
+  // Noise is drawn in a fixed order (the state's entries, then the input's) from one generator.
+  std::mt19937_64 rng(disturbance.seed);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  const bool noisy = disturbance.noise_std.size() == nx && disturbance.noise_std.maxCoeff() > 0.0;
+  const bool disturbed = disturbance.disturbance_std.size() == nu && disturbance.disturbance_std.maxCoeff() > 0.0;
+  Vector measured(nx), applied(nu);
   log.X.row(0) = x.transpose();
   for (int k = 0; k < steps; ++k) {
-    const ControlStep s = controller.step(x, u_prev, u);
+    measured = x;
+    if (noisy)
+      for (Index i = 0; i < nx; ++i) measured[i] += disturbance.noise_std[i] * normal(rng);
+    const ControlStep s = controller.step(measured, u_prev, u);
     log.U.row(k) = u.transpose();
     log.solve_time_s.push_back(s.time_s);
     log.iterations.push_back(s.iterations);
     log.status.push_back(s.status_word);
-    const IntegrationResult r = plant.integrate(x, u, problem.Ts, x_next);
+    applied = u;
+    if (disturbed)
+      for (Index i = 0; i < nu; ++i) applied[i] += disturbance.disturbance_std[i] * normal(rng);
+    const IntegrationResult r = plant.integrate(x, applied, problem.Ts, x_next);
     if (!r.ok) {
       // Step k has no successor state: drop it and keep the rows consistent.
       log.termination = "plant integration failed at step " + std::to_string(k) + " (" + r.message + ")";

@@ -1,5 +1,6 @@
 #include "nmpc/model/model_jit.hpp"
 
+#include "nmpc/core/hash.hpp"
 #include "nmpc/core/subprocess.hpp"
 #include "nmpc_jit_config.hpp"
 
@@ -41,27 +42,6 @@ std::string env(const char* name) {
   const char* v = std::getenv(name);
   return v == nullptr ? std::string() : std::string(v);
 }
-
-// Two 64-bit FNV-1a hashes with different offsets: a 128-bit file name for the cache.
-struct Hash128 {
-  std::uint64_t a = 14695981039346656037ull, b = 0x6c62272e07bb0142ull;
-  void add(std::string_view s) {
-    for (unsigned char c : s) {
-      a = (a ^ c) * 1099511628211ull;
-      b = (b ^ c) * 0x100000001b3ull;
-      b ^= b >> 29;
-    }
-    // A separator, so that ("ab", "c") and ("a", "bc") differ.
-    a = (a ^ 0xff) * 1099511628211ull;
-    b = (b ^ 0xfe) * 0x100000001b3ull;
-  }
-  std::string hex() const {
-    char buf[40];
-    std::snprintf(buf, sizeof buf, "%016llx%016llx", static_cast<unsigned long long>(a),
-                  static_cast<unsigned long long>(b));
-    return buf;
-  }
-};
 
 std::string read_file(const fs::path& p) {
   std::ifstream f(p, std::ios::binary);

@@ -1,5 +1,7 @@
 #include "nmpc/report/campaign.hpp"
 
+#include "nmpc/core/subprocess.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -36,7 +38,7 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
     // A method x solver the scenario cannot use is a fault of the input: name the file.
     throw ScenarioError((scenario.path.empty() ? scenario.name : scenario.path.string()) + ": " + e.what());
   }
-  CvodesIntegrator plant(*scenario.problem.model, scenario.plant);
+  CvodesIntegrator plant(scenario.plant_or_model(), scenario.plant);
 
   RunRecord r{scenario.name, to_string(method), to_string(solver), {}, {}};
   const bool tty = progress && isatty(fileno(stderr)) != 0;
@@ -45,7 +47,8 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
   const std::string label = "[" + r.scenario + "] " + r.method + "/" + r.solver;
   // Live progress: rewritten in place on a terminal, a line every quarter of the run otherwise.
   const int quarter = std::max(1, scenario.steps / 4);
-  r.log = simulate_closed_loop(scenario.problem, *controller, plant, scenario.x0, scenario.steps, [&](int k) {
+  r.log = simulate_closed_loop(scenario.problem, *controller, plant, scenario.x0, scenario.steps, scenario.disturbance,
+                               [&](int k) {
     if (!progress) return;
     if (tty)
       std::fprintf(stderr, "\r%s: step %d/%d, %.1f s", label.c_str(), k + 1, scenario.steps, elapsed());
@@ -104,17 +107,19 @@ std::string fmt_g(double v) {
   return buf;
 }
 
-// Runs the plotting script; returns the figure stems it wrote, or a note saying why there are none.
-std::vector<std::string> draw_figures(const std::filesystem::path& out, std::string& note) {
-  const auto script = shipped_dir("scripts") / "plot_runs.py";
+}  // namespace
+
+std::vector<std::string> draw_figures_with(const std::filesystem::path& out, const std::string& script_name,
+                                           std::string& note) {
+  const auto script = shipped_dir("scripts") / script_name;
   const auto list = out / "figures" / ".written";
   std::filesystem::create_directories(out / "figures");
   // Debian's interpreter, which has Debian's matplotlib; another python3 on PATH may not.
   const std::string python = std::filesystem::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
-  const std::string cmd = python + " '" + script.string() + "' '" + out.string() + "' > '" + list.string() + "'";
   std::fprintf(stderr, "drawing figures with %s\n", script.c_str());
-  const int rc = std::system(cmd.c_str());
-  const int code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  // No shell: the paths go to the script as they are.
+  const ProcessResult r = run_process({python, script.string(), out.string()}, list, {}, 600.0);
+  const int code = r.exit_code;
   std::vector<std::string> stems;
   if (code == 0) {
     std::ifstream f(list);
@@ -125,14 +130,13 @@ std::vector<std::string> draw_figures(const std::filesystem::path& out, std::str
     note = "matplotlib is not installed, so no figures were drawn; install it (Debian: `apt-get install "
            "python3-matplotlib`) and run `" + python + " " + script.string() + " " + out.string() + "`.";
   } else {
-    note = "the plotting script failed (exit " + std::to_string(code) + "); run `" + python + " " + script.string() +
-           " " + out.string() + "` to see why.";
+    note = "the plotting script failed (" + (r.started ? "exit " + std::to_string(code) : r.error) + "); run `" +
+           python + " " + script.string() + " " + out.string() + "` to see why.";
   }
-  std::filesystem::remove(list);
+  std::error_code ec;
+  std::filesystem::remove(list, ec);
   return stems;
 }
-
-}  // namespace
 
 std::vector<Scenario> paper_scenarios() {
   const auto dir = shipped_dir("examples");
@@ -166,7 +170,7 @@ std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenari
   for (const ScenarioRuns& sr : all)
     for (const RunRecord& r : sr.runs) write_record(out / sr.scenario->name / (r.method + "-" + r.solver), *sr.scenario, r);
   ReportOptions options = base_options;
-  options.figures = draw_figures(out, options.figures_note);
+  options.figures = draw_figures_with(out, "plot_runs.py", options.figures_note);
   write_comparison_report(out / "report.md", all, options);
   return all;
 }

@@ -1,5 +1,6 @@
 #include "nmpc/scenario/scenario.hpp"
 
+#include "nmpc/core/hash.hpp"
 #include "nmpc/core/names.hpp"
 
 #include <toml++/toml.h>
@@ -37,7 +38,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "time_budget", "ipopt", "qp", "sqp", "plant"}},
+            "time_budget", "ipopt", "qp", "sqp", "plant", "sweep"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
       {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max", "soft_state_bounds", "soft_l1",
                        "soft_l2"}},
@@ -46,7 +47,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"successive_linearization", {"update", "linearization_point"}},
       {"ipopt", {"tolerance", "max_iterations", "print_level", "max_cpu_time", "linear_solver",
                  "bound_relax_factor"}},
-      {"plant", {"rtol", "atol", "max_steps"}},
+      {"sweep", {"samples", "grid", "seed", "x0_min", "x0_max", "pairs", "tolerance", "plant_parameters"}},
+      {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration"}},
   };
@@ -323,7 +325,102 @@ std::unique_ptr<Model> read_text_model(const Reader& in, const toml::table& tabl
   return compile_text_model(graph, JitOptions::from_environment(), &s.model_load);
 }
 
+// The [sweep] table: a campaign over initial states (samples in a box, or a grid) and plant
+// parameters, with the method x solver pairs to compare.
+SweepSpec read_sweep(const Reader& in, const Scenario& s) {
+  SweepSpec w;
+  const int nx = s.problem.nx();
+  const bool has_samples = in.has("sweep.samples"), has_grid = in.has("sweep.grid");
+  if (has_samples == has_grid)
+    in.fail("sweep", "give exactly one of samples (seeded uniform initial states) and grid (points per state)",
+            in.node("sweep"));
+  constexpr long long kMaxCases = 10000000;
+  if (has_samples) {
+    const long long n = in.integer("sweep.samples", true, 0);
+    if (n < 1 || n > kMaxCases)
+      in.fail("sweep.samples", "must be in 1.." + std::to_string(kMaxCases), in.node("sweep.samples"));
+    w.samples = static_cast<int>(n);
+  } else {
+    const toml::array* a = in.node("sweep.grid")->as_array();
+    if (a == nullptr || static_cast<int>(a->size()) != nx)
+      in.fail("sweep.grid", "must be an array of " + std::to_string(nx) + " integers (points per state)",
+              in.node("sweep.grid"));
+    long long total = 1;
+    for (size_t i = 0; i < a->size(); ++i) {
+      const toml::node* e = a->get(i);
+      const std::string key = "sweep.grid[" + std::to_string(i + 1) + "]";
+      if (!e->is_integer() || e->value<long long>().value() < 1 || e->value<long long>().value() > kMaxCases)
+        in.fail(key, "must be a positive integer", e);
+      total *= e->value<long long>().value();
+      if (total > kMaxCases) in.fail("sweep.grid", "more than " + std::to_string(kMaxCases) + " cases", e);
+      w.grid.push_back(static_cast<int>(e->value<long long>().value()));
+    }
+  }
+  const long long seed = in.integer("sweep.seed", false, 1);
+  if (seed < 0) in.fail("sweep.seed", "must be a non-negative integer", in.node("sweep.seed"));
+  w.seed = static_cast<std::uint64_t>(seed);
+  w.x0_min = in.vector("sweep.x0_min", nx, true, Vector(), true);
+  w.x0_max = in.vector("sweep.x0_max", nx, true, Vector(), true);
+  for (int i = 0; i < nx; ++i)
+    if (w.x0_min[i] > w.x0_max[i])
+      in.fail("sweep.x0_min[" + std::to_string(i + 1) + "]", "exceeds sweep.x0_max[" + std::to_string(i + 1) + "]",
+              in.node("sweep.x0_min"));
+  w.tolerance = in.real("sweep.tolerance", false, w.tolerance);
+  if (!(w.tolerance > 0.0)) in.fail("sweep.tolerance", "must be positive", in.node("sweep.tolerance"));
+  if (const toml::node* n = in.node("sweep.pairs")) {
+    const toml::array* a = n->as_array();
+    if (a == nullptr || a->empty()) in.fail("sweep.pairs", "must be a non-empty array of \"method:solver\" strings", n);
+    for (size_t i = 0; i < a->size(); ++i) {
+      const toml::node* e = a->get(i);
+      const std::string key = "sweep.pairs[" + std::to_string(i + 1) + "]";
+      if (!e->is_string()) in.fail(key, "must be a string \"method:solver\"", e);
+      const std::string word = e->value<std::string>().value();
+      const auto colon = word.find(':');
+      if (colon == std::string::npos) in.fail(key, "'" + word + "' is not \"method:solver\" (e.g. \"ms:sqp\")", e);
+      try {
+        const Method m = parse_method(word.substr(0, colon));
+        const SolverKind k = parse_solver(word.substr(colon + 1));
+        if (m == Method::SuccessiveLinearization ? k == SolverKind::Sqp : k == SolverKind::Qp)
+          in.fail(key, "'" + word + "': solver " + to_string(k) + " does not solve " + to_string(m), e);
+        for (const auto& [pm, pk] : w.pairs)
+          if (pm == m && pk == k) in.fail(key, "'" + word + "' is listed twice", e);
+        w.pairs.emplace_back(m, k);
+      } catch (const ScenarioError&) {
+        throw;
+      } catch (const SetupError& err) {
+        in.fail(key, err.what(), e);
+      }
+    }
+  }
+  if (const toml::node* n = in.node("sweep.plant_parameters")) {
+    const toml::table* t = n->as_table();
+    if (t == nullptr) in.fail("sweep.plant_parameters", "must be a table ([sweep.plant_parameters])", n);
+    for (const auto& [k, node] : *t) {
+      const std::string name(k.str());
+      const std::string key = "sweep.plant_parameters." + name;
+      const toml::array* a = node.as_array();
+      if (a == nullptr || a->size() != 2) in.fail(key, "must be [lower, upper]", &node);
+      const double lo = in.number(key + "[1]", a->get(0)), hi = in.number(key + "[2]", a->get(1));
+      if (!std::isfinite(lo) || !std::isfinite(hi) || lo > hi) in.fail(key, "must be finite with lower <= upper", &node);
+      try {
+        (void)s.problem.model->parameter(name);
+      } catch (const SetupError& err) {
+        in.fail(key, err.what(), &node);
+      }
+      w.plant_parameters.emplace_back(name, lo, hi);
+    }
+  }
+  return w;
+}
+
 }  // namespace
+
+long long SweepSpec::cases() const {
+  if (grid.empty()) return samples;
+  long long n = 1;
+  for (int g : grid) n *= g;
+  return n;
+}
 
 bool is_safe_file_name(const std::string& name) {
   return !name.empty() && name.size() <= 100 && name != "." && name != ".." && safe_file_name(name) == name;
@@ -511,6 +608,39 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     const std::string field = err.substr(0, err.find(' '));
     in.fail("plant." + field, err.substr(err.find(' ') + 1), in.node("plant." + field));
   }
+  // The plant as it differs from the model: other parameter values, noise, a disturbance.
+  if (const toml::node* n = in.node("plant.parameters")) {
+    const toml::table* t = n->as_table();
+    if (t == nullptr) in.fail("plant.parameters", "must be a table ([plant.parameters])", n);
+    auto plant_model = p.model->clone();
+    for (const auto& [k, node] : *t) {
+      const std::string key = "plant.parameters." + std::string(k.str());
+      const double v = in.number(key, &node);
+      if (!std::isfinite(v)) in.fail(key, "must be finite", &node);
+      try {
+        plant_model->set_parameter(std::string(k.str()), v);
+      } catch (const SetupError& e) {
+        in.fail(key, e.what(), &node);
+      }
+      s.plant_parameters.emplace_back(std::string(k.str()), v);
+    }
+    s.plant_model = std::shared_ptr<const Model>(std::move(plant_model));
+  }
+  const auto std_vector = [&](const char* key, int size) {
+    Vector v = in.vector(key, size, false, Vector(), true);
+    for (Index i = 0; i < v.size(); ++i)
+      if (v[i] < 0.0) in.fail(std::string(key) + "[" + std::to_string(i + 1) + "]", "must be >= 0", in.node(key));
+    return v;
+  };
+  s.disturbance.noise_std = std_vector("plant.noise_std", nx);
+  s.disturbance.disturbance_std = std_vector("plant.disturbance_std", nu);
+  const long long seed = in.integer("plant.seed", false, 1);
+  if (seed < 0) in.fail("plant.seed", "must be a non-negative integer", in.node("plant.seed"));
+  s.disturbance.seed = static_cast<std::uint64_t>(seed);
+  if (in.has("sweep")) s.sweep = read_sweep(in, s);
+  Hash128 digest;
+  digest.add(content);
+  s.source_digest = digest.hex();
   return s;
 }
 

@@ -21,8 +21,8 @@ inline ClosedLoopLog run_closed_loop(const Scenario& s, Method method, SolverKin
   options.solver = solver;
   options.initial_guess = guess;
   auto controller = make_controller(s.problem, options);
-  CvodesIntegrator plant(*s.problem.model, s.plant);
-  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
+  CvodesIntegrator plant(s.plant_or_model(), s.plant);
+  return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps, s.disturbance);
 }
 
 /// Largest |reference - other| per column, divided by the column's largest |reference|.

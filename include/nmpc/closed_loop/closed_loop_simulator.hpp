@@ -9,6 +9,8 @@
 // always uses the controller's problem for names and for the cost that the report computes.
 #pragma once
 
+#include <cstdint>
+
 #include "nmpc/closed_loop/mpc_controller.hpp"
 #include "nmpc/integrate/cvodes_integrator.hpp"
 
@@ -29,11 +31,30 @@ struct ClosedLoopLog {
   int steps() const { return static_cast<int>(U.rows()); }
 };
 
+/// What separates the real plant from the controller's model besides its parameters: measurement
+/// noise on the state the controller sees and an additive disturbance on the plant's input, both
+/// Gaussian, zero-mean, drawn from one generator seeded with `seed` (the same seed: the same run).
+struct PlantDisturbance {
+  Vector noise_std;        ///< nx standard deviations (empty: no noise)
+  Vector disturbance_std;  ///< nu standard deviations (empty: none)
+  std::uint64_t seed = 1;
+  bool any() const {
+    return (noise_std.size() > 0 && noise_std.maxCoeff() > 0.0) ||
+           (disturbance_std.size() > 0 && disturbance_std.maxCoeff() > 0.0);
+  }
+};
+
 /// Runs `steps` closed-loop steps from x0 with u_{-1} = problem.us. `progress(k)` is called after
 /// step k when given. A plant integration failure ends the run early: the log then holds the steps
 /// completed (X one row more than U) and `termination` says why.
 ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,
                                    CvodesIntegrator& plant, ConstVectorRef x0, int steps,
+                                   const std::function<void(int)>& progress = {});
+/// The same with noise and disturbance: the controller is given x_k + v_k, the plant integrates
+/// with u_k + w_k; the log holds the true states and the controller's inputs.
+ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,
+                                   CvodesIntegrator& plant, ConstVectorRef x0, int steps,
+                                   const PlantDisturbance& disturbance,
                                    const std::function<void(int)>& progress = {});
 
 }  // namespace nmpc

@@ -33,6 +33,12 @@ void write_record(const std::filesystem::path& dir, const Scenario& scenario, co
 /// installed program or library, else the source tree's <sub>.
 std::filesystem::path shipped_dir(const std::string& sub);
 
+/// Runs the shipped plotting script `script_name` (scripts/) on `out` with Debian's python3 and
+/// returns the figure stems it wrote under out/figures/ (PNG and SVG), or none and a `note` saying
+/// why (matplotlib missing: how to draw them later).
+std::vector<std::string> draw_figures_with(const std::filesystem::path& out, const std::string& script_name,
+                                           std::string& note);
+
 /// The paper's two scenarios as shipped (examples/vdp.toml, examples/cstr.toml).
 std::vector<Scenario> paper_scenarios();
 /// The report options of `nmpc compare` on `scenario` and of `nmpc paper`.

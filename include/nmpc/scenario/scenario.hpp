@@ -11,6 +11,7 @@
 // line: "FILE[:LINE]: KEY: what is wrong".
 #pragma once
 
+#include "nmpc/closed_loop/closed_loop_simulator.hpp"
 #include "nmpc/closed_loop/mpc_controller.hpp"
 #include "nmpc/integrate/cvodes_integrator.hpp"
 #include "nmpc/model/model_jit.hpp"
@@ -21,6 +22,9 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <tuple>
+#include <utility>
+#include <vector>
 
 namespace nmpc {
 
@@ -46,6 +50,20 @@ struct ScenarioLimits {
 /// 100 characters, not "." or "..".
 bool is_safe_file_name(const std::string& name);
 
+/// A campaign over initial states and plant parameters ([sweep], `nmpc sweep`, sweep.hpp).
+struct SweepSpec {
+  int samples = 0;         ///< seeded uniform initial states in the box (or a grid)
+  std::vector<int> grid;   ///< points per state (nx entries); empty: samples
+  std::uint64_t seed = 1;  ///< of the samples, the drawn parameters and each case's noise
+  Vector x0_min, x0_max;   ///< the box of initial states
+  std::vector<std::pair<Method, SolverKind>> pairs;  ///< empty: every pair
+  double tolerance = 1e-2;  ///< converged: no failed step, final scaled |x - xs| below this
+  /// Plant parameters drawn uniformly per case: name, lower, upper.
+  std::vector<std::tuple<std::string, double, double>> plant_parameters;
+  /// Cases in the campaign: samples, or the product of the grid.
+  long long cases() const;
+};
+
 struct Scenario {
   /// `name`, or the file's stem with every character that is not safe in a file name replaced
   /// by '_': it names output folders (is_safe_file_name holds).
@@ -58,7 +76,15 @@ struct Scenario {
   bool method_given = false;   ///< the file chose the method (`method` key)
   bool solver_given = false;   ///< the file chose the solver (`solver` key)
   CvodesOptions plant;
+  /// The plant's model when it differs from the controller's ([plant.parameters]); null: the same.
+  std::shared_ptr<const Model> plant_model;
+  std::vector<std::pair<std::string, double>> plant_parameters;  ///< as written in [plant.parameters]
+  PlantDisturbance disturbance;  ///< [plant] noise_std, disturbance_std, seed
+  /// The model the plant integrates: plant_model, or the controller's.
+  const Model& plant_or_model() const { return plant_model ? *plant_model : *problem.model; }
   std::optional<TextModelSpec> text_model;  ///< the model as written, when the file defines it
+  std::optional<SweepSpec> sweep;           ///< the [sweep] table, if any
+  std::string source_digest;                ///< hash of the file's text (a sweep's identity)
   JitLoad model_load;                       ///< how the text model was obtained (compiled or cached)
 };
 
