@@ -14,7 +14,9 @@
 #include <fstream>
 #include <map>
 #include <sstream>
+#include <csignal>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <thread>
 #include <unistd.h>
@@ -269,10 +271,14 @@ long long run_sweep_locally(const SweepRun& run, int jobs, const SweepProgress& 
   std::fflush(stdout);
   std::fflush(stderr);
   std::vector<pid_t> workers;
+  const pid_t parent = getpid();
   for (int j = 0; j < jobs && j < total; ++j) {
     const pid_t pid = fork();
     if (pid < 0) break;  // fewer workers: the rest is run below
     if (pid == 0) {
+      // A worker dies with the sweep: kill -9 of the parent leaves no orphan claiming cases.
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
+      if (getppid() != parent) _exit(5);
       int code = 0;
       try {
         for (;;) {
