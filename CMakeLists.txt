@@ -140,7 +140,8 @@ install(TARGETS nmpc EXPORT nmpcTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES examples/vdp.toml examples/cstr.toml examples/vdp_text.toml examples/cstr_text.toml
-  examples/quadrotor.toml examples/quadruple_tank.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
+  examples/quadrotor.toml examples/quadruple_tank.toml examples/vdp_sweep.toml examples/cstr_k0_sweep.toml
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
 install(PROGRAMS scripts/plot_runs.py scripts/plot_sweep.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
 include(CMakePackageConfigHelpers)
