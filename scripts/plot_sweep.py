@@ -33,6 +33,23 @@ def save(fig, out, stem):
     print(f"figures/{stem}.png")
 
 
+def distribution(out, meta, by_pair, value, xlabel, ylabel, title, stem):
+    """One cumulative distribution per pair of value(row) over its cases (NaN: left out)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for p, rs in by_pair.items():
+        vs = sorted(v for v in (value(r) for r in rs) if not math.isnan(v))
+        if vs:
+            ax.step(vs, [(n + 1) / len(rs) for n in range(len(vs))], where="post", label=p)
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"sweep of {meta['scenario']}: {title}")
+    fig.tight_layout()
+    save(fig, out, stem)
+
+
 def main(out):
     with open(os.path.join(out, "sweep.json")) as f:
         meta = json.load(f)
@@ -81,32 +98,10 @@ def main(out):
         fig.tight_layout()
         save(fig, out, "sweep_maps")
     # Distributions, for every sweep.
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for p in pairs:
-        vs = sorted(v for v in (ratio(r) for r in by_pair[p]) if not math.isnan(v))
-        if vs:
-            ax.step(vs, [(n + 1) / len(by_pair[p]) for n in range(len(vs))], where="post", label=p)
-    ax.set_xscale("log")
-    ax.set_xlabel("closed-loop cost / best pair's cost on the same case")
-    ax.set_ylabel("share of cases (converged, at most this ratio)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"sweep of {meta['scenario']}: cost against the best")
-    fig.tight_layout()
-    save(fig, out, "sweep_cost_ratio")
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for p in pairs:
-        vs = sorted(float(r["median_step_s"]) * 1e3 for r in by_pair[p])
-        if vs:
-            ax.step(vs, [(n + 1) / len(vs) for n in range(len(vs))], where="post", label=p)
-    ax.set_xscale("log")
-    ax.set_xlabel("median time per MPC step of a case [ms]")
-    ax.set_ylabel("share of cases")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"sweep of {meta['scenario']}: time per step")
-    fig.tight_layout()
-    save(fig, out, "sweep_step_time")
+    distribution(out, meta, by_pair, lambda r: ratio(r), "closed-loop cost / best pair's cost on the same case",
+                 "share of cases (converged, at most this ratio)", "cost against the best", "sweep_cost_ratio")
+    distribution(out, meta, by_pair, lambda r: float(r["median_step_s"]) * 1e3,
+                 "median time per MPC step of a case [ms]", "share of cases", "time per step", "sweep_step_time")
     return 0
 
 
