@@ -262,11 +262,14 @@ std::unique_ptr<Model> compile_text_model(const TextModelGraph& model, const Jit
       fs::rename(log, kept, ec);
       fs::remove(tmp_so, ec);
       fs::remove(tmp_cpp, ec);
-      const std::string what = r.timed_out ? "was stopped after " + std::to_string(options.timeout_s) + " s"
+      char limit[32];
+      std::snprintf(limit, sizeof limit, "%g", options.timeout_s);
+      const std::string what = r.timed_out ? std::string("was stopped after ") + limit + " s (the model may be too large)"
                                            : r.signal != 0 ? "was killed by signal " + std::to_string(r.signal)
                                                            : "failed (exit " + std::to_string(r.exit_code) + ")";
-      throw JitError("compiling the text model with " + options.compiler + " " + what + ": " +
-                     first_lines(read_file(kept), 4) + " (full log: " + kept.string() + ")");
+      const std::string output = first_lines(read_file(kept), 4);
+      throw JitError("compiling the text model with " + options.compiler + " " + what +
+                     (output.empty() ? std::string() : ": " + output) + " (full log: " + kept.string() + ")");
     }
     std::string why;
     create = open_library(tmp_so, key, why);

@@ -273,6 +273,9 @@ const char* function_name(NodeOp op) {
 
 // Deepest nesting of a subexpression written inline before it is given a variable of its own.
 constexpr int kMaxInlineDepth = 6;
+// Models with more nodes are written in chunks of kChunkNodes (see generate_text_model_code).
+constexpr int kChunkThreshold = 250;
+constexpr int kChunkNodes = 100;
 
 }  // namespace
 
@@ -286,10 +289,21 @@ std::string generate_text_model_code(const TextModelGraph& model, const std::str
   }
   for (int o : model.outputs) ++uses[static_cast<size_t>(o)];
 
+  // A large model is written in chunks: every intermediate value in one array v of T, each chunk
+  // a function of its own computing the next kChunkNodes nodes. The compiler's time then grows
+  // with the model's size, not faster; a small model stays one function of named values.
+  const bool chunked = g.size() > kChunkThreshold;
   std::vector<std::string> ref(n);  // how a parent writes node i
   std::vector<int> depth(n, 0);
   std::vector<bool> simple(n, false);  // ref is an identifier or an element: no parentheses needed
-  std::ostringstream body;
+  std::ostringstream body, chunks;
+  int chunk_count = 0, in_chunk = 0;
+  const auto open_chunk = [&] {
+    chunks << "  template <class T>\n  __attribute__((noinline)) static void chunk" << chunk_count
+           << "(const T* x, const T* u, const double* p, T* v) {\n"
+           << "    namespace f = nmpc::textfn;\n    (void)x, (void)u, (void)p, (void)v;\n";
+    body << "    chunk" << chunk_count << "(x, u, p, v);\n";
+  };
   for (size_t i = 0; i < n; ++i) {
     const ExpressionNode& node = g.node(static_cast<int>(i));
     switch (node.op) {
@@ -304,7 +318,8 @@ std::string generate_text_model_code(const TextModelGraph& model, const std::str
     const auto arg = [&](size_t k) { return simple[k] ? ref[k] : "(" + ref[k] + ")"; };
     // Two arguments of different kinds (one varying, one not) meet as T in the binary functions.
     const auto as_t = [&](size_t k) {
-      return node.varying && !g.node(static_cast<int>(k)).varying ? "static_cast<T>(" + ref[k] + ")" : ref[k];
+      return (node.varying || chunked) && !g.node(static_cast<int>(k)).varying ? "static_cast<T>(" + ref[k] + ")"
+                                                                                : ref[k];
     };
     std::string e;
     switch (node.op) {
@@ -330,7 +345,18 @@ std::string generate_text_model_code(const TextModelGraph& model, const std::str
       default: e = std::string("f::") + function_name(node.op) + "(" + ref[a] + ")"; break;
     }
     depth[i] = 1 + std::max(depth[a], depth[b]);
-    if (uses[i] > 1 || depth[i] > kMaxInlineDepth) {
+    if (chunked) {
+      if (in_chunk == 0) open_chunk();
+      chunks << "    v[" << i << "] = " << e << ";\n";
+      ref[i] = "v[" + std::to_string(i) + "]";
+      simple[i] = true;
+      depth[i] = 0;
+      if (++in_chunk == kChunkNodes) {
+        chunks << "  }\n";
+        ++chunk_count;
+        in_chunk = 0;
+      }
+    } else if (uses[i] > 1 || depth[i] > kMaxInlineDepth) {
       body << "    const " << (node.varying ? "T" : "double") << " v" << i << " = " << e << ";\n";
       ref[i] = "v" + std::to_string(i);
       simple[i] = true;
@@ -339,6 +365,10 @@ std::string generate_text_model_code(const TextModelGraph& model, const std::str
       ref[i] = e;
       simple[i] = false;
     }
+  }
+  if (in_chunk > 0) {
+    chunks << "  }\n";
+    ++chunk_count;
   }
   for (size_t k = 0; k < model.outputs.size(); ++k)
     body << "    xdot[" << k << "] = " << ref[static_cast<size_t>(model.outputs[k])] << ";\n";
@@ -352,10 +382,12 @@ std::string generate_text_model_code(const TextModelGraph& model, const std::str
       << "  static constexpr int nx = " << model.nx() << ";\n"
       << "  static constexpr int nu = " << model.nu() << ";\n"
       << "  static nmpc::ModelInfo info() { return {}; }\n"
+      << chunks.str()
       << "  template <class T>\n"
       << "  void operator()(const T* x, const T* u, const double* p, T* xdot) const {\n"
       << "    namespace f = nmpc::textfn;\n"
       << "    (void)x, (void)u, (void)p;\n"
+      << (chunked ? "    T v[" + std::to_string(n) + "];\n" : std::string())
       << body.str() << "  }\n"
       << "};\n\n"
       << "}  // namespace\n\n"

@@ -171,6 +171,52 @@ TEST(TextModelDerivatives, EveryFunctionMatchesTheInterpreterAndFiniteDifference
   }
 }
 
+// A model large enough to be generated in chunks (an array of values, a function per chunk): the
+// same values as the interpreter, derivatives as finite differences.
+TEST(TextModelDerivatives, ALargeModelWrittenInChunksIsExactToo) {
+  TextModelSpec spec;
+  spec.states = {"a", "b"};
+  spec.controls = {"w"};
+  spec.parameters = {{"k", 0.3}};
+  std::string sum = "w";
+  for (int i = 1; i <= 70; ++i) {
+    const std::string c = std::to_string(i);
+    sum += " + sin(" + c + "*k*a)*b^" + std::to_string(i % 4 + 1) + "/(" + c + " + w^2)";
+  }
+  spec.ode = {{"a", "b"}, {"b", sum}};
+  const TextModelGraph graph = build_text_model_graph(spec);
+  ASSERT_GT(graph.graph.size(), 250);  // above the chunking threshold
+  const auto model = compile_text_model(graph);
+  std::mt19937 rng(9);
+  for (int trial = 0; trial < 5; ++trial) {
+    const Vector x = random_point(rng, Vector::Zero(2), Vector::Ones(2));
+    const Vector u = random_point(rng, Vector::Zero(1), Vector::Ones(1));
+    Vector f(2), interpreted(2);
+    ASSERT_TRUE(model->eval(x, u, f));
+    evaluate_text_model(graph, x.data(), u.data(), model->info().parameter_values.data(), interpreted.data());
+    EXPECT_EQ(f, interpreted);
+    Matrix J(2, 3), Jfd(2, 3), H(3, 3), Hfd(3, 3);
+    ASSERT_TRUE(model->jacobian(x, u, f, J));
+    const Vector lambda = (Vector(2) << 0.7, -1.1).finished();
+    ASSERT_TRUE(model->hessian(x, u, lambda, H));
+    Vector z(3);
+    z << x, u;
+    for (int c = 0; c < 3; ++c) {
+      const double step = 1e-6;
+      Vector zp = z, zm = z, fp(2), fm(2);
+      zp[c] += step;
+      zm[c] -= step;
+      Matrix Jp(2, 3), Jm(2, 3);
+      ASSERT_TRUE(model->jacobian(zp.head(2), zp.tail(1), fp, Jp));
+      ASSERT_TRUE(model->jacobian(zm.head(2), zm.tail(1), fm, Jm));
+      Jfd.col(c) = (fp - fm) / (2 * step);
+      Hfd.col(c) = (Jp.transpose() * lambda - Jm.transpose() * lambda) / (2 * step);
+    }
+    EXPECT_LT(relative_error(J, Jfd), 1e-7);
+    EXPECT_LT(relative_error(H, Hfd), 1e-6);
+  }
+}
+
 // x^2 is a product: exact first and second derivatives at x = 0 (exp(2 log x) would give NaN).
 TEST(TextModelDerivatives, WholeNumberPowersAreExactAtZero) {
   TextModelSpec spec;
