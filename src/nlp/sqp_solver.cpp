@@ -28,13 +28,20 @@ SqpHessian parse_sqp_hessian(const std::string& word) {
 const char* to_string(SqpHessian hessian) { return hessian == SqpHessian::Exact ? "exact" : "gauss-newton"; }
 
 SqpGlobalization parse_sqp_globalization(const std::string& word) {
+  if (word == "filter-line-search") return SqpGlobalization::FilterLineSearch;
   if (word == "merit-line-search") return SqpGlobalization::MeritLineSearch;
   if (word == "full-step") return SqpGlobalization::FullStep;
-  throw SetupError("sqp globalization must be \"merit-line-search\" or \"full-step\", got \"" + word + "\"");
+  throw SetupError("sqp globalization must be \"filter-line-search\", \"merit-line-search\" or \"full-step\", got \"" +
+                   word + "\"");
 }
 
 const char* to_string(SqpGlobalization globalization) {
-  return globalization == SqpGlobalization::MeritLineSearch ? "merit-line-search" : "full-step";
+  switch (globalization) {
+    case SqpGlobalization::FilterLineSearch: return "filter-line-search";
+    case SqpGlobalization::MeritLineSearch: return "merit-line-search";
+    case SqpGlobalization::FullStep: return "full-step";
+  }
+  return "filter-line-search";
 }
 
 RiccatiIpmOptions default_sqp_qp_options() {
@@ -59,6 +66,16 @@ std::string SqpOptions::validate() const {
   if (!(backtracking > 0.0 && backtracking < 1.0)) return "SqpOptions: backtracking must be in (0, 1)";
   if (!(min_step > 0.0 && min_step < 1.0)) return "SqpOptions: min_step must be in (0, 1)";
   if (!(std::isfinite(penalty_margin) && penalty_margin >= 0.0)) return "SqpOptions: penalty_margin must be >= 0";
+  if (!(filter_gamma_theta > 0.0 && filter_gamma_theta < 1.0)) return "SqpOptions: filter_gamma_theta must be in (0, 1)";
+  if (!(filter_gamma_f > 0.0 && filter_gamma_f < 1.0)) return "SqpOptions: filter_gamma_f must be in (0, 1)";
+  if (!positive(filter_delta)) return "SqpOptions: filter_delta must be > 0";
+  if (!(std::isfinite(filter_s_theta) && filter_s_theta > 1.0)) return "SqpOptions: filter_s_theta must be > 1";
+  if (!(std::isfinite(filter_s_f) && filter_s_f >= 1.0)) return "SqpOptions: filter_s_f must be >= 1";
+  if (!positive(filter_theta_max)) return "SqpOptions: filter_theta_max must be > 0";
+  if (!(positive(filter_theta_min) && filter_theta_min < filter_theta_max))
+    return "SqpOptions: filter_theta_min must be in (0, filter_theta_max)";
+  if (watchdog_trigger < 0) return "SqpOptions: watchdog_trigger must be >= 0";
+  if (watchdog_iterations < 1) return "SqpOptions: watchdog_iterations must be >= 1";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   return {};
@@ -301,6 +318,9 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   stat_.setZero(nw_);
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);
+  filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
+  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_}) v->setZero(nw_);
+  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_}) v->setZero(ng_);
 }
 
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
@@ -591,6 +611,13 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     return r;
   }
   double mu = 0.0;  // merit penalty, nondecreasing within a solve
+  // The filter starts with the bound on theta only (Waechter and Biegler's theta_max).
+  const double theta0 = violation_l1(w, g_);
+  theta_max_ = options_.filter_theta_max * std::max(1.0, theta0);
+  theta_min_ = options_.filter_theta_min * std::max(1.0, theta0);
+  filter_.clear();
+  // Watchdog: consecutive refused full steps (negative after a failed watchdog), full steps left.
+  int refused = 0, watchdog_left = 0;
   const auto start = std::chrono::steady_clock::now();
   const double qp_time_cap = options_.qp.max_time_s;
   for (int it = 0;; ++it) {
@@ -678,31 +705,82 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       r.message = "one real-time iteration";
       return r;
     }
-    if (options_.globalization == SqpGlobalization::MeritLineSearch) {
-      const double largest = std::max(inf_norm(lambda_qp_), inf_norm(z_qp_));
-      mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);
-      const double violation = violation_l1(w, g_);
-      const double merit = f + mu * violation;
-      // Directional derivative of the merit along p: the step satisfies the linearized constraints.
-      const double slope = grad_.dot(p_) - mu * violation;
-      // Merit differences below rounding level are noise, not an increase: the rounding of f, and
-      // mu times that of every constraint row (each |g_i| is a difference of terms of the size of w).
-      const double eps = std::numeric_limits<double>::epsilon();
-      const double noise = 10.0 * eps * (1.0 + std::abs(f)) +
-                           10.0 * eps * mu * static_cast<double>(ng_ + nw_) * std::max(1.0, inf_norm(w));
-      for (;;) {
-        w_trial_ = w + alpha * p_;
-        if (evaluate_point(w_trial_, f_trial)) {
-          const double merit_trial = f_trial + mu * violation_l1(w_trial_, g_trial_);
-          if (slope >= 0.0 || merit_trial <= merit + options_.armijo * alpha * slope + noise) break;
+    if (options_.globalization == SqpGlobalization::FilterLineSearch) {
+      bool taken = false;
+      if (watchdog_left > 0) {
+        // A watchdog iteration: the full step, kept if the filter accepts it against the saved point.
+        w_trial_ = w + p_;
+        const bool finite = evaluate_point(w_trial_, f_trial);
+        bool f_type = false;
+        const double noise_f = rounding_noise_f(f_wd_), noise_theta = rounding_noise_theta(w_wd_);
+        const double theta_wd = violation_l1(w_wd_, g_wd_);
+        if (finite && filter_accepts(violation_l1(w_trial_, g_trial_), f_trial, theta_wd, f_wd_, grad_wd_.dot(p_wd_),
+                                     1.0, noise_f, noise_theta, f_type)) {
+          watchdog_left = 0;
+          refused = 0;
+          if (!f_type && filter_.size() < filter_.capacity())
+            filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta_wd, f_wd_ - options_.filter_gamma_f * theta_wd});
+          taken = true;
+        } else if (finite && --watchdog_left > 0) {
+          taken = true;  // on trial
+        } else {
+          // The watchdog failed: back to the saved point, to backtrack along its step.
+          watchdog_left = 0;
+          refused = -10;
+          w = w_wd_;
+          lambda = lambda_wd_;
+          z = z_wd_;
+          f = f_wd_;
+          g_ = g_wd_;
+          grad_ = grad_wd_;
+          p_ = p_wd_;
+          lambda_qp_ = lambda_qp_wd_;
+          z_qp_ = z_qp_wd_;
         }
-        alpha *= options_.backtracking;
-        if (alpha < options_.min_step) {
-          r.status = SolveStatus::NumericalFailure;
-          r.message = "line search failed";
-          r.last_step = alpha;
-          return r;
+      }
+      if (!taken) {
+        const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
+        Search s = filter_search(w, f, watch, alpha, f_trial);
+        if (s == Search::FullStepRefused) {
+          // Start the watchdog: save the point and its step, take the full step on trial.
+          w_wd_ = w;
+          lambda_wd_ = lambda;
+          z_wd_ = z;
+          f_wd_ = f;
+          g_wd_ = g_;
+          grad_wd_ = grad_;
+          p_wd_ = p_;
+          lambda_qp_wd_ = lambda_qp_;
+          z_qp_wd_ = z_qp_;
+          watchdog_left = options_.watchdog_iterations;
+          w_trial_ = w + p_;
+          alpha = 1.0;
+          if (!evaluate_point(w_trial_, f_trial)) {
+            watchdog_left = 0;
+            refused = -10;
+            s = filter_search(w, f, false, alpha, f_trial);
+          }
+        } else if (s == Search::Accepted) {
+          refused = alpha < 1.0 ? refused + 1 : 0;
         }
+        if (s == Search::Failed) {
+          // No acceptable point along p: IPOPT would restore feasibility here. The l1 merit with a
+          // penalty above the multipliers weighs the violation up; its step restarts the filter.
+          if (!merit_search(w, f, mu, alpha, f_trial)) {
+            r.status = SolveStatus::NumericalFailure;
+            r.message = "line search failed";
+            r.last_step = alpha;
+            return r;
+          }
+          filter_.clear();
+        }
+      }
+    } else if (options_.globalization == SqpGlobalization::MeritLineSearch) {
+      if (!merit_search(w, f, mu, alpha, f_trial)) {
+        r.status = SolveStatus::NumericalFailure;
+        r.message = "line search failed";
+        r.last_step = alpha;
+        return r;
       }
     } else {
       w_trial_ = w + p_;
@@ -723,6 +801,81 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       r.message = "the derivatives are not finite at an iterate";
       return r;
     }
+  }
+}
+
+double SqpSolver::rounding_noise_f(double f) const {
+  return 10.0 * std::numeric_limits<double>::epsilon() * (1.0 + std::abs(f));
+}
+
+double SqpSolver::rounding_noise_theta(const Vector& w) const {
+  // Each |g_i| is a difference of terms of the size of w.
+  return 10.0 * std::numeric_limits<double>::epsilon() * static_cast<double>(ng_ + nw_) * std::max(1.0, inf_norm(w));
+}
+
+bool SqpSolver::merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial) {
+  const double largest = std::max(inf_norm(lambda_qp_), inf_norm(z_qp_));
+  mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);
+  const double violation = violation_l1(w, g_);
+  const double gp = grad_.dot(p_);
+  // The step satisfies the linearized constraints, so the merit's directional derivative is
+  // grad f' p - mu violation. With a positive grad f' p the penalty is raised until that is at
+  // most -grad f' p (mu >= 2 grad f' p / violation); a step that is not a descent direction at a
+  // feasible point (grad f' p >= 0, violation 0) is tested for a decrease all the same.
+  if (gp > 0.0 && violation > 0.0) mu = std::max(mu, 2.0 * gp / violation);
+  const double merit = f + mu * violation;
+  const double slope = std::min(gp - mu * violation, 0.0);
+  // Merit differences below rounding level are noise, not an increase (near the solution,
+  // rejecting them stalls a converging iteration).
+  const double noise = rounding_noise_f(f) + mu * rounding_noise_theta(w);
+  alpha = 1.0;
+  for (;;) {
+    w_trial_ = w + alpha * p_;
+    if (evaluate_point(w_trial_, f_trial)) {
+      const double merit_trial = f_trial + mu * violation_l1(w_trial_, g_trial_);
+      if (merit_trial <= merit + options_.armijo * alpha * slope + noise) return true;
+    }
+    alpha *= options_.backtracking;
+    if (alpha < options_.min_step) return false;
+  }
+}
+
+bool SqpSolver::filter_accepts(double theta_trial, double f_trial, double theta, double f, double gp, double alpha,
+                               double noise_f, double noise_theta, bool& f_type) const {
+  f_type = false;
+  if (!(theta_trial <= theta_max_)) return false;
+  for (const FilterEntry& e : filter_)
+    if (theta_trial >= e.theta && f_trial >= e.f + noise_f) return false;
+  const bool switching = gp < 0.0 && alpha * std::pow(-gp, options_.filter_s_f) >
+                                         options_.filter_delta * std::pow(theta, options_.filter_s_theta);
+  if (theta <= theta_min_ && switching) {
+    // Nearly feasible and f's decrease dominates: Armijo on f.
+    f_type = true;
+    return f_trial <= f + options_.armijo * alpha * gp + noise_f;
+  }
+  return theta_trial <= (1.0 - options_.filter_gamma_theta) * theta + noise_theta ||
+         f_trial <= f - options_.filter_gamma_f * theta + noise_f;
+}
+
+SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_step_only, double& alpha,
+                                           double& f_trial) {
+  const double theta = violation_l1(w, g_);
+  const double gp = grad_.dot(p_);
+  const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
+  alpha = 1.0;
+  for (;;) {
+    w_trial_ = w + alpha * p_;
+    bool f_type = false;
+    if (evaluate_point(w_trial_, f_trial) &&
+        filter_accepts(violation_l1(w_trial_, g_trial_), f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
+      // A theta-type point: the current point (with margins) joins the filter.
+      if (!f_type && filter_.size() < filter_.capacity())
+        filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
+      return Search::Accepted;
+    }
+    if (full_step_only) return Search::FullStepRefused;
+    alpha *= options_.backtracking;
+    if (alpha < options_.min_step) return Search::Failed;
   }
 }
 

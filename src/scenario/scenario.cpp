@@ -349,7 +349,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.tol_stationarity = sq.tol_equality = sq.tol_inequality = sq.tol_complementarity = sqp_tol;
   sq.max_iterations = static_cast<int>(in.integer("sqp.max_iterations", false, sq.max_iterations));
   sq.hessian = word("sqp.hessian", "exact", parse_sqp_hessian);
-  sq.globalization = word("sqp.globalization", "merit-line-search", parse_sqp_globalization);
+  sq.globalization = word("sqp.globalization", to_string(sq.globalization), parse_sqp_globalization);
   sq.min_eigenvalue = in.real("sqp.min_eigenvalue", false, sq.min_eigenvalue);
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));

@@ -164,7 +164,7 @@ TEST(Cli, PaperOnShortenedScenariosWritesReportTablesFiguresAndRuns) {
   EXPECT_NE(report.find("Largest difference between the runs' inputs"), std::string::npos);
   EXPECT_NE(report.find("| multiple-shooting / ipopt | collocation / ipopt |"), std::string::npos);
   EXPECT_NE(report.find("x0 = [0.04389, 243.373, 0.3295]"), std::string::npos) << "CSTR setup";
-  EXPECT_NE(report.find("| our SQP | gauss-newton Hessian, merit-line-search |"), std::string::npos) << "CSTR SQP setup";
+  EXPECT_NE(report.find("| our SQP | gauss-newton Hessian, filter-line-search |"), std::string::npos) << "CSTR SQP setup";
   EXPECT_NE(report.find("- build type: "), std::string::npos);
   EXPECT_NE(report.find("- compiler: "), std::string::npos);
   if (matplotlib_available()) {

@@ -8,7 +8,7 @@
 // interval by interval (lifted collocation: the collocation-state step is an affine function of
 // (dx_k, du_k)), so the iterates are exactly those of SQP on the full collocation NLP. The step is
 // expanded back to every NLP variable, the multipliers of the eliminated equations are recovered,
-// and an l1-merit Armijo line search (or a full step) updates the point.
+// and a filter line search with a watchdog (or the l1-merit Armijo search, or a full step) updates the point.
 //
 //     MultipleShooting ms(problem, {});
 //     SqpSolver sqp(ms, {});                    // allocates every workspace, once
@@ -54,10 +54,11 @@ const char* to_string(SqpHessian hessian);
 
 /// How a QP step is taken.
 enum class SqpGlobalization {
+  FilterLineSearch, ///< backtracking on the filter of Waechter and Biegler (IPOPT's): (violation, f) pairs
   MeritLineSearch,  ///< Armijo backtracking on the l1 merit function f + mu ||violation||_1
   FullStep,         ///< alpha = 1 always (fast near a solution, no safeguard far from one)
 };
-/// "merit-line-search" / "full-step"; throws SetupError for another word.
+/// "filter-line-search" / "merit-line-search" / "full-step"; throws SetupError for another word.
 SqpGlobalization parse_sqp_globalization(const std::string& word);
 const char* to_string(SqpGlobalization globalization);
 
@@ -84,14 +85,39 @@ struct SqpOptions {
   /// Absolute; applied to both Hessian options (a no-op for a positive definite cost).
   double min_eigenvalue = 1e-8;
 
-  SqpGlobalization globalization = SqpGlobalization::MeritLineSearch;
-  double armijo = 1e-4;          ///< sufficient decrease: merit(w + a p) <= merit(w) + armijo a D
+  SqpGlobalization globalization = SqpGlobalization::FilterLineSearch;
+  double armijo = 1e-4;          ///< sufficient decrease: merit(w + a p) <= merit(w) + armijo a D (filter: f's)
   double backtracking = 0.5;     ///< a <- backtracking a while the decrease is not sufficient
-  double min_step = 1e-8;        ///< a below this: NumericalFailure (line search failed)
+  double min_step = 1e-8;        ///< a below this: NumericalFailure (the filter: the merit test first)
   /// The penalty mu of the merit function never decreases during a solve and is kept at least
   /// (1 + penalty_margin) x the largest |multiplier| of the QP, which makes the step a descent
   /// direction of the merit function.
   double penalty_margin = 0.1;
+
+  // Filter line search (Waechter and Biegler 2006, section 2.3; the defaults are IPOPT's). theta is
+  // the l1 constraint violation (as the merit's), f the objective. A trial point is acceptable when
+  // no filter entry dominates it and it improves on the current point: theta by the factor
+  // (1 - filter_gamma_theta) or f by filter_gamma_f theta; near feasibility (theta <= theta_min)
+  // with a step that promises a decrease of f dominating theta (the switching condition
+  // a (-grad f' p)^filter_s_f > filter_delta theta^filter_s_theta), f must decrease by Armijo's
+  // rule instead, and the filter is not augmented.
+  double filter_gamma_theta = 1e-5;   ///< required relative decrease of theta
+  double filter_gamma_f = 1e-8;       ///< required decrease of f, relative to theta
+  double filter_delta = 1.0;          ///< switching condition: the weight of theta
+  double filter_s_theta = 1.1;        ///< switching condition: the exponent of theta (> 1)
+  double filter_s_f = 2.3;            ///< switching condition: the exponent of the slope (>= 1)
+  double filter_theta_max = 1e4;      ///< points with theta > this x max(1, theta_0) are refused
+  double filter_theta_min = 1e-4;     ///< the switching rule applies at theta <= this x max(1, theta_0)
+  /// Watchdog (Chamberlain et al. 1982; IPOPT's watchdog on its filter): after this many
+  /// consecutive iterations whose full step the filter refused (0: never), the point is saved and
+  /// up to watchdog_iterations full steps are taken without a test. The first that the filter
+  /// accepts against the saved point ends the watchdog; if none does, the solve returns to the
+  /// saved point and backtracks along its step, and the next watchdog waits for 10 more refused
+  /// full steps (IPOPT's trigger). Far from a solution the linearization's full step can worsen
+  /// both f and the violation and still lead to the solution in a few iterations (the cart-pole
+  /// swing-up from hanging: 5 full steps to feasibility where backtracking creeps at 1/128).
+  int watchdog_trigger = 1;
+  int watchdog_iterations = 5;
 
   /// Real-time iteration (acados' SQP-RTI, Diehl et al. 2005): each solve takes exactly one full
   /// QP step from its guess and returns it as Solved, unless the guess already passes the
@@ -208,6 +234,30 @@ class SqpSolver {
 
   // Step, new multipliers, KKT and line-search workspaces.
   Vector p_, lambda_qp_, z_qp_, dy_, rc_, lam_k_, stat_, w_trial_, g_trial_;
+
+  // The filter: (theta, f) pairs, capacity max_iterations + 1 (at most one entry per iteration).
+  struct FilterEntry {
+    double theta, f;
+  };
+  std::vector<FilterEntry> filter_;
+  /// Whether a trial point (theta_trial, f_trial) at step alpha along a step with slope gp of f is
+  /// acceptable from the point (theta, f); f_type: by Armijo's rule on f (the filter stays).
+  bool filter_accepts(double theta_trial, double f_trial, double theta, double f, double gp, double alpha,
+                      double noise_f, double noise_theta, bool& f_type) const;
+  enum class Search { Accepted, Failed, FullStepRefused };
+  /// Backtracks along p_ from w with the filter; alpha and f_trial on success (w_trial_, g_trial_
+  /// hold the point; a theta-type point augments the filter). Failed when alpha fell below
+  /// min_step; FullStepRefused (only with full_step_only) when alpha = 1 was not acceptable.
+  Search filter_search(const Vector& w, double f, bool full_step_only, double& alpha, double& f_trial);
+  double theta_max_ = 0.0, theta_min_ = 0.0;
+  // The watchdog's saved point and its step.
+  Vector w_wd_, lambda_wd_, z_wd_, g_wd_, grad_wd_, p_wd_, lambda_qp_wd_, z_qp_wd_;
+  double f_wd_ = 0.0;
+  /// The l1-merit Armijo backtracking along p_ (mu is raised as needed). False when alpha fell
+  /// below min_step.
+  bool merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial);
+  double rounding_noise_f(double f) const;
+  double rounding_noise_theta(const Vector& w) const;
 };
 
 namespace detail {

@@ -89,6 +89,15 @@ TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
       {"backtracking", [](SqpOptions& o) { o.backtracking = 1.0; }},
       {"min_step", [](SqpOptions& o) { o.min_step = 0.0; }},
       {"penalty_margin", [](SqpOptions& o) { o.penalty_margin = -0.1; }},
+      {"filter_gamma_theta", [](SqpOptions& o) { o.filter_gamma_theta = 1.0; }},
+      {"filter_gamma_f", [](SqpOptions& o) { o.filter_gamma_f = 0.0; }},
+      {"filter_delta", [](SqpOptions& o) { o.filter_delta = -1.0; }},
+      {"filter_s_theta", [](SqpOptions& o) { o.filter_s_theta = 1.0; }},
+      {"filter_s_f", [](SqpOptions& o) { o.filter_s_f = 0.5; }},
+      {"filter_theta_max", [](SqpOptions& o) { o.filter_theta_max = 0.0; }},
+      {"filter_theta_min", [](SqpOptions& o) { o.filter_theta_min = 1e5; }},
+      {"watchdog_trigger", [](SqpOptions& o) { o.watchdog_trigger = -1; }},
+      {"watchdog_iterations", [](SqpOptions& o) { o.watchdog_iterations = 0; }},
       {"qp: RiccatiIpmOptions: step_fraction", [](SqpOptions& o) { o.qp.step_fraction = 1.0; }},
   };
   for (const auto& [field, spoil] : cases) {
@@ -106,6 +115,9 @@ TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
   EXPECT_EQ(parse_sqp_globalization("full-step"), SqpGlobalization::FullStep);
   EXPECT_STREQ(to_string(SqpGlobalization::MeritLineSearch), "merit-line-search");
   EXPECT_THROW(parse_sqp_hessian("bfgs"), SetupError);
+  EXPECT_EQ(parse_sqp_globalization("filter-line-search"), SqpGlobalization::FilterLineSearch);
+  EXPECT_STREQ(to_string(SqpGlobalization::FullStep), "full-step");
+  EXPECT_EQ(SqpOptions{}.globalization, SqpGlobalization::FilterLineSearch);
   EXPECT_THROW(parse_sqp_globalization("filter"), SetupError);
 }
 
