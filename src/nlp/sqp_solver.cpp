@@ -62,6 +62,8 @@ std::string SqpOptions::validate() const {
   if (max_iterations < 1) return "SqpOptions: max_iterations must be >= 1";
   if (!(max_time_s > 0.0)) return "SqpOptions: max_time_s must be positive";
   if (!positive(min_eigenvalue)) return "SqpOptions: min_eigenvalue must be > 0";
+  if (!(std::isfinite(min_eigenvalue_relative) && min_eigenvalue_relative >= 0.0 && min_eigenvalue_relative < 1.0))
+    return "SqpOptions: min_eigenvalue_relative must be in [0, 1)";
   if (!(armijo > 0.0 && armijo < 0.5)) return "SqpOptions: armijo must be in (0, 0.5)";
   if (!(backtracking > 0.0 && backtracking < 1.0)) return "SqpOptions: backtracking must be in (0, 1)";
   if (!(min_step > 0.0 && min_step < 1.0)) return "SqpOptions: min_step must be in (0, 1)";
@@ -76,6 +78,8 @@ std::string SqpOptions::validate() const {
     return "SqpOptions: filter_theta_min must be in (0, filter_theta_max)";
   if (watchdog_trigger < 0) return "SqpOptions: watchdog_trigger must be >= 0";
   if (watchdog_iterations < 1) return "SqpOptions: watchdog_iterations must be >= 1";
+  if (max_soc < 0) return "SqpOptions: max_soc must be >= 0";
+  if (!(soc_decrease > 0.0 && soc_decrease < 1.0)) return "SqpOptions: soc_decrease must be in (0, 1)";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   return {};
@@ -129,7 +133,7 @@ double complementarity(double m, double v, double lb, double ub) {
 
 namespace detail {
 
-void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work) {
+void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work, double relative) {
   // Cyclic Jacobi: rotations J with J'AJ zeroing A(p, q), sweeps until the off-diagonal part is
   // at rounding level. Eigen's SelfAdjointEigenSolver allocates a workspace for the eigenvectors;
   // the blocks here are small (nx + nu), where Jacobi is as fast and needs no workspace.
@@ -170,10 +174,14 @@ void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work) {
       }
     }
   }
-  // H = V max(D, floor) V', column by column (no temporaries).
+  // H = V D' V', column by column (no temporaries): each eigenvalue below the floor is replaced
+  // by the larger of the floor and `relative` x the block's largest |eigenvalue|.
+  double largest = 0.0;
+  for (Index j = 0; j < n; ++j) largest = std::max(largest, std::abs(work(j, j)));
+  const double raised = std::max(floor, relative * largest);
   H.setZero();
   for (Index j = 0; j < n; ++j) {
-    const double d = std::max(work(j, j), floor);
+    const double d = work(j, j) < floor ? raised : work(j, j);
     for (Index b = 0; b < n; ++b)
       for (Index a = 0; a < n; ++a) H(a, b) += d * V(a, j) * V(b, j);
   }
@@ -319,8 +327,8 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
-  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_}) v->setZero(nw_);
-  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_}) v->setZero(ng_);
+  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_}) v->setZero(nw_);
+  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_}) v->setZero(ng_);
 }
 
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
@@ -408,7 +416,7 @@ void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt
   work.diagonal().array() -= options_.min_eigenvalue;
   llt.compute(work);
   if (llt.info() == Eigen::Success) return;
-  detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work);
+  detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);
 }
 
 void SqpSolver::build_qp(const Vector& w) {
@@ -678,14 +686,23 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       qr = ipm_.solve(qp_, sol_);
       r.qp_iterations += qr.iterations;
     }
-    if (qr.status != SolveStatus::Solved) {
+    // The watchdog's trial points are not tested: a QP that fails at one (a linearization far
+    // off, a certificate made of rounding) sends the solve back to the saved point and its step.
+    bool restored = false;
+    if (qr.status != SolveStatus::Solved && watchdog_left > 0 && !options_.real_time_iteration &&
+        qr.status != SolveStatus::TimeLimit) {
+      watchdog_left = 0;
+      refused = -10;
+      restore_watchdog_point(w, lambda, z, f);
+      restored = true;
+    } else if (qr.status != SolveStatus::Solved) {
       // The QP's own outcome names the step's failure (an iteration cap, a time budget, ...).
       r.status = qr.status;
       r.message = qp_failure_message(qr.status);
       r.qp_failed = true;
       return r;
     }
-    expand_step();
+    if (!restored) expand_step();
 
     double alpha = 1.0, f_trial = 0.0;
     if (options_.real_time_iteration) {
@@ -710,7 +727,8 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       if (watchdog_left > 0) {
         // A watchdog iteration: the full step, kept if the filter accepts it against the saved point.
         w_trial_ = w + p_;
-        const bool finite = evaluate_point(w_trial_, f_trial);
+        // A point beyond the filter's bound on theta ends the watchdog (the model blown up, say).
+        const bool finite = evaluate_point(w_trial_, f_trial) && violation_l1(w_trial_, g_trial_) <= theta_max_;
         bool f_type = false;
         const double noise_f = rounding_noise_f(f_wd_), noise_theta = rounding_noise_theta(w_wd_);
         const double theta_wd = violation_l1(w_wd_, g_wd_);
@@ -727,20 +745,12 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
           // The watchdog failed: back to the saved point, to backtrack along its step.
           watchdog_left = 0;
           refused = -10;
-          w = w_wd_;
-          lambda = lambda_wd_;
-          z = z_wd_;
-          f = f_wd_;
-          g_ = g_wd_;
-          grad_ = grad_wd_;
-          p_ = p_wd_;
-          lambda_qp_ = lambda_qp_wd_;
-          z_qp_ = z_qp_wd_;
+          restore_watchdog_point(w, lambda, z, f);
         }
       }
       if (!taken) {
         const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
-        Search s = filter_search(w, f, watch, alpha, f_trial);
+        Search s = filter_search(w, f, watch, alpha, f_trial, r);
         if (s == Search::FullStepRefused) {
           // Start the watchdog: save the point and its step, take the full step on trial.
           w_wd_ = w;
@@ -755,10 +765,10 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
           watchdog_left = options_.watchdog_iterations;
           w_trial_ = w + p_;
           alpha = 1.0;
-          if (!evaluate_point(w_trial_, f_trial)) {
+          if (!evaluate_point(w_trial_, f_trial) || !(violation_l1(w_trial_, g_trial_) <= theta_max_)) {
             watchdog_left = 0;
             refused = -10;
-            s = filter_search(w, f, false, alpha, f_trial);
+            s = filter_search(w, f, false, alpha, f_trial, r);
           }
         } else if (s == Search::Accepted) {
           refused = alpha < 1.0 ? refused + 1 : 0;
@@ -802,6 +812,18 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       return r;
     }
   }
+}
+
+void SqpSolver::restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f) {
+  w = w_wd_;
+  lambda = lambda_wd_;
+  z = z_wd_;
+  f = f_wd_;
+  g_ = g_wd_;
+  grad_ = grad_wd_;
+  p_ = p_wd_;
+  lambda_qp_ = lambda_qp_wd_;
+  z_qp_ = z_qp_wd_;
 }
 
 double SqpSolver::rounding_noise_f(double f) const {
@@ -858,7 +880,7 @@ bool SqpSolver::filter_accepts(double theta_trial, double f_trial, double theta,
 }
 
 SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_step_only, double& alpha,
-                                           double& f_trial) {
+                                           double& f_trial, SqpResult& r) {
   const double theta = violation_l1(w, g_);
   const double gp = grad_.dot(p_);
   const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
@@ -866,17 +888,65 @@ SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_
   for (;;) {
     w_trial_ = w + alpha * p_;
     bool f_type = false;
-    if (evaluate_point(w_trial_, f_trial) &&
-        filter_accepts(violation_l1(w_trial_, g_trial_), f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
+    const bool finite = evaluate_point(w_trial_, f_trial);
+    const double theta_trial = finite ? violation_l1(w_trial_, g_trial_) : kInf;
+    if (finite && filter_accepts(theta_trial, f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
       // A theta-type point: the current point (with margins) joins the filter.
       if (!f_type && filter_.size() < filter_.capacity())
         filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
+      return Search::Accepted;
+    }
+    if (alpha == 1.0 && finite && theta_trial >= theta && options_.max_soc > 0 &&
+        second_order_correction(w, f, theta, gp, theta_trial, f_trial, r)) {
+      alpha = 1.0;
       return Search::Accepted;
     }
     if (full_step_only) return Search::FullStepRefused;
     alpha *= options_.backtracking;
     if (alpha < options_.min_step) return Search::Failed;
   }
+}
+
+bool SqpSolver::second_order_correction(const Vector& w, double f, double theta, double gp, double theta_trial,
+                                        double& f_trial, SqpResult& r) {
+  // Waechter and Biegler's step on the QP: the dynamics rows' constants become
+  // c_soc = c_soc_prev + c(w + p_soc_prev) (c_soc_0 = c(w)), the rest of the QP stays; the
+  // corrected full step w + p_soc is tested as the full step was.
+  p_save_ = p_;
+  lambda_qp_save_ = lambda_qp_;
+  z_qp_save_ = z_qp_;
+  g_soc_ = g_;
+  const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
+  double theta_prev = theta_trial;
+  bool accepted = false;
+  for (int i = 0; i < options_.max_soc; ++i) {
+    for (int k = 0; k < N_; ++k) g_soc_.segment(nlp_.constraint_offset(k), nd_) += g_trial_.segment(nlp_.constraint_offset(k), nd_);
+    g_.swap(g_soc_);
+    build_qp(w);
+    g_.swap(g_soc_);
+    const RiccatiIpmResult qr = ipm_.solve_warm(qp_, sol_);
+    r.qp_iterations += qr.iterations;
+    if (qr.status != SolveStatus::Solved) break;
+    expand_step();
+    w_trial_ = w + p_;
+    if (!evaluate_point(w_trial_, f_trial)) break;
+    const double theta_soc = violation_l1(w_trial_, g_trial_);
+    bool f_type = false;
+    if (filter_accepts(theta_soc, f_trial, theta, f, gp, 1.0, noise_f, noise_theta, f_type)) {
+      if (!f_type && filter_.size() < filter_.capacity())
+        filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
+      accepted = true;
+      break;
+    }
+    if (theta_soc > options_.soc_decrease * theta_prev) break;  // the corrections stopped helping
+    theta_prev = theta_soc;
+  }
+  if (!accepted) {
+    p_ = p_save_;
+    lambda_qp_ = lambda_qp_save_;
+    z_qp_ = z_qp_save_;
+  }
+  return accepted;
 }
 
 void SqpSolver::shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda,

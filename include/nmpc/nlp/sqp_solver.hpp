@@ -81,9 +81,13 @@ struct SqpOptions {
 
   SqpHessian hessian = SqpHessian::Exact;
   /// Each stage block of the QP Hessian (after the elimination of the collocation states) whose
-  /// smallest eigenvalue is below this gets its eigenvalues clipped up to it (V max(D, e) V').
-  /// Absolute; applied to both Hessian options (a no-op for a positive definite cost).
+  /// smallest eigenvalue is below min_eigenvalue is regularized: V D' V' with every eigenvalue
+  /// d < min_eigenvalue (negative curvature, or none) replaced by
+  /// max(min_eigenvalue, min_eigenvalue_relative x the block's largest |eigenvalue|), the others
+  /// kept. A block above the floor is left as it is (a positive definite cost is never touched,
+  /// however badly scaled). Applied to both Hessian options.
   double min_eigenvalue = 1e-8;
+  double min_eigenvalue_relative = 1e-8;
 
   SqpGlobalization globalization = SqpGlobalization::FilterLineSearch;
   double armijo = 1e-4;          ///< sufficient decrease: merit(w + a p) <= merit(w) + armijo a D (filter: f's)
@@ -118,6 +122,12 @@ struct SqpOptions {
   /// swing-up from hanging: 5 full steps to feasibility where backtracking creeps at 1/128).
   int watchdog_trigger = 1;
   int watchdog_iterations = 5;
+  /// Second-order correction (Waechter and Biegler's, IPOPT's max_soc and kappa_soc): when
+  /// the filter refuses the full step and it raised theta, up to max_soc QPs with the dynamics
+  /// rows' constants corrected by their values at the trial point (the same matrices), while
+  /// each correction reduces theta by the factor soc_decrease. 0: none.
+  int max_soc = 4;
+  double soc_decrease = 0.99;
 
   /// Real-time iteration (acados' SQP-RTI, Diehl et al. 2005): each solve takes exactly one full
   /// QP step from its guess and returns it as Solved, unless the guess already passes the
@@ -248,11 +258,20 @@ class SqpSolver {
   /// Backtracks along p_ from w with the filter; alpha and f_trial on success (w_trial_, g_trial_
   /// hold the point; a theta-type point augments the filter). Failed when alpha fell below
   /// min_step; FullStepRefused (only with full_step_only) when alpha = 1 was not acceptable.
-  Search filter_search(const Vector& w, double f, bool full_step_only, double& alpha, double& f_trial);
+  Search filter_search(const Vector& w, double f, bool full_step_only, double& alpha, double& f_trial, SqpResult& r);
+  /// Second-order corrections of a refused full step that raised theta (up to max_soc QPs). On
+  /// success p_ and the QP multipliers are the corrected step's and w_trial_ its point; otherwise
+  /// they are restored.
+  bool second_order_correction(const Vector& w, double f, double theta, double gp, double theta_trial,
+                               double& f_trial, SqpResult& r);
+  Vector p_save_, lambda_qp_save_, z_qp_save_, g_soc_;
   double theta_max_ = 0.0, theta_min_ = 0.0;
   // The watchdog's saved point and its step.
   Vector w_wd_, lambda_wd_, z_wd_, g_wd_, grad_wd_, p_wd_, lambda_qp_wd_, z_qp_wd_;
   double f_wd_ = 0.0;
+  /// Back to the watchdog's saved point: w, the multipliers, f, the constraints, the gradient, the
+  /// step and the QP's multipliers.
+  void restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f);
   /// The l1-merit Armijo backtracking along p_ (mu is raised as needed). False when alpha fell
   /// below min_step.
   bool merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial);
@@ -261,9 +280,10 @@ class SqpSolver {
 };
 
 namespace detail {
-/// H <- V max(D, floor) V' for symmetric H = V D V' (cyclic Jacobi; exact to rounding for the
-/// small stage blocks of an OCP). V and work are n x n scratch. Allocates nothing.
-void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work);
+/// H <- V D' V' for symmetric H = V D V' (cyclic Jacobi; exact to rounding for the small stage
+/// blocks of an OCP), D' = D with each eigenvalue below `floor` replaced by
+/// max(floor, relative x max |D|). V and work are n x n scratch. Allocates nothing.
+void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work, double relative = 0.0);
 }  // namespace detail
 
 }  // namespace nmpc

@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/QR>
 
 #include <algorithm>
 #include <functional>
@@ -98,6 +99,9 @@ TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
       {"filter_theta_min", [](SqpOptions& o) { o.filter_theta_min = 1e5; }},
       {"watchdog_trigger", [](SqpOptions& o) { o.watchdog_trigger = -1; }},
       {"watchdog_iterations", [](SqpOptions& o) { o.watchdog_iterations = 0; }},
+      {"max_soc", [](SqpOptions& o) { o.max_soc = -1; }},
+      {"soc_decrease", [](SqpOptions& o) { o.soc_decrease = 1.0; }},
+      {"min_eigenvalue_relative", [](SqpOptions& o) { o.min_eigenvalue_relative = -1e-8; }},
       {"qp: RiccatiIpmOptions: step_fraction", [](SqpOptions& o) { o.qp.step_fraction = 1.0; }},
   };
   for (const auto& [field, spoil] : cases) {
@@ -144,6 +148,31 @@ TEST(SqpClipEigenvalues, RaisesExactlyTheEigenvaluesBelowTheFloor) {
       EXPECT_LT((clipped * v - H * v).norm(), 1e-12 * H.norm()) << "n = " << n;
     }
   }
+}
+
+TEST(SqpClipEigenvalues, RaisesTheEigenvaluesBelowTheFloorToAFractionOfTheBlocksScale) {
+  // H = V diag(-50, 1e-12, 3, 200) V' with a random orthogonal V: the two eigenvalues below the
+  // floor become max(floor, 1e-3 x 200) = 0.2, the others stay.
+  std::mt19937 rng(11);
+  std::normal_distribution<double> normal;
+  Matrix A(4, 4);
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) A(i, j) = normal(rng);
+  const Eigen::HouseholderQR<Matrix> qr(A);
+  const Matrix V0 = qr.householderQ();
+  const Vector d = (Vector(4) << -50.0, 1e-12, 3.0, 200.0).finished();
+  Matrix H = V0 * d.asDiagonal() * V0.transpose();
+  Matrix V(4, 4), work(4, 4);
+  detail::clip_eigenvalues(H, 1e-8, V, work, 1e-3);
+  const Vector expected = (Vector(4) << 0.2, 0.2, 3.0, 200.0).finished();
+  Eigen::SelfAdjointEigenSolver<Matrix> after(H);
+  EXPECT_LT((after.eigenvalues() - expected).cwiseAbs().maxCoeff(), 1e-10);
+  // The eigenvectors of the kept eigenvalues are kept.
+  for (int j = 2; j < 4; ++j) EXPECT_LT((H * V0.col(j) - d[j] * V0.col(j)).norm(), 1e-10);
+  // relative = 0: the absolute floor.
+  H = V0 * d.asDiagonal() * V0.transpose();
+  detail::clip_eigenvalues(H, 1e-8, V, work, 0.0);
+  EXPECT_NEAR(Eigen::SelfAdjointEigenSolver<Matrix>(H).eigenvalues()[0], 1e-8, 1e-10);
 }
 
 class SqpConvergence : public ::testing::TestWithParam<std::tuple<const char*, Kind, SqpHessian>> {};
