@@ -10,11 +10,16 @@
 
 #include <cstdio>
 #include <numeric>
+#include <string>
+#include <vector>
 
 namespace nmpc {
 namespace {
 
-ClosedLoopLog run(const OcpProblem& p, const ControllerOptions& o, const Vector& x0, int steps) {
+// Every closed loop here starts each step from the previous solution shifted (the default guess,
+// and the one the real-time iteration needs).
+ClosedLoopLog run(const OcpProblem& p, ControllerOptions o, const Vector& x0, int steps) {
+  o.initial_guess = InitialGuess::Shift;
   auto controller = make_controller(p, o);
   CvodesIntegrator plant(*p.model);
   return simulate_closed_loop(p, *controller, plant, x0, steps);
@@ -35,6 +40,70 @@ int solved(const ClosedLoopLog& log) {
   return static_cast<int>(std::count(log.status.begin(), log.status.end(), std::string("ok")));
 }
 
+// IPOPT's closed loop of `method` (its iteration cap raised: the truth must not be cut short).
+ClosedLoopLog ipopt_truth(const OcpProblem& p, const ControllerOptions& base, Method method, const Vector& x0,
+                          int steps) {
+  ControllerOptions o = base;
+  o.method = method;
+  o.solver = SolverKind::Ipopt;
+  o.ipopt.max_iterations = 3000;
+  return run(p, o, x0, steps);
+}
+
+// Every SQP variant on `method` against IPOPT's closed loop `truth`: no step that IPOPT solves
+// may fail, and the converged SQP's closed loop is IPOPT's to `tolerance` (each state scaled by
+// its largest magnitude). Returns the SQP logs (the order of kSqpVariants).
+std::vector<ClosedLoopLog> expect_sqp_matches(const std::string& plant, const OcpProblem& p,
+                                              const ControllerOptions& base, Method method, const Vector& x0,
+                                              const ClosedLoopLog& truth, double tolerance) {
+  const int steps = truth.steps();
+  std::vector<ClosedLoopLog> logs;
+  for (const SqpVariant& v : kSqpVariants) {
+    ControllerOptions sqp = base;
+    sqp.method = method;
+    sqp.solver = SolverKind::Sqp;
+    sqp.sqp.hessian = v.hessian;
+    sqp.sqp.real_time_iteration = v.real_time_iteration;
+    logs.push_back(run(p, sqp, x0, steps));
+    const ClosedLoopLog& log = logs.back();
+    const std::string name = plant + " " + describe(method, v);
+    EXPECT_EQ(log.steps(), steps) << name;
+    if (log.steps() != steps) continue;
+    for (int k = 0; k < steps; ++k) {
+      if (truth.status[k] == "ok") {
+        EXPECT_EQ(log.status[k], "ok") << name << " step " << k;
+      }
+    }
+    const int total = std::accumulate(log.iterations.begin(), log.iterations.end(), 0);
+    const int most = *std::max_element(log.iterations.begin(), log.iterations.end());
+    std::printf("%s: %d/%d steps solved (IPOPT %d), SQP iterations mean %.2f max %d\n", name.c_str(), solved(log),
+                steps, solved(truth), static_cast<double>(total) / steps, most);
+    if (!v.real_time_iteration) {
+      EXPECT_LT(test::scaled_difference(truth.X, log.X), tolerance) << name;
+    }
+  }
+  return logs;
+}
+
+// Our QP solver on successive linearization fails no step that IPOPT solves on the same QPs.
+void expect_qp_matches(const std::string& plant, const OcpProblem& p, const ControllerOptions& base,
+                       const Vector& x0, int steps) {
+  ControllerOptions o = base;
+  o.method = Method::SuccessiveLinearization;
+  o.solver = SolverKind::Ipopt;
+  const ClosedLoopLog truth = run(p, o, x0, steps);
+  o.solver = SolverKind::Qp;
+  const ClosedLoopLog log = run(p, o, x0, steps);
+  ASSERT_EQ(log.steps(), truth.steps()) << plant;
+  for (int k = 0; k < log.steps(); ++k) {
+    if (truth.status[k] == "ok") {
+      EXPECT_EQ(log.status[k], "ok") << plant << " successive linearization, step " << k;
+    }
+  }
+  std::printf("%s successive-linearization: qp %d/%d steps solved, IPOPT %d\n", plant.c_str(), solved(log),
+              log.steps(), solved(truth));
+}
+
 // acados' getting-started closed loop: the cart-pole swung up from hanging, 100 steps. From the
 // first step's guess (upright everywhere but x0) the linearization's full steps worsen both the
 // cost and the violation for four iterations before they reach feasibility; backtracking creeps
@@ -44,36 +113,50 @@ TEST(HardClosedLoops, CartPoleSwingUpFromHanging) {
   const Vector x0 = test::cart_pole_hanging();
   constexpr int steps = 100;
   for (Method method : {Method::MultipleShooting, Method::Collocation}) {
-    ControllerOptions ipopt;
-    ipopt.method = method;
-    ipopt.solver = SolverKind::Ipopt;
-    ipopt.ipopt.max_iterations = 3000;  // its first step takes about 200 iterations
-    const ClosedLoopLog truth = run(p, ipopt, x0, steps);
+    const ClosedLoopLog truth = ipopt_truth(p, {}, method, x0, steps);  // its first step: about 200 iterations
     ASSERT_EQ(solved(truth), steps) << to_string(method) << ": IPOPT must solve every step to be the truth";
     EXPECT_LT(std::abs(truth.X(steps, 1)), 1e-2) << "the pole is up";
-    for (const SqpVariant& v : kSqpVariants) {
-      ControllerOptions sqp;
-      sqp.method = method;
-      sqp.solver = SolverKind::Sqp;
-      sqp.sqp.hessian = v.hessian;
-      sqp.sqp.real_time_iteration = v.real_time_iteration;
-      const ClosedLoopLog log = run(p, sqp, x0, steps);
-      const std::string name = describe(method, v);
-      ASSERT_EQ(log.steps(), steps) << name;
-      for (int k = 0; k < steps; ++k) {
-        if (truth.status[k] == "ok") {
-          EXPECT_EQ(log.status[k], "ok") << name << " step " << k;
-        }
-      }
-      const int total = std::accumulate(log.iterations.begin(), log.iterations.end(), 0);
-      const int most = *std::max_element(log.iterations.begin(), log.iterations.end());
-      std::printf("cart-pole %s: %d/%d steps solved, SQP iterations mean %.2f max %d (IPOPT %d/%d)\n", name.c_str(),
-                  solved(log), steps, static_cast<double>(total) / steps, most, solved(truth), steps);
-      EXPECT_LT(std::abs(log.X(steps, 1)), 1e-2) << name << ": the pole is up";
-      if (!v.real_time_iteration) {
-        EXPECT_LT(test::scaled_difference(truth.X, log.X), 1e-5) << name;
-      }
+    for (const ClosedLoopLog& log : expect_sqp_matches("cart-pole", p, {}, method, x0, truth, 1e-5))
+      EXPECT_LT(std::abs(log.X(log.steps(), 1)), 1e-2) << "the pole is up";
+  }
+  expect_qp_matches("cart-pole", p, {}, x0, steps);
+}
+
+// The paper's VdP with a hard bound x1 >= -0.2 that the unconstrained closed loop crosses (its x1
+// reaches about -0.65): the bound is active during the transient. (With the zeros guess of
+// vdp.toml instead of the shift, the second step's first linearization, at x = 0, is inconsistent
+// with the bound and the multiple-shooting SQP reports its QP infeasible where IPOPT solves the
+// step: an elastic QP mode would be needed; not done.)
+TEST(HardClosedLoops, VanDerPolWithAStateBoundActiveDuringTheTransient) {
+  Scenario s = test::load_example("vdp.toml");
+  s.problem.x_min << -0.2, -kInf;
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    const ClosedLoopLog truth = ipopt_truth(s.problem, s.controller, method, s.x0, s.steps);
+    ASSERT_EQ(solved(truth), s.steps) << to_string(method);
+    EXPECT_NEAR(truth.X.col(0).minCoeff(), -0.2, 1e-3) << "the bound is reached";
+    // IPOPT relaxes its bounds by 1e-8 (bound_relax_factor): the closed loops differ at 3e-5.
+    expect_sqp_matches("vdp x1 >= -0.2", s.problem, s.controller, method, s.x0, truth, 1e-4);
+  }
+  expect_qp_matches("vdp x1 >= -0.2", s.problem, s.controller, s.x0, s.steps);
+}
+
+// Starts far from the setpoint on the paper's plants.
+TEST(HardClosedLoops, FarStartsOnThePapersPlants) {
+  struct Start {
+    const char* file;
+    std::vector<double> x0;
+  };
+  const Start starts[] = {{"vdp.toml", {2.5, -2.0}}, {"cstr.toml", {0.2, 360.0, 0.5}}, {"cstr.toml", {0.99, 300.0, 0.9}}};
+  for (const Start& start : starts) {
+    const Scenario s = test::load_example(start.file);
+    const Vector x0 = Eigen::Map<const Vector>(start.x0.data(), static_cast<Index>(start.x0.size()));
+    const std::string plant = std::string(start.file) + " from a far start";
+    for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+      const ClosedLoopLog truth = ipopt_truth(s.problem, s.controller, method, x0, s.steps);
+      ASSERT_EQ(solved(truth), s.steps) << plant << " " << to_string(method);
+      expect_sqp_matches(plant, s.problem, s.controller, method, x0, truth, 1e-5);
     }
+    expect_qp_matches(plant, s.problem, s.controller, x0, s.steps);
   }
 }
 
