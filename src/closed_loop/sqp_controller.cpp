@@ -22,6 +22,7 @@ class SqpController final : public MpcController {
     z_prev_.setZero(nlp_->num_variables());
     lambda_.setZero(nlp_->num_constraints());
     lambda_prev_.setZero(nlp_->num_constraints());
+    u0_.setZero(nlp_->nu());
   }
 
   ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
@@ -41,16 +42,28 @@ class SqpController final : public MpcController {
     out.status = r.status;
     out.iterations = r.iterations;
     const bool usable = r.status == SolveStatus::Solved && w_.allFinite();
-    if (usable) {
+    // A solve stopped by its time budget returns its last accepted iterate. From the shift guess,
+    // that guess is the fallback plan (the previous solution moved on by one sample); an iterate
+    // that dominates it (no larger violation, no larger cost) is the better plan and is applied,
+    // clipped to the input and rate bounds. The step's status still says time_limit.
+    const bool improved = !usable && r.status == SolveStatus::TimeLimit && r.iterations > 0 && have_solution_ &&
+                          options_.initial_guess == InitialGuess::Shift && w_.allFinite() &&
+                          r.violation <= r.initial_violation && r.objective <= r.initial_objective;
+    if (usable || improved) {
       const OcpProblem& p = nlp_->problem();
-      u = nlp_->control(w_, 0).cwiseMax(p.u_min).cwiseMin(p.u_max);
+      if (usable) {
+        u = nlp_->control(w_, 0).cwiseMax(p.u_min).cwiseMin(p.u_max);
+      } else {
+        u0_ = nlp_->control(w_, 0);
+        fallback_input(p, u0_, u_prev, u);
+      }
       w_prev_ = w_;
       lambda_prev_ = lambda_;
       z_prev_ = z_;
       have_solution_ = true;
       for (int k = 0; k < nlp_->horizon(); ++k) plan_.remember_row(k, nlp_->control(w_prev_, k));
       plan_.mark_valid();
-      out.status_word = "ok";
+      out.status_word = usable ? "ok" : "time_limit";
     } else {
       plan_.fallback(nlp_->problem(), u_prev, u);
       have_solution_ = false;  // an unconverged iterate is not a warm start
@@ -80,7 +93,7 @@ class SqpController final : public MpcController {
   std::unique_ptr<Transcription> nlp_;
   ControllerOptions options_;
   SqpSolver sqp_;
-  Vector w_, w_prev_, lambda_, lambda_prev_, z_, z_prev_;
+  Vector w_, w_prev_, lambda_, lambda_prev_, z_, z_prev_, u0_;
   detail::PlanMemory plan_;
   bool have_solution_ = false;
 };

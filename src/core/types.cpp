@@ -12,6 +12,7 @@ const char* to_string(SolveStatus status) {
     case SolveStatus::NumericalFailure: return "numerical_failure";
     case SolveStatus::TimeLimit: return "time_limit";
     case SolveStatus::Failed: return "failed";
+    case SolveStatus::Acceptable: return "acceptable";
   }
   return "failed";
 }

@@ -29,6 +29,7 @@ SolveStatus to_status(Ipopt::SolverReturn status) {
     case Ipopt::INVALID_NUMBER_DETECTED: return SolveStatus::EvaluationFailed;
     case Ipopt::STOP_AT_TINY_STEP:
     case Ipopt::ERROR_IN_STEP_COMPUTATION: return SolveStatus::NumericalFailure;
+    case Ipopt::STOP_AT_ACCEPTABLE_POINT: return SolveStatus::Acceptable;
     default: return SolveStatus::Failed;
   }
 }
@@ -171,6 +172,7 @@ std::string IpoptOptions::validate() const {
   if (linear_solver.empty()) return "linear_solver must not be empty";
   if (!(bound_relax_factor >= 0.0) || !std::isfinite(bound_relax_factor))
     return "bound_relax_factor must be a non-negative number";
+  if (acceptable_iterations < 0) return "acceptable_iterations must be >= 0";
   return {};
 }
 
@@ -190,6 +192,7 @@ IpoptSolver::IpoptSolver(const IpoptOptions& options) : options_(options), impl_
   o.SetStringValue("linear_solver", options_.linear_solver);
   o.SetStringValue("hessian_approximation", "exact");
   o.SetNumericValue("bound_relax_factor", options_.bound_relax_factor);
+  o.SetIntegerValue("acceptable_iter", options_.acceptable_iterations);
   o.SetStringValue("sb", "yes");  // no banner
   // An empty file name: read no ipopt.opt, whatever the working directory holds.
   if (impl_->app->Initialize(std::string()) != Ipopt::Solve_Succeeded)

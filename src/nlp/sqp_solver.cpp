@@ -621,6 +621,8 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
   double mu = 0.0;  // merit penalty, nondecreasing within a solve
   // The filter starts with the bound on theta only (Waechter and Biegler's theta_max).
   const double theta0 = violation_l1(w, g_);
+  r.initial_violation = theta0;
+  r.initial_objective = f;
   theta_max_ = options_.filter_theta_max * std::max(1.0, theta0);
   theta_min_ = options_.filter_theta_min * std::max(1.0, theta0);
   filter_.clear();
@@ -631,6 +633,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
   for (int it = 0;; ++it) {
     kkt_residuals(w, lambda, z, r);
     r.objective = f;
+    r.violation = violation_l1(w, g_);
     r.iterations = it;
     if (r.res_stationarity <= options_.tol_stationarity && r.res_equality <= options_.tol_equality &&
         r.res_inequality <= options_.tol_inequality && r.res_complementarity <= options_.tol_complementarity) {

@@ -404,3 +404,31 @@ TEST(Faults, TimeBudgetStopsTheSolverWithAStatusThatSaysSo) {
 
 }  // namespace
 }  // namespace nmpc
+
+namespace nmpc {
+namespace {
+
+// IPOPT stopped at its acceptable level (an unreachable tolerance, one acceptable iterate needed)
+// is reported as such, not as a generic failure, and the controller falls back.
+TEST(Faults, IpoptAcceptableIsAStatusOfItsOwn) {
+  EXPECT_STREQ(to_string(SolveStatus::Acceptable), "acceptable");
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml");
+  s.steps = 3;
+  s.controller.method = Method::MultipleShooting;
+  s.controller.solver = SolverKind::Ipopt;
+  s.controller.ipopt.tolerance = 1e-30;
+  s.controller.ipopt.acceptable_iterations = 1;
+  auto controller = make_controller(s.problem, s.controller);
+  Vector u(1);
+  const ControlStep step = controller->step(s.x0, s.problem.us, u);
+  EXPECT_EQ(step.status, SolveStatus::Acceptable);
+  EXPECT_EQ(step.status_word, "acceptable");
+  EXPECT_TRUE(step.fallback);
+  EXPECT_TRUE(std::isfinite(u[0]));
+  IpoptOptions bad;
+  bad.acceptable_iterations = -1;
+  EXPECT_NE(bad.validate().find("acceptable_iterations"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace nmpc

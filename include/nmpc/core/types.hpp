@@ -41,6 +41,10 @@ enum class SolveStatus {
   NumericalFailure,   ///< factorization or line search broke down
   TimeLimit,          ///< the time budget of the step ran out
   Failed,             ///< any other solver failure
+  /// IPOPT stopped at its "acceptable" level (Solved_To_Acceptable_Level): its acceptable_tol
+  /// (1e-6) held for several iterations, the requested tolerance did not. Not applied: the
+  /// controller falls back as for a failure, and the status word says which it was.
+  Acceptable,
 };
 
 /// The status as a short word, as written in trajectory.csv (`ok` for Solved).

@@ -30,6 +30,9 @@ struct IpoptOptions {
   /// IPOPT `bound_relax_factor`: bounds are relaxed by this (relative) amount; IPOPT's default
   /// 1e-8 moves an optimum with an active bound by up to its sensitivity times 1e-8. 0 = exact.
   double bound_relax_factor = 1e-8;
+  /// IPOPT `acceptable_iter`: after this many consecutive iterates at its "acceptable" level
+  /// (acceptable_tol 1e-6) IPOPT stops with SolveStatus::Acceptable; 0 turns that off.
+  int acceptable_iterations = 15;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;

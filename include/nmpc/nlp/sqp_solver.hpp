@@ -165,6 +165,9 @@ struct SqpResult {
   double res_inequality = 0.0;
   double res_complementarity = 0.0;
   double last_step = 0.0;         ///< the line search's last step length
+  /// The l1 constraint violation and the objective at the guess and at the returned point (the
+  /// controller keeps an iterate stopped by the time budget when it dominates its guess).
+  double initial_violation = 0.0, initial_objective = 0.0, violation = 0.0;
   bool qp_failed = false;         ///< the status is a QP subproblem's (its iteration cap, say)
 };
 

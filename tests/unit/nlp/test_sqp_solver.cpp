@@ -203,6 +203,10 @@ TEST_P(SqpConvergence, ReachesTheKktTolerancesOfTheNlp) {
   double f = 0.0;
   ASSERT_TRUE(nlp->eval_objective(w, f));
   EXPECT_DOUBLE_EQ(f, r.objective);
+  // The violation at the guess and at the solution (the controller's test of a timed-out iterate).
+  EXPECT_GT(r.initial_violation, 0.0);
+  EXPECT_LE(r.violation, static_cast<double>(nlp->num_constraints() + nlp->num_variables()) *
+                             std::max(options.tol_equality, options.tol_inequality));
   // A solved point is recognized as one: no further iteration.
   const SqpResult again = sqp.solve(w, lambda, z);
   EXPECT_EQ(again.status, SolveStatus::Solved);
