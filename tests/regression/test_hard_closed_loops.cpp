@@ -3,8 +3,10 @@
 // shooting and collocation, both Hessians, converged and real-time iteration) must fail no step
 // that IPOPT solves; the converged SQP's closed loop must be IPOPT's.
 #include "nmpc/closed_loop/closed_loop_simulator.hpp"
+#include "nmpc/problems/cstr.hpp"
 #include "support/cart_pole.hpp"
 #include "support/closed_loop_runs.hpp"
+#include "support/scaled_model.hpp"
 
 #include <gtest/gtest.h>
 
@@ -157,6 +159,46 @@ TEST(HardClosedLoops, FarStartsOnThePapersPlants) {
       expect_sqp_matches(plant, s.problem, s.controller, method, x0, truth, 1e-5);
     }
     expect_qp_matches(plant, s.problem, s.controller, x0, s.steps);
+  }
+}
+
+// The paper's CSTR (physical units: T and Tc near 300 K, c near 1, weights down to 4.7e-6) and its
+// well-scaled twin (every state and input divided by its reference, weights 0.5 and 2): the same
+// OCP in other units. Both closed loops must solve every step and map onto each other; the
+// iteration counts of both are printed. Issue 14 also asks that the physical units cost no more
+// iterations than the twin: not reached yet with the exact Hessian (SQP iterations over the run,
+// shift guess: multiple shooting 147 against 132, collocation 149 against 130; Gauss-Newton 164
+// against 174 and 159 against 164) nor by our QP solver (successive linearization, 418 against
+// 316 interior-point iterations): there is no automatic scaling of the QP and the tolerances yet.
+TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
+  const Scenario s = test::load_example("cstr.toml");
+  const Vector dx = s.problem.xs.cwiseInverse(), du = s.problem.us.cwiseInverse();
+  const OcpProblem twin = test::scaled_problem<problems::Cstr>(s.problem, dx, du);
+  const Vector x0 = dx.cwiseProduct(s.x0);
+  for (Method method : {Method::MultipleShooting, Method::Collocation, Method::SuccessiveLinearization}) {
+    for (SqpHessian hessian : {SqpHessian::Exact, SqpHessian::GaussNewton}) {
+      ControllerOptions o = s.controller;
+      o.method = method;
+      o.solver = method == Method::SuccessiveLinearization ? SolverKind::Qp : SolverKind::Sqp;
+      o.sqp.hessian = hessian;
+      const ClosedLoopLog physical = run(s.problem, o, s.x0, s.steps);
+      const ClosedLoopLog scaled = run(twin, o, x0, s.steps);
+      const std::string name = std::string(to_string(method)) + "/" + to_string(o.solver) +
+                               (method == Method::SuccessiveLinearization ? "" : std::string("/") + to_string(hessian));
+      ASSERT_EQ(physical.steps(), s.steps) << name;
+      ASSERT_EQ(scaled.steps(), s.steps) << name;
+      EXPECT_EQ(solved(physical), s.steps) << name;
+      EXPECT_EQ(solved(scaled), s.steps) << name;
+      double worst = 0.0;  // in the twin's units: states of order 1
+      for (int k = 0; k <= s.steps; ++k)
+        for (Index i = 0; i < dx.size(); ++i) worst = std::max(worst, std::abs(physical.X(k, i) * dx[i] - scaled.X(k, i)));
+      EXPECT_LT(worst, 1e-5) << name;
+      const int it_physical = std::accumulate(physical.iterations.begin(), physical.iterations.end(), 0);
+      const int it_scaled = std::accumulate(scaled.iterations.begin(), scaled.iterations.end(), 0);
+      std::printf("cstr %s: %d iterations in physical units, %d in the well-scaled twin\n", name.c_str(), it_physical,
+                  it_scaled);
+      if (method == Method::SuccessiveLinearization) break;
+    }
   }
 }
 
