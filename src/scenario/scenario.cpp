@@ -58,7 +58,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
                  "bound_relax_factor"}},
       {"plant", {"rtol", "atol", "max_steps"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
-      {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration"}},
+      {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
+               "min_eigenvalue_relative", "watchdog_trigger", "max_soc"}},
   };
   return s;
 }
@@ -351,6 +352,9 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.hessian = word("sqp.hessian", "exact", parse_sqp_hessian);
   sq.globalization = word("sqp.globalization", to_string(sq.globalization), parse_sqp_globalization);
   sq.min_eigenvalue = in.real("sqp.min_eigenvalue", false, sq.min_eigenvalue);
+  sq.min_eigenvalue_relative = in.real("sqp.min_eigenvalue_relative", false, sq.min_eigenvalue_relative);
+  sq.watchdog_trigger = static_cast<int>(in.integer("sqp.watchdog_trigger", false, sq.watchdog_trigger));
+  sq.max_soc = static_cast<int>(in.integer("sqp.max_soc", false, sq.max_soc));
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
   // One budget for every solver's step: IPOPT's CPU-time limit, the wall-time limit of our QP

@@ -70,6 +70,25 @@ TEST(Scenario, MinimalFileUsesDefaults) {
   EXPECT_TRUE(std::isinf(s.problem.u_max[0]));
 }
 
+TEST(Scenario, SqpGlobalizationAndRegularizationKeysAreRead) {
+  const Scenario d = parse_scenario(kValid, "mini.toml");
+  EXPECT_EQ(d.controller.sqp.globalization, SqpGlobalization::FilterLineSearch);
+  const Scenario s = parse_scenario(kValid + std::string("[sqp]\nglobalization = \"merit-line-search\"\n"
+                                                         "min_eigenvalue_relative = 1e-6\nwatchdog_trigger = 0\n"
+                                                         "max_soc = 2\n"),
+                                    "sqp.toml");
+  EXPECT_EQ(s.controller.sqp.globalization, SqpGlobalization::MeritLineSearch);
+  EXPECT_EQ(s.controller.sqp.min_eigenvalue_relative, 1e-6);
+  EXPECT_EQ(s.controller.sqp.watchdog_trigger, 0);
+  EXPECT_EQ(s.controller.sqp.max_soc, 2);
+  try {
+    parse_scenario(kValid + std::string("[sqp]\nmax_soc = -1\n"), "bad.toml");
+    ADD_FAILURE() << "a negative max_soc was accepted";
+  } catch (const SetupError& e) {
+    EXPECT_NE(std::string(e.what()).find("max_soc"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Scenario, FullMatrixWeightsAreAccepted) {
   std::string text = kValid;
   text.replace(text.find("Q = [1.0, 1.0]"), 14, "Q = [[2.0, 0.5], [0.5, 1.0]]");
