@@ -40,7 +40,7 @@ endif()
 option(NMPC_BUILD_PYTHON "Build the Python package nmpc (on when pybind11 and numpy are found)" ${_nmpc_python_ok})
 if(NMPC_BUILD_PYTHON AND NOT _nmpc_python_ok)
   message(FATAL_ERROR "NMPC_BUILD_PYTHON needs pybind11 and ${NMPC_PYTHON} with numpy "
-                      "(Debian: apt-get install pybind11-dev python3-pybind11 python3-numpy)")
+                      "(Debian: apt-get install pybind11-dev python3-pybind11 python3-dev python3-numpy)")
 endif()
 
 include(cmake/nmpc_warnings.cmake)

@@ -3,7 +3,7 @@
 set -euo pipefail
 packages=(build-essential cmake pkg-config libeigen3-dev coinor-libipopt-dev libsundials-dev
           libtomlplusplus-dev nlohmann-json3-dev libcli11-dev libgtest-dev libbenchmark-dev
-          python3 python3-matplotlib python3-numpy python3-pytest pybind11-dev python3-pybind11 clang libclang-rt-14-dev)
+          python3 python3-dev python3-matplotlib python3-numpy python3-pytest pybind11-dev python3-pybind11 clang libclang-rt-14-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

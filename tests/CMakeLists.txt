@@ -26,7 +26,7 @@ nmpc_add_test_tree(nmpc_regression_tests regression)
 add_test(NAME install_consumer
   COMMAND bash ${PROJECT_SOURCE_DIR}/examples/custom_model/run.sh ${PROJECT_BINARY_DIR}
           ${PROJECT_BINARY_DIR}/install_consumer_scratch)
-set_tests_properties(install_consumer PROPERTIES LABELS regression TIMEOUT 300)
+set_tests_properties(install_consumer PROPERTIES LABELS regression TIMEOUT 300 RESOURCE_LOCK nmpc_install)
 
 # The Python package (label `python`): pytest with Debian's python3 on the build tree's package,
 # one ctest test per file; they compare with the command line (NMPC_CLI).
@@ -40,6 +40,8 @@ if(NMPC_BUILD_PYTHON)
     set_tests_properties(python_${n} PROPERTIES LABELS python TIMEOUT 600
       ENVIRONMENT "PYTHONPATH=${NMPC_PYTHON_BUILD_DIR};NMPC_CLI=$<TARGET_FILE:nmpc_cli>;NMPC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NMPC_BUILD_DIR=${PROJECT_BINARY_DIR};PYTHONDONTWRITEBYTECODE=1")
   endforeach()
+  # Both install the build tree (cmake --install writes its manifest there): one at a time.
+  set_tests_properties(python_test_install PROPERTIES RESOURCE_LOCK nmpc_install)
 endif()
 if(NMPC_BUILD_PYTHON)
   # The example script runs (shortened) and saves its figure.

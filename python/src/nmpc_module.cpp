@@ -16,6 +16,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -161,18 +162,20 @@ std::pair<Method, SolverKind> resolve(const Scenario& s, const std::optional<std
 }
 
 Scenario load(const std::filesystem::path& path) {
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) {
-    // The library's message, as an OSError (FileNotFoundError) with errno set.
-    try {
-      load_scenario(path);
-    } catch (const ScenarioError& e) {
-      // str(error) is the message alone (no "[Errno 2]" prefix), as the command line prints it.
-      PyErr_SetString(PyExc_FileNotFoundError, e.what());
-      throw py::error_already_set();
-    }
+  try {
+    return load_scenario(path);
+  } catch (const ScenarioError& e) {
+    // A file that cannot be read is an OSError (FileNotFoundError when missing, IsADirectoryError
+    // for a folder) with the library's message alone, as the command line prints it.
+    std::error_code ec;
+    const bool readable = std::filesystem::is_regular_file(path, ec) && std::ifstream(path).good();
+    if (readable) throw;
+    PyObject* type = !std::filesystem::exists(path, ec)       ? PyExc_FileNotFoundError
+                     : std::filesystem::is_directory(path, ec) ? PyExc_IsADirectoryError
+                                                               : PyExc_OSError;
+    PyErr_SetString(type, e.what());
+    throw py::error_already_set();
   }
-  return load_scenario(path);
 }
 
 py::dict run_closed_loop(const Scenario& scenario, const std::optional<std::string>& method,
@@ -407,13 +410,18 @@ shape raises ValueError, a non-number TypeError.)doc")
                              "The model's name.")
       .def_property_readonly("nx", [](const Scenario& s) { return s.problem.nx(); }, "Number of states.")
       .def_property_readonly("nu", [](const Scenario& s) { return s.problem.nu(); }, "Number of inputs.")
-      .def_property_readonly("state_names", [](const Scenario& s) { return s.problem.model->info().state_names; })
+      .def_property_readonly("state_names", [](const Scenario& s) { return s.problem.model->info().state_names; },
+                             "The states' names, in the order of x.")
       .def_property_readonly("control_names",
-                             [](const Scenario& s) { return s.problem.model->info().control_names; })
-      .def_property_readonly("state_units", [](const Scenario& s) { return s.problem.model->info().state_units; })
+                             [](const Scenario& s) { return s.problem.model->info().control_names; },
+                             "The inputs' names, in the order of u.")
+      .def_property_readonly("state_units", [](const Scenario& s) { return s.problem.model->info().state_units; },
+                             "The states' units ('' when dimensionless).")
       .def_property_readonly("control_units",
-                             [](const Scenario& s) { return s.problem.model->info().control_units; })
-      .def_property_readonly("time_unit", [](const Scenario& s) { return s.problem.model->info().time_unit; })
+                             [](const Scenario& s) { return s.problem.model->info().control_units; },
+                             "The inputs' units.")
+      .def_property_readonly("time_unit", [](const Scenario& s) { return s.problem.model->info().time_unit; },
+                             "The unit of t and Ts.")
       .def_property_readonly(
           "parameters",
           [](const Scenario& s) {
@@ -527,6 +535,23 @@ shape raises ValueError, a non-number TypeError.)doc")
             return to_numpy(xdot);
           },
           py::arg("x"), py::arg("u"), "The model's right-hand side x' = f(x, u), shape (nx,).")
+      .def(
+          "rk4",
+          [](const Scenario& s, py::handle x_obj, py::handle u_obj, py::handle h_obj, py::handle m_obj) {
+            const Vector x = vector_arg(x_obj, s.problem.nx(), "x", "one per state", false);
+            const Vector u = vector_arg(u_obj, s.problem.nu(), "u", "one per input", false);
+            const double h = real_arg(h_obj, "h");
+            const long long steps = integer_arg(m_obj, "steps");
+            if (!(h > 0.0) || !std::isfinite(h)) throw py::value_error("h: must be a positive finite number");
+            if (steps < 1 || steps > 1000000) throw py::value_error("steps: must be an integer in [1, 1000000]");
+            Vector x_next(s.problem.nx());
+            if (!s.problem.model->rk4(x, u, h, static_cast<int>(steps), x_next))
+              throw py::value_error("rk4: the model is not finite along the step");
+            return to_numpy(x_next);
+          },
+          py::arg("x"), py::arg("u"), py::arg("h"), py::arg("steps") = 1,
+          "`steps` classical RK4 steps of size h/steps with u held (the map multiple shooting "
+          "uses), shape (nx,).")
       .def("__repr__", [](const Scenario& s) {
         return "<nmpc.Scenario '" + s.name + "': model " + s.problem.model->info().name + ", nx " +
                std::to_string(s.problem.nx()) + ", nu " + std::to_string(s.problem.nu()) + ", N " +
@@ -565,7 +590,8 @@ during the solve; one controller serves one thread at a time (a concurrent call 
                              "The last step's status: 'ok' or the failure's word ('' before a step).")
       .def_property_readonly("solve_time_s", [](const Controller& c) { return c.last().time_s; },
                              "Wall time of the last step, seconds (the C++ step, as trajectory.csv's).")
-      .def_property_readonly("iterations", [](const Controller& c) { return c.last().iterations; })
+      .def_property_readonly("iterations", [](const Controller& c) { return c.last().iterations; },
+                             "The last step's solver iterations.")
       .def_property_readonly("fallback", [](const Controller& c) { return c.last().fallback; },
                              "True when the last input is the fallback, not the solver's.")
       .def_property_readonly("_call_time_s", &Controller::call_time_s,

@@ -62,6 +62,28 @@ def test_python_rk4_plant(vdp_path):
     assert np.linalg.norm(x) < 1e-2
 
 
+@pytest.mark.parametrize("scenario", ["vdp", "cstr"])
+def test_python_rk4_plant_equals_the_cpp_rk4_plant(scenario):
+    # The same loop twice: the plant an RK4 written here on sc.f, then the library's RK4
+    # (sc.rk4); the controller sees the same states to rounding, so the loops agree to 1e-12.
+    sc = nmpc.load_scenario(EXAMPLES / f"{scenario}.toml")
+    sc.steps = 30
+    loops = []
+    for plant in (lambda x, u: rk4(sc.f, x, u, sc.Ts), lambda x, u: sc.rk4(x, u, sc.Ts, 1)):
+        ctrl = nmpc.Controller(sc, method="ms", solver="sqp")
+        x, X, U = sc.x0, [], []
+        for _ in range(sc.steps):
+            u = ctrl.step(x)
+            X.append(x)
+            U.append(u)
+            x = plant(x, u)
+        loops.append((np.array(X), np.array(U)))
+    scale_x = np.abs(loops[1][0]).max(axis=0)
+    scale_u = np.abs(loops[1][1]).max(axis=0)
+    np.testing.assert_allclose(loops[0][0] / scale_x, loops[1][0] / scale_x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(loops[0][1] / scale_u, loops[1][1] / scale_u, rtol=0, atol=1e-12)
+
+
 def test_prediction_and_reset(vdp_path):
     sc = nmpc.load_scenario(vdp_path)
     ctrl = nmpc.Controller(sc, method="ms", solver="sqp")

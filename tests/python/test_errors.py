@@ -48,6 +48,13 @@ def test_missing_file_is_an_os_error(tmp_path):
     assert isinstance(e.value, OSError) and str(e.value) == expected
 
 
+def test_folder_is_an_os_error(tmp_path):
+    expected = cli_error("run", tmp_path)
+    with pytest.raises(IsADirectoryError) as e:
+        nmpc.load_scenario(tmp_path)
+    assert str(e.value) == expected
+
+
 @pytest.mark.parametrize("option,value", [("method", "shooting"), ("solver", "osqp")])
 def test_bad_method_or_solver_message(vdp_path, option, value):
     expected = cli_error("run", vdp_path, f"--{option}", value)  # "--method: unknown method ..."
