@@ -332,6 +332,24 @@ class Plant {
   std::mutex busy_;
 };
 
+// A list (or tuple) of str, nothing else (a str is not a list of its letters).
+std::vector<std::string> string_list(py::handle obj, const std::string& name) {
+  if (py::isinstance<py::str>(obj) || !(py::isinstance<py::list>(obj) || py::isinstance<py::tuple>(obj)))
+    throw py::type_error(name + ": expected a list of str, got " + std::string(py::str(py::type::of(obj).attr("__name__"))));
+  std::vector<std::string> out;
+  for (py::handle h : obj) {
+    if (!py::isinstance<py::str>(h)) throw py::type_error(name + ": expected a list of str");
+    out.push_back(h.cast<std::string>());
+  }
+  return out;
+}
+
+void rename(Scenario& s, const std::vector<std::string>& states, const std::vector<std::string>& controls) {
+  std::unique_ptr<Model> model = s.problem.model->clone();
+  model->rename(states, controls);  // SetupError -> ValueError
+  s.problem.model = std::shared_ptr<const Model>(std::move(model));
+}
+
 py::dict vector_dict(const std::vector<std::string>& names, const std::vector<double>& values) {
   py::dict d;
   for (size_t i = 0; i < names.size(); ++i) d[py::str(names[i])] = values[i];
@@ -410,11 +428,18 @@ shape raises ValueError, a non-number TypeError.)doc")
                              "The model's name.")
       .def_property_readonly("nx", [](const Scenario& s) { return s.problem.nx(); }, "Number of states.")
       .def_property_readonly("nu", [](const Scenario& s) { return s.problem.nu(); }, "Number of inputs.")
-      .def_property_readonly("state_names", [](const Scenario& s) { return s.problem.model->info().state_names; },
-                             "The states' names, in the order of x.")
-      .def_property_readonly("control_names",
-                             [](const Scenario& s) { return s.problem.model->info().control_names; },
-                             "The inputs' names, in the order of u.")
+      .def_property(
+          "state_names", [](const Scenario& s) { return s.problem.model->info().state_names; },
+          [](Scenario& s, py::handle v) {
+            rename(s, string_list(v, "state_names"), s.problem.model->info().control_names);
+          },
+          "The states' names, in the order of x (summary.json, figures); set as a list of nx strings.")
+      .def_property(
+          "control_names", [](const Scenario& s) { return s.problem.model->info().control_names; },
+          [](Scenario& s, py::handle v) {
+            rename(s, s.problem.model->info().state_names, string_list(v, "control_names"));
+          },
+          "The inputs' names, in the order of u; set as a list of nu strings.")
       .def_property_readonly("state_units", [](const Scenario& s) { return s.problem.model->info().state_units; },
                              "The states' units ('' when dimensionless).")
       .def_property_readonly("control_units",

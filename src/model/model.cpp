@@ -26,6 +26,20 @@ double Model::parameter(const std::string& name) const {
   return info_.parameter_values[static_cast<size_t>(it - names.begin())];
 }
 
+void Model::rename(const std::vector<std::string>& state_names, const std::vector<std::string>& control_names) {
+  const auto check = [](const char* what, const std::vector<std::string>& names, int n) {
+    if (static_cast<int>(names.size()) != n)
+      throw SetupError(std::string(what) + ": expected " + std::to_string(n) + " names, got " +
+                       std::to_string(names.size()));
+    for (size_t i = 0; i < names.size(); ++i)
+      if (names[i].empty()) throw SetupError(std::string(what) + "[" + std::to_string(i + 1) + "]: must not be empty");
+  };
+  check("state_names", state_names, nx());
+  check("control_names", control_names, nu());
+  info_.state_names = state_names;
+  info_.control_names = control_names;
+}
+
 std::vector<std::string> builtin_model_names() { return {"van-der-pol", "cstr"}; }
 
 std::unique_ptr<Model> make_builtin_model(const std::string& name) {

@@ -35,6 +35,14 @@ def test_controller_loop_equals_run(scenario, method, solver):
     np.testing.assert_allclose(x_final, res.final_state, rtol=1e-12, atol=1e-12)
     assert status == res.status
     assert iters == res.iterations.tolist()
+    # Every controller gives its plan (after an ok step).
+    ctrl = nmpc.Controller(sc, method=method, solver=solver)
+    u = ctrl.step(sc.x0)
+    assert ctrl.status == "ok"
+    X, Uplan = ctrl.predicted_states(), ctrl.predicted_controls()
+    assert X.shape == (sc.N + 1, sc.nx) and Uplan.shape == (sc.N, sc.nu)
+    np.testing.assert_allclose(X[0], sc.x0, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(Uplan[0], u, rtol=1e-9, atol=1e-9)
 
 
 def rk4(f, x, u, h):

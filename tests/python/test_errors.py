@@ -40,6 +40,19 @@ def test_bad_file_message_equals_the_command_line(tmp_path, vdp_path, case):
     assert str(e.value) == expected
 
 
+def test_from_dict_message_equals_the_command_line(tmp_path, vdp_path):
+    from nmpc import _dict_to_toml
+    d = {"model": "van-der-pol", "Ts": 0.25, "N": 10, "steps": 5, "x0": [0.0, 1.0],
+         "cost": {"Q": [1.0, 1.0], "R": [1.0]}, "constraints": {"u_min": [2.0], "u_max": [1.0]}}
+    path = tmp_path / "from_dict.toml"
+    path.write_text(_dict_to_toml(d))
+    expected = cli_error("run", path)
+    assert "constraints.u_min" in expected
+    with pytest.raises(ValueError) as e:
+        nmpc.Scenario.from_dict(d, str(path))
+    assert str(e.value) == expected
+
+
 def test_missing_file_is_an_os_error(tmp_path):
     path = tmp_path / "missing.toml"
     expected = cli_error("run", path)

@@ -121,13 +121,37 @@ def test_wrong_types_raise_type_error(vdp_path, field, value):
 
 def test_parameters(cstr_path):
     sc = nmpc.load_scenario(cstr_path)
-    assert isinstance(sc.parameters, dict)
-    if sc.parameters:
-        name, value = next(iter(sc.parameters.items()))
-        sc.set_parameter(name, 1.5 * value)
-        assert sc.parameters[name] == 1.5 * value
-    with pytest.raises(ValueError):
+    assert sc.parameters["F0"] == 0.1 and len(sc.parameters) == 10
+    x, u = sc.x0, sc.us
+    h_dot = sc.f(x, u)[2]  # h' = (F0 - F) / (pi r^2): zero at F = F0
+    assert h_dot == 0.0
+    sc.set_parameter("F0", 0.2)
+    assert sc.parameters["F0"] == 0.2
+    assert sc.f(x, u)[2] == pytest.approx(0.1 / (np.pi * 0.219 ** 2), rel=1e-12)
+    with pytest.raises(ValueError) as e:
         sc.set_parameter("no_such_parameter", 1.0)
+    assert "has no parameter 'no_such_parameter'" in str(e.value)
+    with pytest.raises(TypeError):
+        sc.set_parameter("F0", "0.2")
+
+
+def test_names(cstr_path):
+    sc = nmpc.load_scenario(cstr_path)
+    sc.state_names = ["conc", "temp", "level"]
+    sc.control_names = ("Tc", "F")
+    assert sc.state_names == ["conc", "temp", "level"] and sc.control_names == ["Tc", "F"]
+    sc.steps = 2
+    assert nmpc.run(sc, "sl", "qp").summary["state_names"] == ["conc", "temp", "level"]
+    with pytest.raises(ValueError) as e:
+        sc.state_names = ["a", "b"]
+    assert str(e.value) == "state_names: expected 3 names, got 2"
+    with pytest.raises(ValueError):
+        sc.control_names = ["Tc", ""]
+    with pytest.raises(TypeError):
+        sc.state_names = "abc"
+    with pytest.raises(TypeError):
+        sc.control_names = ["Tc", 3]
+    assert sc.state_names == ["conc", "temp", "level"]
 
 
 def test_f_is_the_model(vdp_path):

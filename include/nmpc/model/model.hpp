@@ -53,6 +53,9 @@ class Model {
   /// Sets the parameter `name`; throws SetupError naming it if the model has no such parameter.
   void set_parameter(const std::string& name, double value);
   double parameter(const std::string& name) const;
+  /// Renames the states and inputs (names only: messages, files, figures). Throws SetupError naming
+  /// `state_names` or `control_names` when a count differs from nx or nu, or a name is empty.
+  void rename(const std::vector<std::string>& state_names, const std::vector<std::string>& control_names);
 
   /// xdot = f(x, u).
   virtual bool eval(ConstVectorRef x, ConstVectorRef u, VectorRef xdot) const = 0;
