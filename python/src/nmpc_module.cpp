@@ -26,9 +26,9 @@ namespace py = pybind11;
 namespace nmpc::python {
 namespace {
 
-// IPOPT 3.11 with MUMPS (Debian 12's) is not safe to call from two threads at once: every IPOPT
-// solve started from Python holds this lock, so such solves are serialized, never concurrent. Our
-// SQP and QP solvers have no shared state and run in parallel.
+// MUMPS is not thread-safe and IPOPT guards its calls to it only from 3.14 on (coin-or/Ipopt#733);
+// Debian 12 has IPOPT 3.11.9. So every IPOPT solve started from Python holds this lock: such solves
+// are serialized, never concurrent. Our SQP and QP solvers share no state and run in parallel.
 std::mutex& ipopt_mutex() {
   static std::mutex m;
   return m;
