@@ -17,6 +17,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -178,6 +180,20 @@ Scenario load(const std::filesystem::path& path) {
   }
 }
 
+// After a closed-loop step, at most every 50 ms: a pending Ctrl-C (in the main thread) ends the
+// run with KeyboardInterrupt. Python handles signals in the main thread only; elsewhere the check
+// returns at once.
+std::function<void(int)> signal_check() {
+  auto last = std::make_shared<std::chrono::steady_clock::time_point>(std::chrono::steady_clock::now());
+  return [last](int) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now - *last < std::chrono::milliseconds(50)) return;
+    *last = now;
+    py::gil_scoped_acquire gil;
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+  };
+}
+
 py::dict run_closed_loop(const Scenario& scenario, const std::optional<std::string>& method,
                          const std::optional<std::string>& solver, bool progress) {
   const auto [m, k] = resolve(scenario, method, solver);
@@ -187,7 +203,7 @@ py::dict run_closed_loop(const Scenario& scenario, const std::optional<std::stri
     py::gil_scoped_release release;
     std::unique_lock<std::mutex> lock(ipopt_mutex(), std::defer_lock);
     if (uses_ipopt(k)) lock.lock();
-    r = run_scenario(s, m, k, progress);
+    r = run_scenario(s, m, k, progress, signal_check());
   }
   const Index steps = r.log.steps();
   py::array_t<double> t(steps), time(steps);

@@ -25,7 +25,8 @@ std::vector<std::pair<Method, SolverKind>> available_pairs() {
           {Method::SuccessiveLinearization, SolverKind::Ipopt}};
 }
 
-RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver, bool progress) {
+RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver, bool progress,
+                       const std::function<void(int)>& after_step) {
   ControllerOptions options = scenario.controller;
   options.method = method;
   options.solver = solver;
@@ -46,6 +47,7 @@ RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solve
   // Live progress: rewritten in place on a terminal, a line every quarter of the run otherwise.
   const int quarter = std::max(1, scenario.steps / 4);
   r.log = simulate_closed_loop(scenario.problem, *controller, plant, scenario.x0, scenario.steps, [&](int k) {
+    if (after_step) after_step(k);
     if (!progress) return;
     if (tty)
       std::fprintf(stderr, "\r%s: step %d/%d, %.1f s", label.c_str(), k + 1, scenario.steps, elapsed());

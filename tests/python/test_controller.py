@@ -135,3 +135,32 @@ def test_failed_solve_reports_a_status(vdp_path):
     u = ctrl.step([2.0, -1.0])
     assert ctrl.status != "ok" and ctrl.fallback
     assert sc.u_min[0] <= u[0] <= sc.u_max[0]
+
+
+def test_ctrl_c_stops_a_run():
+    # A closed loop of hours, interrupted by SIGINT after 0.5 s: KeyboardInterrupt within a second
+    # or so, and the interpreter goes on (the next run works). In a child process, so that the
+    # signal reaches nobody else.
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent(f"""
+        import os, signal, threading, time, nmpc
+        sc = nmpc.load_scenario({str(EXAMPLES / "cstr.toml")!r})
+        sc.steps = 1000000
+        threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        t0 = time.monotonic()
+        try:
+            nmpc.run(sc, method="ms", solver="ipopt")
+            print("not interrupted")
+        except KeyboardInterrupt:
+            print("interrupted after %.2f s" % (time.monotonic() - t0))
+        sc.steps = 3
+        print("next run:", nmpc.run(sc, method="ms", solver="ipopt").steps)
+    """)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith("interrupted after"), p.stdout
+    assert float(lines[0].split()[2]) < 5.0
+    assert lines[1] == "next run: 3"

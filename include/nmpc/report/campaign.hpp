@@ -13,6 +13,7 @@
 #include "nmpc/scenario/scenario.hpp"
 
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -24,7 +25,10 @@ std::vector<std::pair<Method, SolverKind>> available_pairs();
 
 /// Runs the closed loop of `scenario` with `method` x `solver`; with `progress`, reports it on
 /// stderr. A method x solver the scenario cannot use throws ScenarioError naming the scenario.
-RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver, bool progress = true);
+/// `after_step(k)`, when given, is called after step k; an exception it throws ends the run and
+/// leaves run_scenario (how the Python package stops a run on Ctrl-C).
+RunRecord run_scenario(const Scenario& scenario, Method method, SolverKind solver, bool progress = true,
+                       const std::function<void(int)>& after_step = {});
 
 /// Writes the run's trajectory.csv and summary.json into dir.
 void write_record(const std::filesystem::path& dir, const Scenario& scenario, const RunRecord& record);
