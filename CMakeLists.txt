@@ -88,6 +88,14 @@ target_link_libraries(nmpc PUBLIC Eigen3::Eigen
 nmpc_set_warnings(nmpc)
 target_compile_definitions(nmpc PRIVATE NMPC_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
   NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+# The compiler and flags that build a scenario file's text model (src/model/model_jit.cpp): the
+# Release flags of this build, whatever the build type of the library itself.
+get_target_property(NMPC_JIT_EIGEN_INCLUDE Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+list(GET NMPC_JIT_EIGEN_INCLUDE 0 NMPC_JIT_EIGEN_INCLUDE)
+set(NMPC_JIT_FLAGS -std=c++20 -O2 -DNDEBUG -fPIC -shared -fvisibility=hidden -fvisibility-inlines-hidden)
+string(REPLACE ";" "\\n" NMPC_JIT_FLAGS_LINES "${NMPC_JIT_FLAGS}")
+configure_file(cmake/nmpc_jit_config.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/nmpc_jit_config.hpp @ONLY)
+target_include_directories(nmpc PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 set_target_properties(nmpc PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 # The command-line program.
@@ -98,6 +106,17 @@ target_link_libraries(nmpc_cli PRIVATE nmpc CLI11::CLI11 nlohmann_json::nlohmann
 target_compile_definitions(nmpc_cli PRIVATE NMPC_VERSION="${PROJECT_VERSION}"
   NMPC_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 nmpc_set_warnings(nmpc_cli)
+# Open MPI for `mpirun -n K nmpc sweep`; without it the sweep runs on worker processes only.
+# The C API through the C++ compiler (the project enables no C); MPI's C++ bindings are not used.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI COMPONENTS CXX QUIET)
+if(MPI_CXX_FOUND)
+  target_link_libraries(nmpc_cli PRIVATE MPI::MPI_CXX)
+  target_compile_definitions(nmpc_cli PRIVATE NMPC_WITH_MPI=1)
+  message(STATUS "nmpc sweep: MPI found (${MPI_CXX_LIBRARIES})")
+else()
+  message(STATUS "nmpc sweep: MPI not found, mpirun is not supported")
+endif()
 
 if(NMPC_BUILD_PYTHON)
   set(NMPC_PYTHON_BUILD_DIR ${PROJECT_BINARY_DIR}/python)
@@ -120,8 +139,10 @@ install(TARGETS nmpc EXPORT nmpcTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(FILES examples/vdp.toml examples/cstr.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
-install(PROGRAMS scripts/plot_runs.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
+install(FILES examples/vdp.toml examples/cstr.toml examples/vdp_text.toml examples/cstr_text.toml
+  examples/quadrotor.toml examples/quadruple_tank.toml examples/vdp_sweep.toml examples/cstr_k0_sweep.toml
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
+install(PROGRAMS scripts/plot_runs.py scripts/plot_sweep.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
 include(CMakePackageConfigHelpers)
 configure_package_config_file(cmake/nmpcConfig.cmake.in

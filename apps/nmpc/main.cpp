@@ -1,4 +1,4 @@
-// The nmpc command line (SPEC.md): run, compare, paper, bench.
+// The nmpc command line (SPEC.md): run, compare, paper, bench, sweep.
 #include "runner.hpp"
 
 #include <CLI/CLI.hpp>
@@ -77,7 +77,10 @@ int main(int argc, char** argv) {
   paper->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios' (a shortened run)")
       ->check(CLI::Range(1, 1000000));
 
-  auto* bench = app.add_subcommand("bench", "Per-step timing of every method x solver on both paper scenarios");
+  auto* bench = app.add_subcommand(
+      "bench", "Per-step timing of every method x solver on the given scenarios (default: both paper scenarios)");
+  std::vector<std::string> bench_files;
+  bench->add_option("scenarios", bench_files, "Scenario files (TOML); none: the paper's vdp.toml and cstr.toml");
   std::string bench_out = "bench";
   bench->add_option("--out", bench_out, "Output directory for bench.json")->capture_default_str();
   int repeats = 5;
@@ -86,6 +89,16 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 1000));
   bench->add_option("--steps", steps_override, "Closed-loop steps instead of the scenarios'")
       ->check(CLI::Range(1, 1000000));
+
+  auto* sweep = app.add_subcommand(
+      "sweep", "A campaign over the scenario's [sweep] table: initial states, plant parameters, method x solver "
+               "pairs; resumable; under mpirun, across the ranks");
+  sweep->add_option("scenario", scenario, "Scenario file (TOML) with a [sweep] table")->required();
+  std::string sweep_out = "sweep";
+  sweep->add_option("--out", sweep_out, "Output directory (a stopped sweep continues there)")->capture_default_str();
+  int jobs = 0;
+  sweep->add_option("--jobs", jobs, "Worker processes (default: every core; 1 under mpirun)")
+      ->check(CLI::Range(1, 1024));
 
   try {
     app.parse(argc, argv);
@@ -111,8 +124,11 @@ int main(int argc, char** argv) {
       std::printf("report: %s\n", (std::filesystem::path(paper_out) / "report.md").c_str());
       return kExitOk;
     }
+    if (*sweep) return command_sweep(scenario, sweep_out, jobs);
     if (*bench) {
-      std::vector<Scenario> scenarios = paper_scenarios();
+      std::vector<Scenario> scenarios;
+      if (bench_files.empty()) scenarios = paper_scenarios();
+      for (const std::string& f : bench_files) scenarios.push_back(load_scenario(f));
       for (Scenario& sc : scenarios)
         if (steps_override > 0) sc.steps = steps_override;
       run_bench(scenarios, repeats, bench_out);

@@ -326,7 +326,7 @@ class Controller {
 /// The scenario's plant (CVODES over one sample), for a Python loop around a Controller.
 class Plant {
  public:
-  explicit Plant(const Scenario& s) : problem_(s.problem), integrator_(*s.problem.model, s.plant) {}
+  explicit Plant(const Scenario& s) : problem_(s.problem), integrator_(s.plant_or_model(), s.plant) {}
   py::array_t<double> step(py::handle x_obj, py::handle u_obj) {
     const Vector x = vector_arg(x_obj, problem_.nx(), "x", "one per state", false);
     const Vector u = vector_arg(u_obj, problem_.nu(), "u", "one per input", false);
@@ -479,7 +479,8 @@ shape raises ValueError, a non-number TypeError.)doc")
             s.problem.model = std::shared_ptr<const Model>(std::move(model));
           },
           py::arg("name"), py::arg("value"),
-          "Sets a model parameter (for controller and plant). ValueError if the model has no such parameter.")
+          "Sets a parameter of the controller's model (and of the plant, unless [plant] gives the plant its own "
+          "parameters). ValueError if the model has no such parameter.")
       .def_property(
           "N", [](const Scenario& s) { return s.problem.N; },
           [](Scenario& s, py::handle v) {
