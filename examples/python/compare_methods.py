@@ -3,27 +3,40 @@ figure with every method's states and inputs.
 
     python3 examples/python/compare_methods.py [SCENARIO.toml] [--steps N] [--out FIGURE.png]
 
-Default scenario: the paper's CSTR (examples/cstr.toml). Needs the package `nmpc` (installed, or
-PYTHONPATH=build/python) and matplotlib for the figure."""
+Without a scenario file the plant is the one below, a text model given as strings (a Van der Pol
+oscillator with a stronger damping, mu = 1.5): how a Python user brings a plant of their own.
+Needs the package `nmpc` (installed, or PYTHONPATH=build/python) and matplotlib for the figure."""
 import argparse
-import pathlib
 
 import numpy as np
 
 import nmpc
 
-HERE = pathlib.Path(__file__).resolve().parent
 METHODS = [("multiple-shooting", "sqp"), ("collocation", "sqp"), ("successive-linearization", "qp")]
+
+# A plant of one's own: the model as strings (docs/text_models.md), the rest as in a scenario file.
+PLANT = {
+    "name": "oscillator",
+    "Ts": 0.25, "N": 12, "steps": 40, "x0": [0.0, 1.5],
+    "model": {
+        "states": ["x1", "x2"], "controls": ["u"],
+        "parameters": {"mu": 1.5},
+        "definitions": {"damping": "mu*(1 - x2^2)"},
+        "ode": {"x1": "damping*x1 - x2 + u", "x2": "x1"},
+    },
+    "cost": {"Q": [1.0, 1.0], "R": [1.0]},
+    "constraints": {"u_min": [-0.75], "u_max": [1.0]},
+}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("scenario", nargs="?", default=str(HERE.parent / "cstr.toml"))
+    ap.add_argument("scenario", nargs="?", help="a scenario file (default: the plant above, given as strings)")
     ap.add_argument("--steps", type=int, help="closed-loop steps instead of the scenario's")
     ap.add_argument("--out", default="compare_methods.png", help="the figure (PNG, SVG, PDF by suffix)")
     args = ap.parse_args()
 
-    sc = nmpc.load_scenario(args.scenario)
+    sc = nmpc.load_scenario(args.scenario) if args.scenario else nmpc.Scenario.from_dict(PLANT)
     if args.steps:
         sc.steps = args.steps
     results = [nmpc.run(sc, method=m, solver=s) for m, s in METHODS]
