@@ -24,6 +24,10 @@ CHECK = textwrap.dedent("""
     sc = nmpc.load_scenario(examples + "/vdp.toml")
     res = nmpc.run(sc, method="ms", solver="sqp")
     assert res.x.shape == (40, 2) and res.summary["failures"] == 0
+    # A text model compiles against the installed headers (a fresh cache: NMPC_CACHE_DIR).
+    text = nmpc.load_scenario(examples + "/vdp_text.toml")
+    text.steps = 5
+    assert nmpc.run(text, method="ms", solver="sqp").summary["failures"] == 0
     print("installed nmpc OK:", nmpc.__file__)
 """)
 
@@ -41,6 +45,10 @@ def test_install_into_a_prefix_and_import_from_there():
     # A clean environment: only the installed package on the path, nothing from the build tree.
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "LD_LIBRARY_PATH")}
     env["PYTHONPATH"] = str(site)
+    env.pop("NMPC_INCLUDE_DIR", None)
+    cache = prefix / "model-cache"
+    cache.mkdir(mode=0o700)
+    env["NMPC_CACHE_DIR"] = str(cache)
     p = subprocess.run([sys.executable, "-c", CHECK, str(prefix.resolve())], env=env, cwd=str(prefix),
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
