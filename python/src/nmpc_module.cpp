@@ -16,6 +16,9 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -25,9 +28,9 @@ namespace py = pybind11;
 namespace nmpc::python {
 namespace {
 
-// IPOPT 3.11 with MUMPS (Debian 12's) is not safe to call from two threads at once: every IPOPT
-// solve started from Python holds this lock, so such solves are serialized, never concurrent. Our
-// SQP and QP solvers have no shared state and run in parallel.
+// MUMPS is not thread-safe and IPOPT guards its calls to it only from 3.14 on (coin-or/Ipopt#733);
+// Debian 12 has IPOPT 3.11.9. So every IPOPT solve started from Python holds this lock: such solves
+// are serialized, never concurrent. Our SQP and QP solvers share no state and run in parallel.
 std::mutex& ipopt_mutex() {
   static std::mutex m;
   return m;
@@ -161,18 +164,34 @@ std::pair<Method, SolverKind> resolve(const Scenario& s, const std::optional<std
 }
 
 Scenario load(const std::filesystem::path& path) {
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) {
-    // The library's message, as an OSError (FileNotFoundError) with errno set.
-    try {
-      load_scenario(path);
-    } catch (const ScenarioError& e) {
-      // str(error) is the message alone (no "[Errno 2]" prefix), as the command line prints it.
-      PyErr_SetString(PyExc_FileNotFoundError, e.what());
-      throw py::error_already_set();
-    }
+  try {
+    return load_scenario(path);
+  } catch (const ScenarioError& e) {
+    // A file that cannot be read is an OSError (FileNotFoundError when missing, IsADirectoryError
+    // for a folder) with the library's message alone, as the command line prints it.
+    std::error_code ec;
+    const bool readable = std::filesystem::is_regular_file(path, ec) && std::ifstream(path).good();
+    if (readable) throw;
+    PyObject* type = !std::filesystem::exists(path, ec)       ? PyExc_FileNotFoundError
+                     : std::filesystem::is_directory(path, ec) ? PyExc_IsADirectoryError
+                                                               : PyExc_OSError;
+    PyErr_SetString(type, e.what());
+    throw py::error_already_set();
   }
-  return load_scenario(path);
+}
+
+// After a closed-loop step, at most every 50 ms: a pending Ctrl-C (in the main thread) ends the
+// run with KeyboardInterrupt. Python handles signals in the main thread only; elsewhere the check
+// returns at once.
+std::function<void(int)> signal_check() {
+  auto last = std::make_shared<std::chrono::steady_clock::time_point>(std::chrono::steady_clock::now());
+  return [last](int) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now - *last < std::chrono::milliseconds(50)) return;
+    *last = now;
+    py::gil_scoped_acquire gil;
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+  };
 }
 
 py::dict run_closed_loop(const Scenario& scenario, const std::optional<std::string>& method,
@@ -184,7 +203,7 @@ py::dict run_closed_loop(const Scenario& scenario, const std::optional<std::stri
     py::gil_scoped_release release;
     std::unique_lock<std::mutex> lock(ipopt_mutex(), std::defer_lock);
     if (uses_ipopt(k)) lock.lock();
-    r = run_scenario(s, m, k, progress);
+    r = run_scenario(s, m, k, progress, signal_check());
   }
   const Index steps = r.log.steps();
   py::array_t<double> t(steps), time(steps);
@@ -329,6 +348,24 @@ class Plant {
   std::mutex busy_;
 };
 
+// A list (or tuple) of str, nothing else (a str is not a list of its letters).
+std::vector<std::string> string_list(py::handle obj, const std::string& name) {
+  if (py::isinstance<py::str>(obj) || !(py::isinstance<py::list>(obj) || py::isinstance<py::tuple>(obj)))
+    throw py::type_error(name + ": expected a list of str, got " + std::string(py::str(py::type::of(obj).attr("__name__"))));
+  std::vector<std::string> out;
+  for (py::handle h : obj) {
+    if (!py::isinstance<py::str>(h)) throw py::type_error(name + ": expected a list of str");
+    out.push_back(h.cast<std::string>());
+  }
+  return out;
+}
+
+void rename(Scenario& s, const std::vector<std::string>& states, const std::vector<std::string>& controls) {
+  std::unique_ptr<Model> model = s.problem.model->clone();
+  model->rename(states, controls);  // SetupError -> ValueError
+  s.problem.model = std::shared_ptr<const Model>(std::move(model));
+}
+
 py::dict vector_dict(const std::vector<std::string>& names, const std::vector<double>& values) {
   py::dict d;
   for (size_t i = 0; i < names.size(); ++i) d[py::str(names[i])] = values[i];
@@ -407,13 +444,25 @@ shape raises ValueError, a non-number TypeError.)doc")
                              "The model's name.")
       .def_property_readonly("nx", [](const Scenario& s) { return s.problem.nx(); }, "Number of states.")
       .def_property_readonly("nu", [](const Scenario& s) { return s.problem.nu(); }, "Number of inputs.")
-      .def_property_readonly("state_names", [](const Scenario& s) { return s.problem.model->info().state_names; })
-      .def_property_readonly("control_names",
-                             [](const Scenario& s) { return s.problem.model->info().control_names; })
-      .def_property_readonly("state_units", [](const Scenario& s) { return s.problem.model->info().state_units; })
+      .def_property(
+          "state_names", [](const Scenario& s) { return s.problem.model->info().state_names; },
+          [](Scenario& s, py::handle v) {
+            rename(s, string_list(v, "state_names"), s.problem.model->info().control_names);
+          },
+          "The states' names, in the order of x (summary.json, figures); set as a list of nx strings.")
+      .def_property(
+          "control_names", [](const Scenario& s) { return s.problem.model->info().control_names; },
+          [](Scenario& s, py::handle v) {
+            rename(s, s.problem.model->info().state_names, string_list(v, "control_names"));
+          },
+          "The inputs' names, in the order of u; set as a list of nu strings.")
+      .def_property_readonly("state_units", [](const Scenario& s) { return s.problem.model->info().state_units; },
+                             "The states' units ('' when dimensionless).")
       .def_property_readonly("control_units",
-                             [](const Scenario& s) { return s.problem.model->info().control_units; })
-      .def_property_readonly("time_unit", [](const Scenario& s) { return s.problem.model->info().time_unit; })
+                             [](const Scenario& s) { return s.problem.model->info().control_units; },
+                             "The inputs' units.")
+      .def_property_readonly("time_unit", [](const Scenario& s) { return s.problem.model->info().time_unit; },
+                             "The unit of t and Ts.")
       .def_property_readonly(
           "parameters",
           [](const Scenario& s) {
@@ -430,7 +479,8 @@ shape raises ValueError, a non-number TypeError.)doc")
             s.problem.model = std::shared_ptr<const Model>(std::move(model));
           },
           py::arg("name"), py::arg("value"),
-          "Sets a model parameter (for controller and plant). ValueError if the model has no such parameter.")
+          "Sets a parameter of the controller's model (and of the plant, unless [plant] gives the plant its own "
+          "parameters). ValueError if the model has no such parameter.")
       .def_property(
           "N", [](const Scenario& s) { return s.problem.N; },
           [](Scenario& s, py::handle v) {
@@ -527,6 +577,23 @@ shape raises ValueError, a non-number TypeError.)doc")
             return to_numpy(xdot);
           },
           py::arg("x"), py::arg("u"), "The model's right-hand side x' = f(x, u), shape (nx,).")
+      .def(
+          "rk4",
+          [](const Scenario& s, py::handle x_obj, py::handle u_obj, py::handle h_obj, py::handle m_obj) {
+            const Vector x = vector_arg(x_obj, s.problem.nx(), "x", "one per state", false);
+            const Vector u = vector_arg(u_obj, s.problem.nu(), "u", "one per input", false);
+            const double h = real_arg(h_obj, "h");
+            const long long steps = integer_arg(m_obj, "steps");
+            if (!(h > 0.0) || !std::isfinite(h)) throw py::value_error("h: must be a positive finite number");
+            if (steps < 1 || steps > 1000000) throw py::value_error("steps: must be an integer in [1, 1000000]");
+            Vector x_next(s.problem.nx());
+            if (!s.problem.model->rk4(x, u, h, static_cast<int>(steps), x_next))
+              throw py::value_error("rk4: the model is not finite along the step");
+            return to_numpy(x_next);
+          },
+          py::arg("x"), py::arg("u"), py::arg("h"), py::arg("steps") = 1,
+          "`steps` classical RK4 steps of size h/steps with u held (the map multiple shooting "
+          "uses), shape (nx,).")
       .def("__repr__", [](const Scenario& s) {
         return "<nmpc.Scenario '" + s.name + "': model " + s.problem.model->info().name + ", nx " +
                std::to_string(s.problem.nx()) + ", nu " + std::to_string(s.problem.nu()) + ", N " +
@@ -565,7 +632,8 @@ during the solve; one controller serves one thread at a time (a concurrent call 
                              "The last step's status: 'ok' or the failure's word ('' before a step).")
       .def_property_readonly("solve_time_s", [](const Controller& c) { return c.last().time_s; },
                              "Wall time of the last step, seconds (the C++ step, as trajectory.csv's).")
-      .def_property_readonly("iterations", [](const Controller& c) { return c.last().iterations; })
+      .def_property_readonly("iterations", [](const Controller& c) { return c.last().iterations; },
+                             "The last step's solver iterations.")
       .def_property_readonly("fallback", [](const Controller& c) { return c.last().fallback; },
                              "True when the last input is the fallback, not the solver's.")
       .def_property_readonly("_call_time_s", &Controller::call_time_s,

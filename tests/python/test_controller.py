@@ -35,6 +35,14 @@ def test_controller_loop_equals_run(scenario, method, solver):
     np.testing.assert_allclose(x_final, res.final_state, rtol=1e-12, atol=1e-12)
     assert status == res.status
     assert iters == res.iterations.tolist()
+    # Every controller gives its plan (after an ok step).
+    ctrl = nmpc.Controller(sc, method=method, solver=solver)
+    u = ctrl.step(sc.x0)
+    assert ctrl.status == "ok"
+    X, Uplan = ctrl.predicted_states(), ctrl.predicted_controls()
+    assert X.shape == (sc.N + 1, sc.nx) and Uplan.shape == (sc.N, sc.nu)
+    np.testing.assert_allclose(X[0], sc.x0, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(Uplan[0], u, rtol=1e-9, atol=1e-9)
 
 
 def rk4(f, x, u, h):
@@ -60,6 +68,28 @@ def test_python_rk4_plant(vdp_path):
         for _ in range(20):
             x = rk4(sc.f, x, u, sc.Ts / 20)
     assert np.linalg.norm(x) < 1e-2
+
+
+@pytest.mark.parametrize("scenario", ["vdp", "cstr"])
+def test_python_rk4_plant_equals_the_cpp_rk4_plant(scenario):
+    # The same loop twice: the plant an RK4 written here on sc.f, then the library's RK4
+    # (sc.rk4); the controller sees the same states to rounding, so the loops agree to 1e-12.
+    sc = nmpc.load_scenario(EXAMPLES / f"{scenario}.toml")
+    sc.steps = 30
+    loops = []
+    for plant in (lambda x, u: rk4(sc.f, x, u, sc.Ts), lambda x, u: sc.rk4(x, u, sc.Ts, 1)):
+        ctrl = nmpc.Controller(sc, method="ms", solver="sqp")
+        x, X, U = sc.x0, [], []
+        for _ in range(sc.steps):
+            u = ctrl.step(x)
+            X.append(x)
+            U.append(u)
+            x = plant(x, u)
+        loops.append((np.array(X), np.array(U)))
+    scale_x = np.abs(loops[1][0]).max(axis=0)
+    scale_u = np.abs(loops[1][1]).max(axis=0)
+    np.testing.assert_allclose(loops[0][0] / scale_x, loops[1][0] / scale_x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(loops[0][1] / scale_u, loops[1][1] / scale_u, rtol=0, atol=1e-12)
 
 
 def test_prediction_and_reset(vdp_path):
@@ -105,3 +135,32 @@ def test_failed_solve_reports_a_status(vdp_path):
     u = ctrl.step([2.0, -1.0])
     assert ctrl.status != "ok" and ctrl.fallback
     assert sc.u_min[0] <= u[0] <= sc.u_max[0]
+
+
+def test_ctrl_c_stops_a_run():
+    # A closed loop of hours, interrupted by SIGINT after 0.5 s: KeyboardInterrupt within a second
+    # or so, and the interpreter goes on (the next run works). In a child process, so that the
+    # signal reaches nobody else.
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent(f"""
+        import os, signal, threading, time, nmpc
+        sc = nmpc.load_scenario({str(EXAMPLES / "cstr.toml")!r})
+        sc.steps = 1000000
+        threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        t0 = time.monotonic()
+        try:
+            nmpc.run(sc, method="ms", solver="ipopt")
+            print("not interrupted")
+        except KeyboardInterrupt:
+            print("interrupted after %.2f s" % (time.monotonic() - t0))
+        sc.steps = 3
+        print("next run:", nmpc.run(sc, method="ms", solver="ipopt").steps)
+    """)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith("interrupted after"), p.stdout
+    assert float(lines[0].split()[2]) < 5.0
+    assert lines[1] == "next run: 3"
