@@ -41,8 +41,9 @@ void store_message(const SweepRun& run, const std::vector<char>& buffer) {
     throw std::runtime_error("sweep: cannot write the result of case " + std::to_string(id));
 }
 
-// Receives whatever has arrived (or, with `block`, the next message); returns false for a rank's "done".
-bool receive(const SweepRun& run, bool block, int& done_ranks) {
+// Receives one message if one has arrived (or, with `block`, waits for it): a case's rows, stored
+// (counted in `stored`), or a rank's "done" (counted in `done_ranks`). False when nothing came.
+bool receive(const SweepRun& run, bool block, int& done_ranks, long long& stored) {
   int flag = 0;
   MPI_Status status;
   if (block)
@@ -54,8 +55,12 @@ bool receive(const SweepRun& run, bool block, int& done_ranks) {
   MPI_Get_count(&status, MPI_CHAR, &count);
   std::vector<char> buffer(static_cast<size_t>(count));
   MPI_Recv(buffer.data(), count, MPI_CHAR, status.MPI_SOURCE, status.MPI_TAG, MPI_COMM_WORLD, MPI_STATUS_IGNORE);
-  if (status.MPI_TAG == kTagDone) ++done_ranks;
-  else store_message(run, buffer);
+  if (status.MPI_TAG == kTagDone) {
+    ++done_ranks;
+  } else {
+    store_message(run, buffer);
+    ++stored;
+  }
   return true;
 }
 
@@ -94,17 +99,16 @@ int sweep_mpi(const std::string& path, const std::string& out) {
     const auto progress = sweep_progress_printer("[" + s.name + "] sweep on " + std::to_string(size) + " ranks");
     const auto start = std::chrono::steady_clock::now();
     int done_ranks = 0;
+    long long stored = 0;  // rank 0: cases stored so far, its own and those received
     for (long long k = rank; k < total; k += size) {
       const long long id = todo[static_cast<size_t>(k)];
       const std::string rows = run->run_case(id);
       if (rank == 0) {
         if (!run->store(id, rows)) throw std::runtime_error("sweep: cannot write the result of case " + std::to_string(id));
-        while (receive(*run, false, done_ranks)) {
+        ++stored;
+        while (receive(*run, false, done_ranks, stored)) {
         }
-        long long finished = 0;
-        for (long long j = 0; j < total; ++j) finished += run->is_done(todo[static_cast<size_t>(j)]) ? 1 : 0;
-        progress(finished, total,
-                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+        progress(stored, total, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
       } else {
         std::vector<char> buffer(sizeof id + rows.size());
         std::memcpy(buffer.data(), &id, sizeof id);
@@ -113,7 +117,7 @@ int sweep_mpi(const std::string& path, const std::string& out) {
       }
     }
     if (rank == 0) {
-      while (done_ranks < size - 1) receive(*run, true, done_ranks);
+      while (done_ranks < size - 1) receive(*run, true, done_ranks, stored);
       run->finish();
       print_summary(out, total, run->cases());
     } else {
