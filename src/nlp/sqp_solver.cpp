@@ -756,15 +756,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
         Search s = filter_search(w, f, watch, alpha, f_trial, r);
         if (s == Search::FullStepRefused) {
           // Start the watchdog: save the point and its step, take the full step on trial.
-          w_wd_ = w;
-          lambda_wd_ = lambda;
-          z_wd_ = z;
-          f_wd_ = f;
-          g_wd_ = g_;
-          grad_wd_ = grad_;
-          p_wd_ = p_;
-          lambda_qp_wd_ = lambda_qp_;
-          z_qp_wd_ = z_qp_;
+          save_watchdog_point(w, lambda, z, f);
           watchdog_left = options_.watchdog_iterations;
           w_trial_ = w + p_;
           alpha = 1.0;
@@ -815,6 +807,18 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       return r;
     }
   }
+}
+
+void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f) {
+  w_wd_ = w;
+  lambda_wd_ = lambda;
+  z_wd_ = z;
+  f_wd_ = f;
+  g_wd_ = g_;
+  grad_wd_ = grad_;
+  p_wd_ = p_;
+  lambda_qp_wd_ = lambda_qp_;
+  z_qp_wd_ = z_qp_;
 }
 
 void SqpSolver::restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f) {

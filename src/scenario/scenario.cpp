@@ -204,6 +204,25 @@ std::string safe_file_name(const std::string& stem) {
   return out;
 }
 
+// Sets the parameters `name = value` of `table` (scenario key `prefix`) on the model; a name the
+// model does not have, or a value that is not a finite number, is refused. Returns them in order.
+std::vector<std::pair<std::string, double>> set_parameters(const Reader& in, const toml::table& table,
+                                                          const std::string& prefix, Model& model) {
+  std::vector<std::pair<std::string, double>> set;
+  for (const auto& [k, node] : table) {
+    const std::string name(k.str()), key = prefix + "." + name;
+    const double v = in.number(key, &node);
+    if (!std::isfinite(v)) in.fail(key, "must be finite", &node);
+    try {
+      model.set_parameter(name, v);
+    } catch (const SetupError& e) {
+      in.fail(key, e.what(), &node);
+    }
+    set.emplace_back(name, v);
+  }
+  return set;
+}
+
 // The keys of a [model] table that defines a model.
 const std::vector<std::string>& text_model_keys() {
   static const std::vector<std::string> k = {"name",          "states",    "controls",    "state_units",
@@ -470,18 +489,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
       return n;
     }() + ") or a table defining one ([model] with states, controls and ode)", model_node);
   }
-  if (const toml::table* params = root["parameters"].as_table()) {
-    for (const auto& [k, node] : *params) {
-      const std::string key = "parameters." + std::string(k.str());
-      const double v = in.number(key, &node);
-      if (!std::isfinite(v)) in.fail(key, "must be finite", &node);
-      try {
-        model->set_parameter(std::string(k.str()), v);
-      } catch (const SetupError& e) {
-        in.fail(key, e.what(), &node);
-      }
-    }
-  }
+  if (const toml::table* params = root["parameters"].as_table()) set_parameters(in, *params, "parameters", *model);
   const int nx = model->nx(), nu = model->nu();
 
   OcpProblem& p = s.problem;
@@ -617,17 +625,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     const toml::table* t = n->as_table();
     if (t == nullptr) in.fail("plant.parameters", "must be a table ([plant.parameters])", n);
     auto plant_model = p.model->clone();
-    for (const auto& [k, node] : *t) {
-      const std::string key = "plant.parameters." + std::string(k.str());
-      const double v = in.number(key, &node);
-      if (!std::isfinite(v)) in.fail(key, "must be finite", &node);
-      try {
-        plant_model->set_parameter(std::string(k.str()), v);
-      } catch (const SetupError& e) {
-        in.fail(key, e.what(), &node);
-      }
-      s.plant_parameters.emplace_back(std::string(k.str()), v);
-    }
+    s.plant_parameters = set_parameters(in, *t, "plant.parameters", *plant_model);
     s.plant_model = std::shared_ptr<const Model>(std::move(plant_model));
   }
   const auto std_vector = [&](const char* key, int size) {

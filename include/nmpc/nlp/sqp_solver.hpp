@@ -274,6 +274,8 @@ class SqpSolver {
   double f_wd_ = 0.0;
   /// Back to the watchdog's saved point: w, the multipliers, f, the constraints, the gradient, the
   /// step and the QP's multipliers.
+  /// The watchdog's saved point: the iterate, its multipliers, evaluations and QP step.
+  void save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f);
   void restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f);
   /// The l1-merit Armijo backtracking along p_ (mu is raised as needed). False when alpha fell
   /// below min_step.
