@@ -127,7 +127,7 @@ void prepare_cache_dir(const fs::path& dir) {
   }
 }
 
-using CreateFn = Model* (*)(const ModelInfo*);
+using CreateFn = void* (*)(const ModelInfo*);
 using AbiFn = int (*)();
 using KeyFn = const char* (*)();
 
@@ -193,8 +193,12 @@ JitOptions JitOptions::from_environment() {
   return o;
 }
 
-std::unique_ptr<Model> compile_text_model(const TextModelGraph& model, const JitOptions& options, JitLoad* load) {
-  const auto start = std::chrono::steady_clock::now();
+namespace {
+
+// The generated library's create function for `model` of `kind`: from this process's table, the
+// cache, or the compiler.
+CreateFn load_generated(const TextModelGraph& model, GeneratedCode kind, const JitOptions& options, JitLoad& info,
+                        fs::path& so_out) {
   std::lock_guard<std::mutex> lock(jit_mutex());
   if (options.compiler.empty()) throw JitError("no C++ compiler is set to compile the text model (set NMPC_CXX)");
 
@@ -210,11 +214,10 @@ std::unique_ptr<Model> compile_text_model(const TextModelGraph& model, const Jit
     h.add(d);
     h.add(header_digest(d));
   }
-  h.add(generate_text_model_code(model, ""));
+  h.add(generate_text_model_code(model, "", kind));
   const std::string key = h.hex();
-  const std::string source = generate_text_model_code(model, key);
+  const std::string source = generate_text_model_code(model, key, kind);
 
-  JitLoad info;
   info.key = key;
   const fs::path so = options.cache_dir / (key + ".so");
   const fs::path cpp = options.cache_dir / (key + ".cpp");
@@ -284,14 +287,39 @@ std::unique_ptr<Model> compile_text_model(const TextModelGraph& model, const Jit
     fs::remove(log, ec);
   }
   loaded()[key] = create;
+  so_out = so;
+  return create;
+}
 
-  std::unique_ptr<Model> m(create(&model.info));
+}  // namespace
+
+std::unique_ptr<Model> compile_text_model(const TextModelGraph& model, const JitOptions& options, JitLoad* load) {
+  const auto start = std::chrono::steady_clock::now();
+  JitLoad info;
+  fs::path so;
+  const CreateFn create = load_generated(model, GeneratedCode::Model, options, info, so);
+  std::unique_ptr<Model> m(static_cast<Model*>(create(&model.info)));
   if (m == nullptr) throw JitError("the compiled text model " + so.string() + " could not be created");
   if (m->nx() != model.nx() || m->nu() != model.nu())
     throw JitError("the compiled text model " + so.string() + " has other sizes than the model");
   info.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (load != nullptr) *load = info;
   return m;
+}
+
+std::unique_ptr<StageFunction> compile_text_function(const TextModelGraph& function, const JitOptions& options,
+                                                     JitLoad* load) {
+  const auto start = std::chrono::steady_clock::now();
+  JitLoad info;
+  fs::path so;
+  const CreateFn create = load_generated(function, GeneratedCode::StageFunction, options, info, so);
+  std::unique_ptr<StageFunction> h(static_cast<StageFunction*>(create(&function.info)));
+  if (h == nullptr) throw JitError("the compiled constraint function " + so.string() + " could not be created");
+  if (h->nx() != function.nx() || h->nu() != function.nu() || h->ny() != static_cast<int>(function.outputs.size()))
+    throw JitError("the compiled constraint function " + so.string() + " has other sizes than its expressions");
+  info.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (load != nullptr) *load = info;
+  return h;
 }
 
 }  // namespace nmpc

@@ -199,7 +199,9 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   nr_ = nlp_.rate_rows();
   ns_ = nlp_.stage_size();
   nb_ = nlp_.block_rows();
-  nsr_ = static_cast<int>(nlp_.soft_rows().size());
+  ngr_ = static_cast<int>(nb_) - nd_ - nr_;
+  nterm_ = static_cast<int>(nlp_.terminal_rows().size());
+  ngen_ = ngr_ + nterm_;
   nv_ = static_cast<int>(ns_) - nx_ - nc_;  // u_k and the slacks s_k
   nxa_ = nx_ + (nr_ > 0 ? nu_ : 0);
   nz_ = nx_ + nv_;
@@ -209,23 +211,33 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
     throw SetupError("SqpSolver: a dynamics block must have as many rows as extra states plus x_{k+1} (" +
                      std::to_string(nd_) + " rows, " + std::to_string(nc_ + nx_) + " unknowns)");
 
-  // Where each sparse Jacobian entry of a dynamics row goes in its interval's dense block.
+  // Where each sparse Jacobian entry goes in its interval's dense blocks: a dynamics row's in
+  // jac_dense_, a general row's (soft-bound, path, terminal: every row after the rate rows) in
+  // gen_dense_; the terminal rows are the last interval's, after its own general rows.
   const SparsityPattern& jp = nlp_.jacobian_pattern();
   const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
+  const Index gen_block = static_cast<Index>(ngen_) * (ns_ + nx_);
   jac_target_.assign(static_cast<std::size_t>(jp.nnz()), -1);
+  gen_target_.assign(static_cast<std::size_t>(jp.nnz()), -1);
   for (Index i = 0; i < jp.nnz(); ++i) {
     const Index r = jp.rows[i], c = jp.cols[i];
-    const int k = static_cast<int>(r / nb_);
-    const Index lr = r - k * nb_;
-    if (lr >= nd_) continue;  // a rate row: linear, filled from the structure
+    const bool terminal = r >= nlp_.terminal_row_offset();
+    const int k = terminal ? N_ - 1 : static_cast<int>(r / nb_);
+    const Index lr = terminal ? nb_ + (r - nlp_.terminal_row_offset()) : r - k * nb_;
+    if (lr >= nd_ && lr < nd_ + nr_) continue;  // a rate row: linear, filled from the structure
     Index col = -1;
     if (c >= nlp_.state_offset(k) && c < nlp_.state_offset(k) + ns_) col = c - nlp_.state_offset(k);
     else if (c >= nlp_.state_offset(k + 1) && c < nlp_.state_offset(k + 1) + nx_)
       col = ns_ + c - nlp_.state_offset(k + 1);
     if (col < 0)
-      throw SetupError("SqpSolver: the dynamics of interval " + std::to_string(k) +
-                       " depend on a variable outside the interval (column " + std::to_string(c) + ")");
-    jac_target_[i] = k * jac_block + col * nd_ + lr;
+      throw SetupError("SqpSolver: row " + std::to_string(r) + " of interval " + std::to_string(k) +
+                       " depends on a variable outside the interval (column " + std::to_string(c) + ")");
+    if (lr < nd_) {
+      jac_target_[i] = k * jac_block + col * nd_ + lr;
+    } else {
+      const Index gr = terminal ? ngr_ + (r - nlp_.terminal_row_offset()) : lr - nd_ - nr_;
+      gen_target_[i] = k * gen_block + col * ngen_ + gr;
+    }
   }
   // Where each Hessian entry goes: both triangles of its stage's dense block.
   const SparsityPattern& hp = nlp_.hessian_pattern();
@@ -270,7 +282,7 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   for (int k = 0; k <= N_; ++k) {
     dims.nbx[k] = static_cast<Index>(bx_[k].size());
     dims.nbu[k] = static_cast<Index>(bu_[k].size());
-    dims.ng[k] = k < N_ ? nr_ + static_cast<Index>(bc_[k].size()) + nsr_ : 0;
+    dims.ng[k] = k < N_ ? nr_ + static_cast<Index>(bc_[k].size()) + general_rows(k) : 0;
   }
   dims.validate();
   qp_ = OcpQp(dims);
@@ -294,6 +306,10 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   hess_values_.setZero(hp.nnz());
   zero_lambda_.setZero(ng_);
   jac_dense_.setZero(N_ * jac_block);
+  gen_dense_.setZero(N_ * gen_block);
+  G_.setZero(ngen_, nz_);
+  gconst_.setZero(ngen_);
+  gm_.setZero(ngen_);
   hess_dense_.setZero(N_ * stage_area + nx_ * nx_);
 
   lu_.assign(N_, Eigen::PartialPivLU<Matrix>(nd_));
@@ -340,8 +356,11 @@ bool SqpSolver::evaluate_derivatives(const Vector& w) {
   const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_jacobian(w, jac_values_);
   if (!ok || !grad_.allFinite() || !jac_values_.allFinite()) return false;
   jac_dense_.setZero();
-  for (std::size_t i = 0; i < jac_target_.size(); ++i)
+  gen_dense_.setZero();
+  for (std::size_t i = 0; i < jac_target_.size(); ++i) {
     if (jac_target_[i] >= 0) jac_dense_[jac_target_[i]] += jac_values_[static_cast<Index>(i)];
+    if (gen_target_[i] >= 0) gen_dense_[gen_target_[i]] += jac_values_[static_cast<Index>(i)];
+  }
   return true;
 }
 
@@ -384,6 +403,10 @@ void SqpSolver::kkt_residuals(const Vector& w, const Vector& lambda, const Vecto
       comp = std::max(comp, complementarity(lambda[row], g_[row], glb[row], gub[row]));
     }
   }
+  for (Index row = nlp_.terminal_row_offset(); row < ng_; ++row) {
+    ineq = std::max(ineq, outside(g_[row], glb[row], gub[row]));
+    comp = std::max(comp, complementarity(lambda[row], g_[row], glb[row], gub[row]));
+  }
   const Vector& lb = nlp_.variable_lower();
   const Vector& ub = nlp_.variable_upper();
   for (Index j = 0; j < nw_; ++j) {
@@ -406,6 +429,7 @@ double SqpSolver::violation_l1(const Vector& w, const Vector& g) const {
     for (Index i = 0; i < nd_; ++i) v += std::abs(g[row0 + i]);
     for (Index i = nd_; i < nb_; ++i) v += outside(g[row0 + i], glb[row0 + i], gub[row0 + i]);
   }
+  for (Index row = nlp_.terminal_row_offset(); row < ng_; ++row) v += outside(g[row], glb[row], gub[row]);
   for (Index j = 0; j < nw_; ++j) v += outside(w[j], lb[j], ub[j]);
   return v;
 }
@@ -481,17 +505,25 @@ void SqpSolver::build_qp(const Vector& w) {
       qp_.lg[k][row] = lb[v] - w[v] - E_(c, nz_);
       qp_.ug[k][row] = ub[v] - w[v] - E_(c, nz_);
     }
-    // Soft-bound rows: the point's state step (affine in (dx, du), as above) plus sign x ds_j.
-    const auto& soft = nlp_.soft_rows();
-    const Index soft0 = nr_ + static_cast<Index>(bc_[k].size());
-    for (int r = 0; r < nsr_; ++r) {
-      const Transcription::SoftRow& sr = soft[static_cast<std::size_t>(r)];
-      const Index e = eliminated_row(sr), row = soft0 + r, g = row0 + nlp_.soft_row_offset() + r;
-      qp_.C[k].row(row).head(nx_) = E_.row(e).head(nx_);
-      qp_.D[k].row(row) = E_.row(e).segment(nx_, nv_);
-      qp_.D[k](row, nu_ + sr.slack) += sr.sign;
-      qp_.lg[k][row] = glb[g] - g_[g] - E_(e, nz_);
-      qp_.ug[k][row] = gub[g] - g_[g] - E_(e, nz_);
+    // General rows (soft-bound, path, terminal): linearized, J_y dy + J_next dx_{k+1}, with
+    // dy = T (dx, dv) + t and dx_{k+1} from the elimination, as rows in (dx_k, dv_k).
+    const int ngk = general_rows(k);
+    if (ngk > 0) {
+      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
+      auto G = G_.topRows(ngk);
+      auto c = gconst_.head(ngk);
+      G.noalias() = Jg.topRows(ngk).leftCols(ns_) * T_[k];
+      G.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.block(nc_, 0, nx_, nz_);
+      c.noalias() = Jg.topRows(ngk).leftCols(ns_) * t_[k];
+      c.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
+      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      for (int i = 0; i < ngk; ++i) {
+        const Index row = gen0 + i, g = general_row(k, i);
+        qp_.C[k].row(row).head(nx_) = G.row(i).head(nx_);
+        qp_.D[k].row(row) = G.row(i).tail(nv_);
+        qp_.lg[k][row] = glb[g] - g_[g] - c[i];
+        qp_.ug[k][row] = gub[g] - g_[g] - c[i];
+      }
     }
   }
   const Index soN = nlp_.state_offset(N_);
@@ -535,12 +567,18 @@ void SqpSolver::expand_step() {
     gy_.noalias() += Hy * dy_;
     rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
     rc_.tail(nx_) = -sol_.pi[k].head(nx_);
-    // Soft rows act on the eliminated points too (d row / d point state = 1).
-    const Index soft0 = nr_ + static_cast<Index>(bc_[k].size());
-    for (int r = 0; r < nsr_; ++r) {
-      const double m = sol_.lam_ug[k][soft0 + r] - sol_.lam_lg[k][soft0 + r];
-      lambda_qp_[row0 + nlp_.soft_row_offset() + r] = m;
-      rc_[eliminated_row(nlp_.soft_rows()[static_cast<std::size_t>(r)])] -= m;
+    // General rows act on the eliminated unknowns too: rc -= [J_c, J_next]' m.
+    const int ngk = general_rows(k);
+    if (ngk > 0) {
+      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      auto m = gm_.head(ngk);
+      for (int i = 0; i < ngk; ++i) {
+        m[i] = sol_.lam_ug[k][gen0 + i] - sol_.lam_lg[k][gen0 + i];
+        lambda_qp_[general_row(k, i)] = m[i];
+      }
+      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
+      rc_.head(nc_).noalias() -= Jg.topRows(ngk).middleCols(nx_, nc_).transpose() * m;
+      rc_.tail(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
     }
     // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
     // (PartialPivLU's own transposed solve permutes in place, which allocates).
@@ -587,13 +625,18 @@ void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
       sol_.lam_ug[k][row] = std::max(m, 0.0);
       sol_.lam_lg[k][row] = std::max(-m, 0.0);
     }
-    const Index soft0 = nr_ + static_cast<Index>(bc_[k].size());
-    for (int r = 0; r < nsr_; ++r) {
-      const Transcription::SoftRow& sr = nlp_.soft_rows()[static_cast<std::size_t>(r)];
-      const double m = lambda[row0 + nlp_.soft_row_offset() + r];
-      sol_.lam_ug[k][soft0 + r] = std::max(m, 0.0);
-      sol_.lam_lg[k][soft0 + r] = std::max(-m, 0.0);
-      if (sr.point == nlp_.extra_states()) sol_.pi[k][sr.state] -= m;  // a row on x_{k+1}
+    // General rows: their multipliers, and their share of x_{k+1}'s stationarity in pi_k.
+    const int ngk = general_rows(k);
+    if (ngk > 0) {
+      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      auto m = gm_.head(ngk);
+      for (int i = 0; i < ngk; ++i) {
+        m[i] = lambda[general_row(k, i)];
+        sol_.lam_ug[k][gen0 + i] = std::max(m[i], 0.0);
+        sol_.lam_lg[k][gen0 + i] = std::max(-m[i], 0.0);
+      }
+      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
+      sol_.pi[k].head(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
     }
   }
 }
@@ -970,6 +1013,7 @@ void SqpSolver::shift_multipliers(const Vector& lambda_prev, const Vector& z_pre
     z.segment(nlp_.state_offset(k), ns_) = z_prev.segment(nlp_.state_offset(k + 1), ns_);
   }
   lambda.segment(nlp_.constraint_offset(N_ - 1), nb_) = lambda_prev.segment(nlp_.constraint_offset(N_ - 1), nb_);
+  lambda.tail(nterm_) = lambda_prev.tail(nterm_);  // the terminal rows keep theirs
   z.segment(nlp_.state_offset(N_ - 1), ns_ + nx_) = z_prev.segment(nlp_.state_offset(N_ - 1), ns_ + nx_);
 }
 

@@ -48,7 +48,38 @@ void check_weight(const Matrix& W, int n, const char* name, bool definite) {
     throw SetupError(std::string(name) + (definite ? ": must be positive definite" : ": must be positive semidefinite"));
 }
 
+void check_constraints(const NonlinearConstraints& c, int nx, int nu, const char* kind) {
+  if (!c.function) return;
+  const std::string k = kind;
+  const int n = c.function->ny();
+  if (c.function->nx() != nx || c.function->nu() != nu)
+    throw SetupError(k + " constraints: the function is of " + std::to_string(c.function->nx()) + " states and " +
+                     std::to_string(c.function->nu()) + " inputs, the model of " + std::to_string(nx) + " and " +
+                     std::to_string(nu));
+  if (n <= 0) throw SetupError(k + " constraints: the function has no outputs");
+  check_bounds(c.lower, c.upper, n, (k + " constraints: lower").c_str(), (k + " constraints: upper").c_str());
+  if (!c.soft.empty() && static_cast<int>(c.soft.size()) != n)
+    throw SetupError(k + " constraints: soft: expected " + std::to_string(n) + " entries, got " +
+                     std::to_string(c.soft.size()));
+  if (!c.names.empty() && static_cast<int>(c.names.size()) != n)
+    throw SetupError(k + " constraints: names: expected " + std::to_string(n) + " entries, got " +
+                     std::to_string(c.names.size()));
+  for (int i = 0; i < n; ++i)
+    if (!std::isfinite(c.lower[i]) && !std::isfinite(c.upper[i]))
+      throw SetupError(k + " constraint " + c.name(i) + ": needs a finite lower or upper bound");
+}
+
 }  // namespace
+
+int NonlinearConstraints::soft_count() const {
+  int n = 0;
+  for (int i = 0; i < size(); ++i) n += is_soft(i) ? 1 : 0;
+  return n;
+}
+
+std::string NonlinearConstraints::name(int row) const {
+  return names.empty() ? "h" + std::to_string(row + 1) : names[static_cast<std::size_t>(row)];
+}
 
 void OcpProblem::fill_defaults() {
   const int n = nx(), m = nu();
@@ -75,7 +106,9 @@ void OcpProblem::validate() const {
   check_bounds(x_min, x_max, n, "x_min", "x_max");
   check_bounds(u_min, u_max, m, "u_min", "u_max");
   check_bounds(du_min, du_max, m, "du_min", "du_max");
-  if (soft_state_bounds) {
+  check_constraints(path, n, m, "path");
+  check_constraints(terminal, n, m, "terminal");
+  if (has_soft_rows()) {
     if (!(soft_l1 >= 0.0) || !std::isfinite(soft_l1)) throw SetupError("soft_l1: must be a finite number >= 0");
     if (!(soft_l2 >= 0.0) || !std::isfinite(soft_l2)) throw SetupError("soft_l2: must be a finite number >= 0");
     if (soft_l1 + soft_l2 == 0.0) throw SetupError("soft_l1, soft_l2: at least one penalty must be positive");

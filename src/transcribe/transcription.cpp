@@ -29,21 +29,47 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   N_ = problem_.N;
   extra_ = extra_states * nx_;
   const std::vector<int> soft_states = problem_.soft_state_bounds ? problem_.bounded_states() : std::vector<int>{};
-  nsl_ = static_cast<int>(soft_states.size());
+  const int soft_state_count = static_cast<int>(soft_states.size());
   // Every state point after x_k gets a row per finite side of each soft state (x_0 is fixed).
   for (int point = 0; point <= extra_states; ++point) {
-    for (int j = 0; j < nsl_; ++j) {
+    for (int j = 0; j < soft_state_count; ++j) {
       const int i = soft_states[static_cast<std::size_t>(j)];
       if (std::isfinite(problem_.x_min[i])) soft_rows_.push_back({point, i, j, +1.0});
       if (std::isfinite(problem_.x_max[i])) soft_rows_.push_back({point, i, j, -1.0});
     }
   }
+  // Nonlinear rows: a hard row holds both sides; a soft one has a row per finite side, sharing
+  // the constraint's slack. The slacks of an interval: the soft states', the soft path rows', the
+  // soft terminal rows' (those appear in the last interval's terminal rows only; elsewhere they
+  // are in no row and their penalty keeps them at 0).
+  int slack = soft_state_count;
+  const auto add_rows = [&](const NonlinearConstraints& c, std::vector<NonlinearRow>& rows) {
+    for (int i = 0; i < c.size(); ++i) {
+      if (!c.is_soft(i)) {
+        rows.push_back({i, -1, 0.0});
+        continue;
+      }
+      if (std::isfinite(c.lower[i])) rows.push_back({i, slack, +1.0});
+      if (std::isfinite(c.upper[i])) rows.push_back({i, slack, -1.0});
+      ++slack;
+    }
+  };
+  add_rows(problem_.path, path_rows_);
+  add_rows(problem_.terminal, terminal_rows_);
+  nsl_ = slack;
   stage_size_ = nx_ + extra_ + nu_ + nsl_;
   nw_ = static_cast<Index>(N_) * stage_size_ + nx_;
   dyn_rows_ = dynamics_rows;
   rate_rows_ = problem_.has_rate_bounds() ? nu_ : 0;
-  block_rows_ = dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size());
-  ng_ = static_cast<Index>(N_) * block_rows_;
+  block_rows_ = dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size() + path_rows_.size());
+  ng_ = static_cast<Index>(N_) * block_rows_ + static_cast<Index>(terminal_rows_.size());
+  const int nz = nx_ + nu_;
+  const int ny = std::max(problem_.path.size(), problem_.terminal.size());
+  h_.setZero(ny);
+  h_lambda_.setZero(ny);
+  u_zero_.setZero(nu_);
+  h_J_.setZero(ny, nz);
+  h_H_.setZero(nz, nz);
   dx_.resize(nx_);
   qx_.resize(nx_);
   du_.resize(nu_);
@@ -88,6 +114,21 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
       g_ub_[g] = row.sign > 0.0 ? kInf : problem_.x_max[row.state];
     }
   }
+  // Nonlinear rows: [lower, upper] (hard), [lower, inf) (soft, lower side), (-inf, upper] (soft,
+  // upper side). At k = 0 a path row that does not depend on u is free.
+  const auto set_bounds = [&](const NonlinearConstraints& c, const NonlinearRow& row, Index g, bool imposed) {
+    const bool lower = row.slack < 0 || row.sign > 0.0, upper = row.slack < 0 || row.sign < 0.0;
+    g_lb_[g] = imposed && lower ? c.lower[row.output] : -kInf;
+    g_ub_[g] = imposed && upper ? c.upper[row.output] : kInf;
+  };
+  std::vector<bool> on_input(static_cast<std::size_t>(problem_.path.size()));
+  for (int i = 0; i < problem_.path.size(); ++i) on_input[static_cast<std::size_t>(i)] = problem_.path.function->depends_on_input(i);
+  for (int k = 0; k < N_; ++k)
+    for (std::size_t r = 0; r < path_rows_.size(); ++r)
+      set_bounds(problem_.path, path_rows_[r], k * block_rows_ + path_row_offset() + static_cast<Index>(r),
+                 k > 0 || on_input[static_cast<std::size_t>(path_rows_[r].output)]);
+  for (std::size_t r = 0; r < terminal_rows_.size(); ++r)
+    set_bounds(problem_.terminal, terminal_rows_[r], terminal_row_offset() + static_cast<Index>(r), true);
   set_initial_state(Vector::Zero(nx_), problem_.us);
 }
 
@@ -112,6 +153,19 @@ void Transcription::finish_setup() {
       jac_.push(row, static_cast<int>(soft_row_state(k, soft_rows_[r])));
       jac_.push(row, static_cast<int>(slack_offset(k) + soft_rows_[r].slack));
     }
+    // A path row: dense in (x_k, u_k), and its slack.
+    for (std::size_t r = 0; r < path_rows_.size(); ++r) {
+      const int row = row0 + static_cast<int>(path_row_offset() + static_cast<Index>(r));
+      for (int i = 0; i < nx_; ++i) jac_.push(row, static_cast<int>(state_offset(k) + i));
+      for (int i = 0; i < nu_; ++i) jac_.push(row, static_cast<int>(control_offset(k) + i));
+      if (path_rows_[r].slack >= 0) jac_.push(row, static_cast<int>(slack_offset(k) + path_rows_[r].slack));
+    }
+  }
+  jac_terminal_start_ = jac_.nnz();
+  for (std::size_t r = 0; r < terminal_rows_.size(); ++r) {
+    const int row = static_cast<int>(terminal_row_offset() + static_cast<Index>(r));
+    for (int i = 0; i < nx_; ++i) jac_.push(row, static_cast<int>(state_offset(N_) + i));
+    if (terminal_rows_[r].slack >= 0) jac_.push(row, static_cast<int>(slack_offset(N_ - 1) + terminal_rows_[r].slack));
   }
   // Hessian: the cost's blocks, then the method's.
   cost_tables_.assign(N_, {});
@@ -130,6 +184,13 @@ void Transcription::finish_setup() {
   std::vector<Index> terminal;
   for (int i = 0; i < nx_; ++i) terminal.push_back(state_offset(N_) + i);
   terminal_table_ = hessian_block(terminal);
+  path_tables_.assign(path_rows_.empty() ? 0 : N_, {});
+  for (int k = 0; k < N_ && !path_rows_.empty(); ++k) {
+    std::vector<Index> vars;
+    for (int i = 0; i < nx_; ++i) vars.push_back(state_offset(k) + i);
+    for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
+    path_tables_[k] = hessian_block(vars);
+  }
   for (int k = 0; k < N_; ++k) dynamics_hessian_structure(k);
   slack_hess_.clear();
   for (int k = 0; k < N_; ++k)
@@ -265,7 +326,54 @@ bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
       g[row0 + soft_row_offset() + static_cast<Index>(r)] =
           w[soft_row_state(k, row)] + row.sign * w[slack_offset(k) + row.slack];
     }
+    if (!path_rows_.empty())
+      ok = eval_nonlinear_rows(problem_.path, path_rows_, w.segment(state_offset(k), nx_),
+                               w.segment(control_offset(k), nu_), w.data() + slack_offset(k),
+                               g.data() + row0 + path_row_offset()) && ok;
   }
+  if (!terminal_rows_.empty())
+    ok = eval_nonlinear_rows(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
+                             w.data() + slack_offset(N_ - 1), g.data() + terminal_row_offset()) && ok;
+  return ok;
+}
+
+bool Transcription::eval_nonlinear_rows(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows,
+                                        ConstVectorRef x, ConstVectorRef u, const double* s, double* g) {
+  auto y = h_.head(c.size());
+  const bool ok = c.function->eval(x, u, y);
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    const NonlinearRow& row = rows[r];
+    g[r] = y[row.output] + (row.slack >= 0 ? row.sign * s[row.slack] : 0.0);
+  }
+  return ok;
+}
+
+bool Transcription::eval_nonlinear_jacobian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows,
+                                            ConstVectorRef x, ConstVectorRef u, bool with_u, double* values) {
+  auto y = h_.head(c.size());
+  auto J = h_J_.topRows(c.size());
+  const bool ok = c.function->jacobian(x, u, y, J);
+  Index pos = 0;
+  for (const NonlinearRow& row : rows) {
+    for (int i = 0; i < nx_; ++i) values[pos++] = J(row.output, i);
+    for (int i = 0; i < nu_ && with_u; ++i) values[pos++] = J(row.output, nx_ + i);
+    if (row.slack >= 0) values[pos++] = row.sign;
+  }
+  return ok;
+}
+
+bool Transcription::add_nonlinear_hessian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows,
+                                          ConstVectorRef x, ConstVectorRef u, const double* lambda,
+                                          const Eigen::MatrixXi& table, VectorRef values) {
+  // The rows of one output (a soft row's two sides) share its second derivatives.
+  auto weights = h_lambda_.head(c.size());
+  weights.setZero();
+  for (std::size_t r = 0; r < rows.size(); ++r) weights[rows[r].output] += lambda[r];
+  if (weights.cwiseAbs().maxCoeff() == 0.0) return true;
+  const bool ok = c.function->hessian(x, u, weights, h_H_);
+  const Index n = table.rows();  // nx + nu, or nx for the terminal block
+  for (Index a = 0; a < n; ++a)
+    for (Index b = 0; b <= a; ++b) values[table(a, b)] += h_H_(a, b);
   return ok;
 }
 
@@ -282,7 +390,13 @@ bool Transcription::eval_jacobian(ConstVectorRef w, VectorRef values) {
       values[pos++] = 1.0;
       values[pos++] = row.sign;
     }
+    if (!path_rows_.empty())
+      ok = eval_nonlinear_jacobian(problem_.path, path_rows_, w.segment(state_offset(k), nx_),
+                                   w.segment(control_offset(k), nu_), true, values.data() + pos) && ok;
   }
+  if (!terminal_rows_.empty())
+    ok = eval_nonlinear_jacobian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_, false,
+                                 values.data() + jac_terminal_start_) && ok;
   return ok;
 }
 
@@ -304,6 +418,13 @@ bool Transcription::eval_hessian(ConstVectorRef w, double obj_factor, ConstVecto
   bool ok = true;
   for (int k = 0; k < N_; ++k)
     ok = eval_dynamics_hessian(k, w, lambda.segment(k * block_rows_, dyn_rows_), values) && ok;
+  for (int k = 0; k < N_ && !path_rows_.empty(); ++k)
+    ok = add_nonlinear_hessian(problem_.path, path_rows_, w.segment(state_offset(k), nx_),
+                               w.segment(control_offset(k), nu_), lambda.data() + k * block_rows_ + path_row_offset(),
+                               path_tables_[k], values) && ok;
+  if (!terminal_rows_.empty())
+    ok = add_nonlinear_hessian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
+                               lambda.data() + terminal_row_offset(), terminal_table_, values) && ok;
   return ok && values.allFinite();
 }
 

@@ -21,6 +21,7 @@
 // directory must belong to the user and not be writable by others (it holds code that is loaded).
 #pragma once
 
+#include "nmpc/model/stage_function.hpp"
 #include "nmpc/model/text_model.hpp"
 
 #include <filesystem>
@@ -62,5 +63,10 @@ std::unique_ptr<Model> compile_text_model(const TextModelGraph& model, const Jit
 inline std::unique_ptr<Model> compile_text_model(const TextModelGraph& model) {
   return compile_text_model(model, JitOptions::from_environment());
 }
+
+/// A stage function's graph (build_text_function_graph) as an AdStageFunction of the generated
+/// functor, with the graph's parameter values. Throws JitError.
+std::unique_ptr<StageFunction> compile_text_function(const TextModelGraph& function, const JitOptions& options,
+                                                     JitLoad* load = nullptr);
 
 }  // namespace nmpc

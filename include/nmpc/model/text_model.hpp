@@ -27,7 +27,7 @@ namespace nmpc {
 
 /// Version of the interface between nmpc and a generated model library (its entry points and
 /// the layout of what they exchange); a library of another version is recompiled.
-inline constexpr int kTextModelAbi = 1;
+inline constexpr int kTextModelAbi = 2;
 
 /// A model as the scenario file writes it: every string as written.
 struct TextModelSpec {
@@ -87,8 +87,26 @@ TextModelGraph build_text_model_graph(const TextModelSpec& spec, const TextModel
 void evaluate_text_model(const TextModelGraph& model, const double* x, const double* u, const double* p,
                          double* xdot);
 
-/// The C++ source of the model's functor and of the loader's entry points (model_jit.hpp).
+/// The outputs of a stage function (stage_function.hpp) written as expressions of a model's
+/// states, inputs, parameters and definitions: the text form of nonlinear constraints.
+struct TextFunctionSpec {
+  std::vector<std::pair<std::string, std::string>> outputs;  ///< scenario key (for messages), expression
+  bool inputs_allowed = true;  ///< false for a terminal constraint (x_N only)
+};
+
+/// The stage function's graph: `model`'s names and definitions (its `ode` is not read), one output
+/// node per entry of `function.outputs`. Throws TextModelError naming the output's key.
+TextModelGraph build_text_function_graph(const TextModelSpec& model, const TextFunctionSpec& function,
+                                         const TextModelLimits& limits = {});
+/// Per output node of the graph: whether it depends on a control.
+std::vector<bool> outputs_depend_on_controls(const TextModelGraph& graph);
+
+/// What generated code builds: an OdeModel or an AdStageFunction of the graph's outputs.
+enum class GeneratedCode { Model, StageFunction };
+
+/// The C++ source of the functor and of the loader's entry points (model_jit.hpp).
 /// `key` is embedded so that a loaded library can be checked to be the one asked for.
-std::string generate_text_model_code(const TextModelGraph& model, const std::string& key);
+std::string generate_text_model_code(const TextModelGraph& model, const std::string& key,
+                                     GeneratedCode kind = GeneratedCode::Model);
 
 }  // namespace nmpc

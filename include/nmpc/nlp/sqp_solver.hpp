@@ -206,15 +206,19 @@ class SqpSolver {
   void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
   void expand_step();
   void qp_guess_from(const Vector& lambda, const Vector& z);
-  /// The row of a soft row's point in the eliminated unknowns [dc_k; dx_{k+1}].
-  Index eliminated_row(const Transcription::SoftRow& row) const {
-    return static_cast<Index>(row.point) * nx_ + row.state;
+  /// General rows of interval k's QP stage: its soft-bound and path rows, and for the last
+  /// interval the terminal rows.
+  int general_rows(int k) const { return ngr_ + (k == N_ - 1 ? nterm_ : 0); }
+  /// The NLP row of interval k's general row i.
+  Index general_row(int k, int i) const {
+    return i < ngr_ ? nlp_.constraint_offset(k) + nd_ + nr_ + i : nlp_.terminal_row_offset() + (i - ngr_);
   }
 
   Transcription& nlp_;
   SqpOptions options_;
   int nx_, nu_, N_, nc_, nd_, nr_;
-  int nsr_, nv_;  ///< soft-bound rows per interval; QP inputs per stage (u_k and the slacks s_k)
+  int nv_;  ///< QP inputs per stage (u_k and the slacks s_k)
+  int ngr_, nterm_, ngen_;  ///< general rows per interval (soft-bound, path), terminal rows, their sum
   Index ns_, nb_, nxa_, nz_, nw_, ng_;
 
   // Derivatives at the current point. The Gauss-Newton Hessian (the quadratic cost's) is
@@ -226,6 +230,12 @@ class SqpSolver {
   // offset tables from the sparse values.
   Vector jac_dense_, hess_dense_;
   std::vector<Index> jac_target_;                ///< per Jacobian entry: offset in jac_dense_ or -1
+  // Dense per-interval Jacobian blocks of the general rows (ngen x (ns+nx)); the last interval's
+  // rows ngr.. are the terminal rows.
+  Vector gen_dense_;
+  std::vector<Index> gen_target_;                ///< per Jacobian entry: offset in gen_dense_ or -1
+  Matrix G_;
+  Vector gconst_, gm_;
   std::vector<Index> hess_target_, hess_mirror_; ///< per Hessian entry: (a,b) and (b,a) (-1: none)
 
   // Bounds handled by the QP: finite box components of x_k (k >= 1), of u_k, of c_k.

@@ -20,11 +20,29 @@
 
 #include "nmpc/core/types.hpp"
 #include "nmpc/model/model.hpp"
+#include "nmpc/model/stage_function.hpp"
 
 #include <memory>
+#include <string>
 #include <vector>
 
 namespace nmpc {
+
+/// Nonlinear constraints  lower <= h(x, u) <= upper  of one kind (path or terminal), row by row
+/// hard or soft. A soft row gets a slack s >= 0 per stage (lower - s <= h <= upper + s) costing
+/// soft_l1 s + soft_l2 s^2, as the soft state bounds.
+struct NonlinearConstraints {
+  std::shared_ptr<const StageFunction> function;  ///< h; null: no constraints of this kind
+  Vector lower, upper;             ///< function->ny() entries; -kInf / +kInf where a side is absent
+  std::vector<bool> soft;          ///< per row; empty: every row hard
+  std::vector<std::string> names;  ///< per row, for messages and reports; empty: "h1", "h2", ...
+  int size() const { return function ? function->ny() : 0; }
+  bool is_soft(int row) const { return !soft.empty() && soft[static_cast<std::size_t>(row)]; }
+  /// The soft rows' count.
+  int soft_count() const;
+  /// Row i's name (names[i], or "h<i+1>").
+  std::string name(int row) const;
+};
 
 struct OcpProblem {
   std::shared_ptr<const Model> model;
@@ -48,6 +66,13 @@ struct OcpProblem {
   double soft_l1 = 1e3;
   double soft_l2 = 1e2;
 
+  /// Path constraints at every stage's (x_k, u_k), k = 0..N-1 (at k = 0, where x_0 is the
+  /// measured state, only the rows that depend on u: as the state bounds, a row on x alone is not
+  /// imposed on a measurement). The methods impose them at the mesh points.
+  NonlinearConstraints path;
+  /// Terminal constraints on x_N (the function is called with u = 0 and must not depend on it).
+  NonlinearConstraints terminal;
+
   int nx() const { return model ? model->nx() : 0; }
   int nu() const { return model ? model->nu() : 0; }
 
@@ -57,6 +82,8 @@ struct OcpProblem {
   void validate() const;
   /// True when some input has a finite rate bound.
   bool has_rate_bounds() const;
+  /// Whether a path or terminal row is soft, or the state bounds are: the soft penalties apply.
+  bool has_soft_rows() const { return soft_state_bounds || path.soft_count() > 0 || terminal.soft_count() > 0; }
   /// Indices of the states with a finite lower or upper bound.
   std::vector<int> bounded_states() const;
 

@@ -73,7 +73,8 @@ class Transcription : public NlpProblem {
   Index stage_size() const { return stage_size_; }
   /// Extra state vectors per interval: 0 for multiple shooting, d for collocation.
   int extra_states() const { return static_cast<int>(extra_ / nx_); }
-  /// Constraint rows of one interval: its dynamics rows first, then its rate rows, then its soft rows.
+  /// Constraint rows of one interval: its dynamics rows first, then its rate rows, then its soft
+  /// rows, then its path rows. The terminal rows follow the last interval's block.
   Index block_rows() const { return block_rows_; }
   /// Rows of one interval's dynamics block (nx for multiple shooting, (d + 1) nx for collocation).
   /// They involve only that interval's block and x_{k+1}: a structured solver can eliminate the
@@ -93,6 +94,22 @@ class Transcription : public NlpProblem {
   const std::vector<SoftRow>& soft_rows() const { return soft_rows_; }
   /// First soft row of an interval, relative to the interval's first row.
   Index soft_row_offset() const { return dyn_rows_ + rate_rows_; }
+  /// One nonlinear constraint row: output `output` of the path (or terminal) function, plus
+  /// sign x s[slack] for a soft row (slack >= 0: index into the interval's slacks; sign = +1 the
+  /// lower side's row, -1 the upper side's), slack = -1 for a hard row (both sides in one row).
+  struct NonlinearRow {
+    int output, slack;
+    double sign;
+  };
+  /// The path rows of every interval, in row order after the soft rows; they act on (x_k, u_k)
+  /// and the interval's slacks. Interval 0's rows on x alone have infinite bounds.
+  const std::vector<NonlinearRow>& path_rows() const { return path_rows_; }
+  /// First path row of an interval, relative to the interval's first row.
+  Index path_row_offset() const { return dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size()); }
+  /// The terminal rows, after every interval's block (rows terminal_row_offset() on); they act on
+  /// x_N and the last interval's slacks.
+  const std::vector<NonlinearRow>& terminal_rows() const { return terminal_rows_; }
+  Index terminal_row_offset() const { return static_cast<Index>(N_) * block_rows_; }
   /// Offset of a soft row's state variable in interval k.
   Index soft_row_state(int k, const SoftRow& row) const {
     return (row.point < extra_states() ? extra_state_offset(k, row.point) : state_offset(k + 1)) + row.state;
@@ -152,19 +169,33 @@ class Transcription : public NlpProblem {
   int dyn_rows_, rate_rows_;
   int nsl_ = 0;                     ///< slacks per interval
   std::vector<SoftRow> soft_rows_;  ///< soft-bound rows per interval
-  Index block_rows_;  ///< dynamics + rate + soft rows of one interval
+  std::vector<NonlinearRow> path_rows_, terminal_rows_;
+  Index block_rows_;  ///< dynamics + rate + soft + path rows of one interval
 
  private:
   Vector w_lb_, w_ub_, g_lb_, g_ub_;
   SparsityPattern jac_, hess_;
   std::vector<Index> jac_stage_start_;   ///< first Jacobian value of interval k's dynamics block
   std::vector<Index> jac_linear_start_;  ///< first Jacobian value of interval k's rate and soft rows
+  Index jac_terminal_start_ = 0;         ///< first Jacobian value of the terminal rows
   std::vector<int> slack_hess_;          ///< Hessian value of each slack's diagonal, interval-major
   std::map<std::pair<Index, Index>, int> hess_index_;
   std::vector<std::vector<Eigen::MatrixXi>> cost_tables_;  ///< [k][j] over (point j state, u_k)
   Eigen::MatrixXi terminal_table_;
+  std::vector<Eigen::MatrixXi> path_tables_;  ///< [k] over (x_k, u_k): the path rows' Hessian
   Matrix cost_H_;  ///< workspace
   Vector dx_, qx_, du_, ru_;  ///< workspaces
+  Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
+  Matrix h_J_, h_H_;
+  /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g (values) or their Jacobian
+  /// entries into values (x's, then u's when with_u, then the slack's).
+  bool eval_nonlinear_rows(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
+                           ConstVectorRef u, const double* s, double* g);
+  bool eval_nonlinear_jacobian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
+                               ConstVectorRef u, bool with_u, double* values);
+  /// Adds the rows' lambda-weighted Hessian into the block `table` (over x, then u if it has nx + nu rows).
+  bool add_nonlinear_hessian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
+                             ConstVectorRef u, const double* lambda, const Eigen::MatrixXi& table, VectorRef values);
 };
 
 }  // namespace nmpc
