@@ -77,6 +77,27 @@ int NonlinearConstraints::soft_count() const {
   return n;
 }
 
+std::vector<NonlinearRow> NonlinearConstraints::rows(int first_slack) const {
+  std::vector<NonlinearRow> out;
+  int slack = first_slack;
+  for (int i = 0; i < size(); ++i) {
+    if (!is_soft(i)) {
+      out.push_back({i, -1, 0.0});
+      continue;
+    }
+    if (std::isfinite(lower[i])) out.push_back({i, slack, +1.0});
+    if (std::isfinite(upper[i])) out.push_back({i, slack, -1.0});
+    ++slack;
+  }
+  return out;
+}
+
+std::vector<bool> NonlinearConstraints::depends_on_input() const {
+  std::vector<bool> out;
+  for (int i = 0; i < size(); ++i) out.push_back(function->depends_on_input(i));
+  return out;
+}
+
 std::string NonlinearConstraints::name(int row) const {
   return names.empty() ? "h" + std::to_string(row + 1) : names[static_cast<std::size_t>(row)];
 }

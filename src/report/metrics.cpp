@@ -47,6 +47,23 @@ ClosedLoopMetrics compute_metrics(const OcpProblem& problem, const ClosedLoopLog
     }
     u_prev = u;
   }
+  // Path constraints at every step's (x_k, u_k), soft rows included (terminal rows bind the
+  // prediction's end, not the closed loop). A row on x alone is not imposed on a measured
+  // state, but the plant state still counts, as for the state bounds.
+  if (problem.path.size() > 0) {
+    Vector y(problem.path.size());
+    for (int k = 0; k < steps; ++k) {
+      const Vector x = log.X.row(k).transpose();
+      const Vector u = log.U.row(k).transpose();
+      if (!problem.path.function->eval(x, u, y)) {
+        m.max_constraint_violation = std::numeric_limits<double>::infinity();
+        continue;
+      }
+      for (Index i = 0; i < y.size(); ++i)
+        m.max_constraint_violation =
+            std::max(m.max_constraint_violation, violation(y[i], problem.path.lower[i], problem.path.upper[i]));
+    }
+  }
   // States: every logged state, the final one included.
   for (Index k = 0; k < log.X.rows(); ++k)
     for (Index i = 0; i < log.X.cols(); ++i)

@@ -41,7 +41,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
             "time_budget", "ipopt", "qp", "sqp", "plant", "sweep"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
       {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max", "soft_state_bounds", "soft_l1",
-                       "soft_l2"}},
+                       "soft_l2", "path", "terminal"}},
       {"multiple_shooting", {"rk4_steps"}},
       {"collocation", {"degree", "points", "cost"}},
       {"successive_linearization", {"update", "linearization_point"}},
@@ -345,6 +345,86 @@ std::unique_ptr<Model> read_text_model(const Reader& in, const toml::table& tabl
   return compile_text_model(graph, JitOptions::from_environment(), &s.model_load);
 }
 
+// [constraints.path.NAME] or [constraints.terminal.NAME] tables: expr, min and/or max, soft.
+// The expressions are of the model's names (and a text model's definitions), compiled into one
+// stage function per kind.
+NonlinearConstraints read_nonlinear_constraints(const Reader& in, const toml::table& root, const std::string& kind,
+                                                const Model& model, const Scenario& s, const ScenarioLimits& limits) {
+  NonlinearConstraints c;
+  const std::string prefix = "constraints." + kind;
+  const toml::node* n = in.node(prefix);
+  if (n == nullptr) return c;
+  const toml::table* t = n->as_table();
+  if (t == nullptr) in.fail(prefix, "must be a table of named constraints ([" + prefix + ".NAME])", n);
+  // The file's order (toml++ keeps keys sorted).
+  std::vector<std::pair<std::string, const toml::node*>> entries;
+  for (const auto& [k, node] : *t) entries.emplace_back(std::string(k.str()), &node);
+  std::stable_sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) {
+    return a.second->source().begin.line < b.second->source().begin.line;
+  });
+  if (static_cast<int>(entries.size()) > limits.max_nonlinear_constraints)
+    in.fail(prefix, std::to_string(entries.size()) + " constraints exceed the limit of " +
+                        std::to_string(limits.max_nonlinear_constraints), n);
+  static const std::vector<std::string> keys = {"expr", "min", "max", "soft"};
+  TextFunctionSpec function;
+  function.inputs_allowed = kind == "path";
+  std::vector<double> lower, upper;
+  for (const auto& [name, node] : entries) {
+    const std::string key = prefix + "." + name;
+    const toml::table* row = node->as_table();
+    if (row == nullptr) in.fail(key, "must be a table with expr and min and/or max", node);
+    if (name.empty() || name.size() > 64 ||
+        !std::all_of(name.begin(), name.end(), [](unsigned char ch) { return std::isalnum(ch) || ch == '_' || ch == '-'; }))
+      in.fail(key, "a constraint's name is letters, digits, '_' and '-' (at most 64 characters)", node);
+    for (const auto& [k, v] : *row) {
+      const std::string sub(k.str());
+      if (std::find(keys.begin(), keys.end(), sub) != keys.end()) continue;
+      const std::string best = closest_name(sub, keys);
+      in.fail(key + "." + sub, "unknown key" + (best.empty() ? std::string() : " (did you mean '" + best + "'?)"), &v);
+    }
+    const std::string expr = in.text(key + ".expr", true, "");
+    const double lo = in.real(key + ".min", false, -kInf);
+    const double hi = in.real(key + ".max", false, kInf);
+    if (!in.has(key + ".min") && !in.has(key + ".max")) in.fail(key, "needs min, max or both", node);
+    if (lo > hi) in.fail(key + ".min", "exceeds max", in.node(key + ".min"));
+    c.soft.push_back(in.boolean(key + ".soft", false, false));
+    c.names.push_back(name);
+    lower.push_back(lo);
+    upper.push_back(hi);
+    function.outputs.emplace_back(key + ".expr", expr);
+  }
+  if (entries.empty()) return NonlinearConstraints{};
+  c.lower = Eigen::Map<const Vector>(lower.data(), static_cast<Index>(lower.size()));
+  c.upper = Eigen::Map<const Vector>(upper.data(), static_cast<Index>(upper.size()));
+
+  // The names the expressions may use: the model's, with its current parameter values.
+  TextModelSpec names = s.text_model ? *s.text_model : TextModelSpec{};
+  const ModelInfo& info = model.info();
+  names.states = info.state_names;
+  names.controls = info.control_names;
+  names.parameters.clear();
+  for (size_t i = 0; i < info.parameter_names.size(); ++i)
+    names.parameters.emplace_back(info.parameter_names[i], info.parameter_values[i]);
+  TextModelGraph graph;
+  try {
+    graph = build_text_function_graph(names, function, limits.text_model);
+  } catch (const TextModelError& e) {
+    const std::string what = e.column() > 0 ? "column " + std::to_string(e.column()) + ": " + e.problem()
+                                            : e.problem();
+    const toml::node* at = in.node(e.key());
+    in.fail(e.key(), what, at != nullptr ? at : n);
+  }
+  (void)root;
+  JitLoad load;
+  try {
+    c.function = limits.build_text_function ? limits.build_text_function(graph, load)
+                                            : compile_text_function(graph, JitOptions::from_environment(), &load);
+  } catch (const SetupError& e) {
+    in.fail(prefix, e.what(), n);
+  }
+  return c;
+}
+
 // The [sweep] table: a campaign over initial states (samples in a box, or a grid) and plant
 // parameters, with the method x solver pairs to compare.
 SweepSpec read_sweep(const Reader& in, const Scenario& s) {
@@ -533,6 +613,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   p.soft_l2 = in.real("constraints.soft_l2", false, p.soft_l2);
   if (p.soft_l1 < 0.0) in.fail("constraints.soft_l1", "must be >= 0", in.node("constraints.soft_l1"));
   if (p.soft_l2 < 0.0) in.fail("constraints.soft_l2", "must be >= 0", in.node("constraints.soft_l2"));
+  p.path = read_nonlinear_constraints(in, root, "path", *model, s, limits);
+  p.terminal = read_nonlinear_constraints(in, root, "terminal", *model, s, limits);
   p.model = std::shared_ptr<const Model>(std::move(model));
   try {
     p.validate();

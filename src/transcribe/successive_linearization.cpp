@@ -41,14 +41,18 @@ SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
   const Index nxa = nx_ + (augmented_ ? nu_ : 0);
   if (problem_.soft_state_bounds) soft_states_ = problem_.bounded_states();
   ns_ = static_cast<int>(soft_states_.size());
+  path_rows_ = problem_.path.rows(0);
+  terminal_rows_ = problem_.terminal.rows(0);
+  path_on_input_ = problem_.path.size() > 0 ? problem_.path.depends_on_input() : std::vector<bool>{};
   dims_ = OcpQpDims::uniform(N_, nxa, nu_, true);
   for (int k = 0; k <= N_; ++k) {
-    // Stage k's inputs: u_k (k < N), then the slacks of x_k's soft bounds (k >= 1).
+    // Stage k's inputs: u_k (k < N), the slacks of x_k's soft bounds (k >= 1), then the slacks
+    // of the soft path rows (k < N) or of the soft terminal rows (k = N).
     const int slacks = k >= 1 ? ns_ : 0;
-    dims_.nu[k] = (k < N_ ? nu_ : 0) + slacks;
+    dims_.nu[k] = (k < N_ ? nu_ : 0) + slacks + nonlinear_slacks(k);
     dims_.nbx[k] = k == 0 || ns_ > 0 ? 0 : nx_;  // x_0 is data; the augmented part is never bounded
     dims_.nbu[k] = dims_.nu[k];
-    dims_.ng[k] = (augmented_ && k < N_ ? nu_ : 0) + 2 * slacks;
+    dims_.ng[k] = (augmented_ && k < N_ ? nu_ : 0) + 2 * slacks + nonlinear_rows(k);
   }
   dims_.validate();
   Ad_.assign(N_, Matrix::Zero(nx_, nx_));
@@ -60,9 +64,25 @@ SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
   xb_.setZero(nx_);
   ub_.setZero(nu_);
   J_.setZero(nx_, nx_ + nu_);
+  X_lin_.setZero(N_ + 1, nx_);
+  U_lin_.setZero(N_, nu_);
+  const int ny = std::max(problem_.path.size(), problem_.terminal.size());
+  h_.setZero(ny);
+  h_J_.setZero(ny, nx_ + nu_);
+  u_zero_.setZero(nu_);
+}
+
+int SuccessiveLinearization::nonlinear_slacks(int k) const {
+  return k < N_ ? problem_.path.soft_count() : problem_.terminal.soft_count();
+}
+
+int SuccessiveLinearization::nonlinear_rows(int k) const {
+  return static_cast<int>(k < N_ ? path_rows_.size() : terminal_rows_.size());
 }
 
 bool SuccessiveLinearization::linearize(int k, ConstVectorRef xb, ConstVectorRef ub) {
+  X_lin_.row(k) = xb.transpose();
+  U_lin_.row(k) = ub.transpose();
   if (!problem_.model->jacobian(xb, ub, xdot_, J_)) return false;
   // Affine term e = f(xb, ub) - A xb - B ub, kept in xdot_.
   xdot_.noalias() -= J_.leftCols(nx_) * xb;
@@ -91,12 +111,18 @@ bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, 
       Ad_[k].swap(Ad_[k + 1]);
       Bd_[k].swap(Bd_[k + 1]);
       fd_[k].swap(fd_[k + 1]);
+      X_lin_.row(k) = X_lin_.row(k + 1);
+      U_lin_.row(k) = U_lin_.row(k + 1);
     }
     const int row = options_.point == LinearizationPoint::SameIndex ? N_ - 1 : N_;
     xb_ = X_star_.row(row).transpose();
     ub_ = U_star_.row(N_ - 1).transpose();
     ok = linearize(N_ - 1, xb_, ub_);
   }
+
+  // The terminal rows are linearized at the last solution's x_N, or at x0.
+  if (have_solution_) X_lin_.row(N_) = X_star_.row(N_);
+  else X_lin_.row(N_) = x0.transpose();
 
   // The QP: cost 1/2 z'Hz + h'z equal to the problem's quadratic cost up to a constant.
   const Matrix& Q = problem_.Q;
@@ -154,9 +180,49 @@ bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, 
       qp.lg[k][row + slacks + j] = -kInf;
       qp.ug[k][row + slacks + j] = problem_.x_max[i];
     }
+    ok = fill_nonlinear_rows(k, row + 2 * slacks, nuk + slacks, qp) && ok;
   }
   qp.x0.head(nx_) = x0;
   if (augmented_) qp.x0.tail(nu_) = u_prev;
+  return ok;
+}
+
+bool SuccessiveLinearization::fill_nonlinear_rows(int k, int row0, int slack0, OcpQp& qp) {
+  // h(x, u) ~ h(xb, ub) + J_x (x - xb) + J_u (u - ub) at the dynamics' linearization point: rows
+  // C = J_x, D = J_u (+ sign on the slack column), the constants moved into the bounds.
+  const bool terminal = k == N_;
+  const NonlinearConstraints& c = terminal ? problem_.terminal : problem_.path;
+  const std::vector<NonlinearRow>& rows = terminal ? terminal_rows_ : path_rows_;
+  if (rows.empty()) return true;
+  xb_ = X_lin_.row(k).transpose();
+  if (terminal) ub_ = u_zero_;
+  else ub_ = U_lin_.row(k).transpose();
+  auto y = h_.head(c.size());
+  auto J = h_J_.topRows(c.size());
+  const bool ok = c.function->jacobian(xb_, ub_, y, J);
+  for (int j = 0; j < nonlinear_slacks(k); ++j) {
+    const int col = slack0 + j;
+    qp.R[k](col, col) = 2.0 * problem_.soft_l2;
+    qp.r[k][col] = problem_.soft_l1;
+    qp.idxbu[k][col] = col;
+    qp.lbu[k][col] = 0.0;
+    qp.ubu[k][col] = kInf;
+  }
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    const NonlinearRow& nr = rows[r];
+    const int row = row0 + static_cast<int>(r);
+    qp.C[k].row(row).head(nx_) = J.row(nr.output).head(nx_);
+    double constant = y[nr.output] - J.row(nr.output).head(nx_).dot(xb_);
+    if (!terminal) {
+      qp.D[k].row(row).head(nu_) = J.row(nr.output).tail(nu_);
+      constant -= J.row(nr.output).tail(nu_).dot(ub_);
+    }
+    if (nr.slack >= 0) qp.D[k](row, slack0 + nr.slack) = nr.sign;
+    // At stage 0 a row on x alone acts on data (the measured state): not imposed.
+    const bool imposed = k > 0 || path_on_input_[static_cast<std::size_t>(nr.output)];
+    qp.lg[k][row] = imposed && nr.has_lower() ? c.lower[nr.output] - constant : -kInf;
+    qp.ug[k][row] = imposed && nr.has_upper() ? c.upper[nr.output] - constant : kInf;
+  }
   return ok;
 }
 

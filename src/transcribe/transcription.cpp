@@ -42,21 +42,9 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   // the constraint's slack. The slacks of an interval: the soft states', the soft path rows', the
   // soft terminal rows' (those appear in the last interval's terminal rows only; elsewhere they
   // are in no row and their penalty keeps them at 0).
-  int slack = soft_state_count;
-  const auto add_rows = [&](const NonlinearConstraints& c, std::vector<NonlinearRow>& rows) {
-    for (int i = 0; i < c.size(); ++i) {
-      if (!c.is_soft(i)) {
-        rows.push_back({i, -1, 0.0});
-        continue;
-      }
-      if (std::isfinite(c.lower[i])) rows.push_back({i, slack, +1.0});
-      if (std::isfinite(c.upper[i])) rows.push_back({i, slack, -1.0});
-      ++slack;
-    }
-  };
-  add_rows(problem_.path, path_rows_);
-  add_rows(problem_.terminal, terminal_rows_);
-  nsl_ = slack;
+  path_rows_ = problem_.path.rows(soft_state_count);
+  terminal_rows_ = problem_.terminal.rows(soft_state_count + problem_.path.soft_count());
+  nsl_ = soft_state_count + problem_.path.soft_count() + problem_.terminal.soft_count();
   stage_size_ = nx_ + extra_ + nu_ + nsl_;
   nw_ = static_cast<Index>(N_) * stage_size_ + nx_;
   dyn_rows_ = dynamics_rows;
@@ -117,12 +105,10 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   // Nonlinear rows: [lower, upper] (hard), [lower, inf) (soft, lower side), (-inf, upper] (soft,
   // upper side). At k = 0 a path row that does not depend on u is free.
   const auto set_bounds = [&](const NonlinearConstraints& c, const NonlinearRow& row, Index g, bool imposed) {
-    const bool lower = row.slack < 0 || row.sign > 0.0, upper = row.slack < 0 || row.sign < 0.0;
-    g_lb_[g] = imposed && lower ? c.lower[row.output] : -kInf;
-    g_ub_[g] = imposed && upper ? c.upper[row.output] : kInf;
+    g_lb_[g] = imposed && row.has_lower() ? c.lower[row.output] : -kInf;
+    g_ub_[g] = imposed && row.has_upper() ? c.upper[row.output] : kInf;
   };
-  std::vector<bool> on_input(static_cast<std::size_t>(problem_.path.size()));
-  for (int i = 0; i < problem_.path.size(); ++i) on_input[static_cast<std::size_t>(i)] = problem_.path.function->depends_on_input(i);
+  const std::vector<bool> on_input = problem_.path.depends_on_input();
   for (int k = 0; k < N_; ++k)
     for (std::size_t r = 0; r < path_rows_.size(); ++r)
       set_bounds(problem_.path, path_rows_[r], k * block_rows_ + path_row_offset() + static_cast<Index>(r),

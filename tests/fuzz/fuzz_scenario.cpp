@@ -16,6 +16,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (g.outputs.size() != g.info.state_names.size()) std::abort();
     throw nmpc::SetupError("fuzzing: a valid text model, not compiled");
   };
+  limits.build_text_function = [](const nmpc::TextModelGraph& g,
+                                  nmpc::JitLoad&) -> std::unique_ptr<nmpc::StageFunction> {
+    if (g.outputs.empty()) std::abort();
+    throw nmpc::SetupError("fuzzing: valid constraints, not compiled");
+  };
   try {
     const nmpc::Scenario s = nmpc::parse_scenario(text, "fuzz.toml", limits);
     // A scenario that parsed must describe a consistent problem.

@@ -28,6 +28,17 @@
 
 namespace nmpc {
 
+/// One row of nonlinear constraints as the methods impose it: output `output` of h, plus
+/// sign x s[slack] for a soft row (slack >= 0: index into the stage's slacks; sign = +1 the lower
+/// side's row, h + s >= lower; -1 the upper side's, h - s <= upper), slack = -1 for a hard row
+/// (both sides in one row).
+struct NonlinearRow {
+  int output, slack;
+  double sign;
+  bool has_lower() const { return slack < 0 || sign > 0.0; }
+  bool has_upper() const { return slack < 0 || sign < 0.0; }
+};
+
 /// Nonlinear constraints  lower <= h(x, u) <= upper  of one kind (path or terminal), row by row
 /// hard or soft. A soft row gets a slack s >= 0 per stage (lower - s <= h <= upper + s) costing
 /// soft_l1 s + soft_l2 s^2, as the soft state bounds.
@@ -42,6 +53,11 @@ struct NonlinearConstraints {
   int soft_count() const;
   /// Row i's name (names[i], or "h<i+1>").
   std::string name(int row) const;
+  /// The rows: a hard output is one row, a soft one a row per finite side sharing one slack;
+  /// the slacks are numbered from first_slack, one per soft output in order.
+  std::vector<NonlinearRow> rows(int first_slack) const;
+  /// Per output: whether it depends on u (StageFunction::depends_on_input).
+  std::vector<bool> depends_on_input() const;
 };
 
 struct OcpProblem {

@@ -20,7 +20,7 @@ SampleStats sample_stats(std::vector<double> samples);
 
 struct ClosedLoopMetrics {
   double closed_loop_cost = 0.0;          ///< sum_{k<steps} stage cost at (x_k, u_k)
-  double max_constraint_violation = 0.0;  ///< input, rate (u_{-1} = us) and state bounds, 0 when none
+  double max_constraint_violation = 0.0;  ///< input, rate (u_{-1} = us), state bounds and path rows, 0 when none
   SampleStats solve_time;                 ///< seconds per controller step
   double iterations_mean = 0.0;
   int iterations_max = 0;

@@ -44,6 +44,10 @@ struct ScenarioLimits {
   /// Turns a text model's graph into a Model; empty: the jit (compile_text_model with
   /// JitOptions::from_environment()). A SetupError it throws is reported against `model`.
   std::function<std::unique_ptr<Model>(const TextModelGraph&, JitLoad&)> build_text_model;
+  /// The same for the path and terminal constraints' stage functions (compile_text_function);
+  /// a SetupError it throws is reported against `constraints.path` or `constraints.terminal`.
+  std::function<std::unique_ptr<StageFunction>(const TextModelGraph&, JitLoad&)> build_text_function;
+  int max_nonlinear_constraints = 100;  ///< per kind (path, terminal)
 };
 
 /// True for a name that can be a file-name component: letters, digits, '.', '-' and '_', at most

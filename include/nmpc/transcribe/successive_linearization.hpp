@@ -11,7 +11,9 @@
 //     first solve only, then moves the stages' matrices up by one and relinearizes the last one.
 // Rate bounds make the QP's state [x_k; u_{k-1}] (so that u_k - u_{k-1} is a stagewise constraint);
 // without rate bounds the QP's state is x_k. Soft state bounds (OcpProblem::soft_state_bounds) add
-// one slack input per bounded state at stages 1..N, with two general rows each.
+// one slack input per bounded state at stages 1..N, with two general rows each. Path and
+// terminal constraints are linearized at the dynamics' points (the terminal ones at the last
+// solution's x_N) into general rows of stages 0..N-1 and N; each soft one adds a slack input.
 //
 //     SuccessiveLinearization sl(problem, {.update = LinearizationUpdate::Shift});
 //     OcpQp qp(sl.dims());
@@ -66,7 +68,7 @@ class SuccessiveLinearization {
   Eigen::VectorBlock<const Vector> control(const OcpQpSolution& s, int k) const { return s.u[k].head(nu_); }
   /// Slack of the soft state bounds of x_k (k >= 1), one per bounded state; empty without them.
   Eigen::VectorBlock<const Vector> slack(const OcpQpSolution& s, int k) const {
-    return s.u[k].tail(k >= 1 ? ns_ : 0);
+    return s.u[k].segment(k < N_ ? nu_ : 0, k >= 1 ? ns_ : 0);
   }
 
   /// The stage-k discretized model of the last prepare() (for tests and reports).
@@ -77,6 +79,11 @@ class SuccessiveLinearization {
  private:
   bool linearize(int k, ConstVectorRef xb, ConstVectorRef ub);
   void fill_stage_dynamics(int k, OcpQp& qp) const;
+  /// Path rows (k < N) or terminal rows (k = N) linearized at stage k's point, from general row
+  /// row0 and slack input column slack0 on.
+  bool fill_nonlinear_rows(int k, int row0, int slack0, OcpQp& qp);
+  int nonlinear_slacks(int k) const;
+  int nonlinear_rows(int k) const;
 
   OcpProblem problem_;
   SuccessiveLinearizationOptions options_;
@@ -93,6 +100,12 @@ class SuccessiveLinearization {
   int solves_since_reset_ = 0;
   Vector xdot_, xb_, ub_;
   Matrix J_;
+  // Nonlinear rows, and the point each stage was linearized at ((N+1) x nx, N x nu).
+  std::vector<NonlinearRow> path_rows_, terminal_rows_;
+  std::vector<bool> path_on_input_;
+  Matrix X_lin_, U_lin_;
+  Vector h_, u_zero_;
+  Matrix h_J_;
 };
 
 }  // namespace nmpc

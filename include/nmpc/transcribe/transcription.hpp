@@ -94,13 +94,6 @@ class Transcription : public NlpProblem {
   const std::vector<SoftRow>& soft_rows() const { return soft_rows_; }
   /// First soft row of an interval, relative to the interval's first row.
   Index soft_row_offset() const { return dyn_rows_ + rate_rows_; }
-  /// One nonlinear constraint row: output `output` of the path (or terminal) function, plus
-  /// sign x s[slack] for a soft row (slack >= 0: index into the interval's slacks; sign = +1 the
-  /// lower side's row, -1 the upper side's), slack = -1 for a hard row (both sides in one row).
-  struct NonlinearRow {
-    int output, slack;
-    double sign;
-  };
   /// The path rows of every interval, in row order after the soft rows; they act on (x_k, u_k)
   /// and the interval's slacks. Interval 0's rows on x alone have infinite bounds.
   const std::vector<NonlinearRow>& path_rows() const { return path_rows_; }
