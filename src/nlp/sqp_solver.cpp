@@ -80,6 +80,7 @@ std::string SqpOptions::validate() const {
   if (watchdog_iterations < 1) return "SqpOptions: watchdog_iterations must be >= 1";
   if (max_soc < 0) return "SqpOptions: max_soc must be >= 0";
   if (!(soc_decrease > 0.0 && soc_decrease < 1.0)) return "SqpOptions: soc_decrease must be in (0, 1)";
+  if (!positive(elastic_penalty)) return "SqpOptions: elastic_penalty must be > 0";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   return {};
@@ -345,6 +346,7 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
   for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_}) v->setZero(nw_);
   for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_}) v->setZero(ng_);
+  if (options_.elastic_mode) setup_elastic();  // here, so that no solve allocates
 }
 
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
@@ -536,6 +538,91 @@ void SqpSolver::build_qp(const Vector& w) {
     qp_.lbx[N_][static_cast<Index>(i)] = lb[v] - w[v];
     qp_.ubx[N_][static_cast<Index>(i)] = ub[v] - w[v];
   }
+}
+
+void SqpSolver::setup_elastic() {
+  const OcpQpDims& d = qp_.dims;
+  OcpQpDims e = d;
+  for (int k = 0; k <= N_; ++k) {
+    const Index rows = d.ng[k] + d.nbx[k];
+    e.nu[k] = d.nu[k] + 2 * rows;
+    e.nbu[k] = d.nbu[k] + 2 * rows;
+    e.nbx[k] = 0;
+    e.ng[k] = rows;
+  }
+  eqp_ = OcpQp(e);
+  esol_ = OcpQpSolution(e);
+  eipm_ = RiccatiIpm(options_.qp);
+  eipm_.setup(e);
+  elastic_ready_ = true;
+}
+
+RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
+  if (!elastic_ready_) setup_elastic();
+  const OcpQpDims& d = qp_.dims;
+  constexpr double l2 = 1.0;  // the slacks' quadratic term: strict convexity, negligible against rho
+  for (int k = 0; k <= N_; ++k) {
+    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], rows = ngk + nbx;
+    if (k < N_) {
+      eqp_.A[k] = qp_.A[k];
+      eqp_.B[k].setZero();
+      eqp_.B[k].leftCols(nv) = qp_.B[k];
+      eqp_.b[k] = qp_.b[k];
+    }
+    eqp_.Q[k] = qp_.Q[k];
+    eqp_.q[k] = qp_.q[k];
+    eqp_.S[k].setZero();
+    eqp_.S[k].topRows(nv) = qp_.S[k];
+    eqp_.R[k].setZero();
+    eqp_.R[k].topLeftCorner(nv, nv) = qp_.R[k];
+    eqp_.R[k].diagonal().tail(2 * rows).setConstant(2.0 * l2);
+    eqp_.r[k].head(nv) = qp_.r[k];
+    eqp_.r[k].tail(2 * rows).setConstant(rho);
+    const Index nbu = d.nbu[k];
+    for (Index i = 0; i < nbu; ++i) {
+      eqp_.idxbu[k][i] = qp_.idxbu[k][i];
+      eqp_.lbu[k][i] = qp_.lbu[k][i];
+      eqp_.ubu[k][i] = qp_.ubu[k][i];
+    }
+    for (Index j = 0; j < 2 * rows; ++j) {
+      eqp_.idxbu[k][nbu + j] = nv + j;
+      eqp_.lbu[k][nbu + j] = 0.0;
+      eqp_.ubu[k][nbu + j] = kInf;
+    }
+    // Row i: (the original row, or the state bound's x component) + e+_i - e-_i.
+    eqp_.C[k].setZero();
+    eqp_.D[k].setZero();
+    eqp_.C[k].topRows(ngk) = qp_.C[k];
+    eqp_.D[k].topLeftCorner(ngk, nv) = qp_.D[k];
+    eqp_.lg[k].head(ngk) = qp_.lg[k];
+    eqp_.ug[k].head(ngk) = qp_.ug[k];
+    for (Index i = 0; i < nbx; ++i) {
+      eqp_.C[k](ngk + i, qp_.idxbx[k][i]) = 1.0;
+      eqp_.lg[k][ngk + i] = qp_.lbx[k][i];
+      eqp_.ug[k][ngk + i] = qp_.ubx[k][i];
+    }
+    for (Index i = 0; i < rows; ++i) {
+      eqp_.D[k](i, nv + i) = 1.0;
+      eqp_.D[k](i, nv + rows + i) = -1.0;
+    }
+  }
+  eqp_.x0 = qp_.x0;
+  const RiccatiIpmResult er = eipm_.solve(eqp_, esol_);
+  if (er.status != SolveStatus::Solved) return er;
+  // Back into the original QP's layout: the step, the dynamics' and the rows' multipliers.
+  for (int k = 0; k <= N_; ++k) {
+    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], nbu = d.nbu[k];
+    sol_.x[k] = esol_.x[k];
+    sol_.u[k] = esol_.u[k].head(nv);
+    if (k < N_) sol_.pi[k] = esol_.pi[k];
+    sol_.lam_lbu[k] = esol_.lam_lbu[k].head(nbu);
+    sol_.lam_ubu[k] = esol_.lam_ubu[k].head(nbu);
+    sol_.lam_lg[k] = esol_.lam_lg[k].head(ngk);
+    sol_.lam_ug[k] = esol_.lam_ug[k].head(ngk);
+    sol_.lam_lbx[k] = esol_.lam_lg[k].segment(ngk, nbx);
+    sol_.lam_ubx[k] = esol_.lam_ug[k].segment(ngk, nbx);
+  }
+  return er;
 }
 
 void SqpSolver::expand_step() {
@@ -731,6 +818,16 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       // of 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
       qr = ipm_.solve(qp_, sol_);
       r.qp_iterations += qr.iterations;
+    }
+    if (options_.elastic_mode && (qr.status == SolveStatus::Infeasible || qr.status == SolveStatus::MaxIterations)) {
+      // An inconsistent linearization: the elastic QP's step instead (a failure keeps the QP's status).
+      const double rho = std::max({options_.elastic_penalty, 10.0 * inf_norm(lambda), 10.0 * inf_norm(z)});
+      const RiccatiIpmResult er = solve_elastic(rho);
+      r.qp_iterations += er.iterations;
+      if (er.status == SolveStatus::Solved) {
+        qr = er;
+        ++r.elastic_qps;
+      }
     }
     // The watchdog's trial points are not tested: a QP that fails at one (a linearization far
     // off, a certificate made of rounding) sends the solve back to the saved point and its step.

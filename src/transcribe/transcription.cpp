@@ -49,7 +49,11 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   nw_ = static_cast<Index>(N_) * stage_size_ + nx_;
   dyn_rows_ = dynamics_rows;
   rate_rows_ = problem_.has_rate_bounds() ? nu_ : 0;
-  block_rows_ = dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size() + path_rows_.size());
+  path_points_ = 1 + extra_states;
+  path_entries_ = 0;
+  for (const NonlinearRow& row : path_rows_) path_entries_ += nx_ + nu_ + (row.slack >= 0 ? 1 : 0);
+  block_rows_ = dyn_rows_ + rate_rows_ +
+                static_cast<Index>(soft_rows_.size() + static_cast<std::size_t>(path_points_) * path_rows_.size());
   ng_ = static_cast<Index>(N_) * block_rows_ + static_cast<Index>(terminal_rows_.size());
   const int nz = nx_ + nu_;
   const int ny = std::max(problem_.path.size(), problem_.terminal.size());
@@ -110,9 +114,10 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   };
   const std::vector<bool> on_input = problem_.path.depends_on_input();
   for (int k = 0; k < N_; ++k)
-    for (std::size_t r = 0; r < path_rows_.size(); ++r)
-      set_bounds(problem_.path, path_rows_[r], k * block_rows_ + path_row_offset() + static_cast<Index>(r),
-                 k > 0 || on_input[static_cast<std::size_t>(path_rows_[r].output)]);
+    for (int j = 0; j < path_points_; ++j)
+      for (std::size_t r = 0; r < path_rows_.size(); ++r)
+        set_bounds(problem_.path, path_rows_[r], k * block_rows_ + path_row_offset(j) + static_cast<Index>(r),
+                   k > 0 || j > 0 || on_input[static_cast<std::size_t>(path_rows_[r].output)]);
   for (std::size_t r = 0; r < terminal_rows_.size(); ++r)
     set_bounds(problem_.terminal, terminal_rows_[r], terminal_row_offset() + static_cast<Index>(r), true);
   set_initial_state(Vector::Zero(nx_), problem_.us);
@@ -139,12 +144,14 @@ void Transcription::finish_setup() {
       jac_.push(row, static_cast<int>(soft_row_state(k, soft_rows_[r])));
       jac_.push(row, static_cast<int>(slack_offset(k) + soft_rows_[r].slack));
     }
-    // A path row: dense in (x_k, u_k), and its slack.
-    for (std::size_t r = 0; r < path_rows_.size(); ++r) {
-      const int row = row0 + static_cast<int>(path_row_offset() + static_cast<Index>(r));
-      for (int i = 0; i < nx_; ++i) jac_.push(row, static_cast<int>(state_offset(k) + i));
-      for (int i = 0; i < nu_; ++i) jac_.push(row, static_cast<int>(control_offset(k) + i));
-      if (path_rows_[r].slack >= 0) jac_.push(row, static_cast<int>(slack_offset(k) + path_rows_[r].slack));
+    // A path row of point j: dense in (point state, u_k), and its slack.
+    for (int j = 0; j < path_points_; ++j) {
+      for (std::size_t r = 0; r < path_rows_.size(); ++r) {
+        const int row = row0 + static_cast<int>(path_row_offset(j) + static_cast<Index>(r));
+        for (int i = 0; i < nx_; ++i) jac_.push(row, static_cast<int>(point_offset(k, j) + i));
+        for (int i = 0; i < nu_; ++i) jac_.push(row, static_cast<int>(control_offset(k) + i));
+        if (path_rows_[r].slack >= 0) jac_.push(row, static_cast<int>(slack_offset(k) + path_rows_[r].slack));
+      }
     }
   }
   jac_terminal_start_ = jac_.nnz();
@@ -172,10 +179,12 @@ void Transcription::finish_setup() {
   terminal_table_ = hessian_block(terminal);
   path_tables_.assign(path_rows_.empty() ? 0 : N_, {});
   for (int k = 0; k < N_ && !path_rows_.empty(); ++k) {
-    std::vector<Index> vars;
-    for (int i = 0; i < nx_; ++i) vars.push_back(state_offset(k) + i);
-    for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
-    path_tables_[k] = hessian_block(vars);
+    for (int j = 0; j < path_points_; ++j) {
+      std::vector<Index> vars;
+      for (int i = 0; i < nx_; ++i) vars.push_back(point_offset(k, j) + i);
+      for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
+      path_tables_[k].push_back(hessian_block(vars));
+    }
   }
   for (int k = 0; k < N_; ++k) dynamics_hessian_structure(k);
   slack_hess_.clear();
@@ -312,10 +321,10 @@ bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
       g[row0 + soft_row_offset() + static_cast<Index>(r)] =
           w[soft_row_state(k, row)] + row.sign * w[slack_offset(k) + row.slack];
     }
-    if (!path_rows_.empty())
-      ok = eval_nonlinear_rows(problem_.path, path_rows_, w.segment(state_offset(k), nx_),
+    for (int j = 0; j < path_points_ && !path_rows_.empty(); ++j)
+      ok = eval_nonlinear_rows(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
                                w.segment(control_offset(k), nu_), w.data() + slack_offset(k),
-                               g.data() + row0 + path_row_offset()) && ok;
+                               g.data() + row0 + path_row_offset(j)) && ok;
   }
   if (!terminal_rows_.empty())
     ok = eval_nonlinear_rows(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
@@ -376,9 +385,11 @@ bool Transcription::eval_jacobian(ConstVectorRef w, VectorRef values) {
       values[pos++] = 1.0;
       values[pos++] = row.sign;
     }
-    if (!path_rows_.empty())
-      ok = eval_nonlinear_jacobian(problem_.path, path_rows_, w.segment(state_offset(k), nx_),
+    for (int j = 0; j < path_points_ && !path_rows_.empty(); ++j) {
+      ok = eval_nonlinear_jacobian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
                                    w.segment(control_offset(k), nu_), true, values.data() + pos) && ok;
+      pos += path_entries_;
+    }
   }
   if (!terminal_rows_.empty())
     ok = eval_nonlinear_jacobian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_, false,
@@ -405,9 +416,11 @@ bool Transcription::eval_hessian(ConstVectorRef w, double obj_factor, ConstVecto
   for (int k = 0; k < N_; ++k)
     ok = eval_dynamics_hessian(k, w, lambda.segment(k * block_rows_, dyn_rows_), values) && ok;
   for (int k = 0; k < N_ && !path_rows_.empty(); ++k)
-    ok = add_nonlinear_hessian(problem_.path, path_rows_, w.segment(state_offset(k), nx_),
-                               w.segment(control_offset(k), nu_), lambda.data() + k * block_rows_ + path_row_offset(),
-                               path_tables_[k], values) && ok;
+    for (int j = 0; j < path_points_; ++j)
+      ok = add_nonlinear_hessian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
+                                 w.segment(control_offset(k), nu_),
+                                 lambda.data() + k * block_rows_ + path_row_offset(j), path_tables_[k][j], values) &&
+           ok;
   if (!terminal_rows_.empty())
     ok = add_nonlinear_hessian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
                                lambda.data() + terminal_row_offset(), terminal_table_, values) && ok;

@@ -3,6 +3,7 @@
 // mismatch), and the sparsity IPOPT receives equal to the transcription's, without dense blocks.
 #include "nmpc/nlp/ipopt_solver_detail.hpp"
 #include "nmpc/transcribe/direct_collocation.hpp"
+#include "nmpc/model/stage_function.hpp"
 #include "nmpc/transcribe/multiple_shooting.hpp"
 
 #include <gtest/gtest.h>
@@ -60,6 +61,39 @@ OcpProblem soft(OcpProblem p) {
   return p;
 }
 
+// Nonlinear path rows in x and u (one soft and two-sided, one hard and one-sided) and a terminal
+// row, on any model size: every kind of nonlinear row's derivatives and sparsity.
+template <int NX, int NU>
+struct TestPath {
+  static constexpr int nx = NX, nu = NU, ny = 2;
+  template <class T>
+  void operator()(const T* x, const T* u, const double* p, T* y) const {
+    y[0] = x[0] * x[NX - 1] + sin(u[0]) * p[0];
+    y[1] = x[0] * x[0] + u[NU - 1] * u[NU - 1] * x[1];
+  }
+};
+template <int NX, int NU>
+struct TestTerminal {
+  static constexpr int nx = NX, nu = NU, ny = 1;
+  template <class T>
+  void operator()(const T* x, const T*, const double*, T* y) const {
+    y[0] = x[0] * x[0] + 1e-3 * x[1] * x[1] * x[1];
+  }
+};
+
+template <int NX, int NU>
+OcpProblem constrained(OcpProblem p, bool soft_terminal) {
+  p.path.function = std::make_shared<AdStageFunction<TestPath<NX, NU>>>(TestPath<NX, NU>{}, std::vector<double>{1.5});
+  p.path.lower = (Vector(2) << -1.0, -kInf).finished();
+  p.path.upper = (Vector(2) << 1.0, 4.0).finished();
+  p.path.soft = {true, false};
+  p.terminal.function = std::make_shared<AdStageFunction<TestTerminal<NX, NU>>>();
+  p.terminal.lower = Vector::Constant(1, 0.1);
+  p.terminal.upper = Vector::Constant(1, kInf);
+  p.terminal.soft = {soft_terminal};
+  return p;
+}
+
 struct Case {
   std::string name;
   std::function<std::unique_ptr<Transcription>(int N)> make;
@@ -94,6 +128,22 @@ std::vector<Case> cases() {
       {"dc_cstr_legendre_quadrature_soft", [](int N) {
          return std::make_unique<DirectCollocation>(
              soft(cstr_problem(N)), DirectCollocationOptions{2, CollocationPoints::Legendre, CollocationCost::Quadrature});
+       }},
+      {"ms_vdp_path_terminal", [](int N) {
+         return std::make_unique<MultipleShooting>(constrained<2, 1>(vdp_problem(N), false), MultipleShootingOptions{});
+       }},
+      {"ms_cstr_soft_path_soft_terminal", [](int N) {
+         return std::make_unique<MultipleShooting>(constrained<3, 2>(soft(cstr_problem(N)), true),
+                                                   MultipleShootingOptions{});
+       }},
+      {"dc_vdp_radau_path_soft_terminal", [](int N) {
+         return std::make_unique<DirectCollocation>(constrained<2, 1>(vdp_problem(N), true),
+                                                    DirectCollocationOptions{3, CollocationPoints::Radau});
+       }},
+      {"dc_cstr_legendre_quadrature_path", [](int N) {
+         return std::make_unique<DirectCollocation>(
+             constrained<3, 2>(cstr_problem(N), false),
+             DirectCollocationOptions{2, CollocationPoints::Legendre, CollocationCost::Quadrature});
        }},
   };
 }

@@ -138,6 +138,18 @@ struct SqpOptions {
   /// the guess's.
   bool real_time_iteration = false;
 
+  /// Elastic mode (Gill, Murray and Saunders' SNOPT; Nocedal and Wright 18.3): when the QP of a
+  /// linearization has no solution (infeasible, or the interior point's iteration cap, which an
+  /// infeasible QP often reaches first), the same QP is solved with every inequality row
+  /// relaxed by two slacks e+, e- >= 0 costing elastic_penalty (e+ + e-) (+ (e+^2 + e-^2), which
+  /// keeps the QP strictly convex): the state bounds, the rate rows, the collocation-state
+  /// bounds and the soft, path and terminal rows; the dynamics and the input bounds stay exact,
+  /// so that QP always has a solution. Its step, which reduces the linearized violation as far as
+  /// the inputs allow, goes to the line search as any other. The penalty is raised to 10 x the
+  /// largest multiplier of the iterate when that is larger. Off: the infeasible QP fails the solve.
+  bool elastic_mode = true;
+  double elastic_penalty = 1e4;
+
   /// Warm-start RiccatiIpm instead of its cold start, with a zero step guess: each QP after the
   /// first of a solve from the previous QP's multipliers; the first QP, when the multiplier guess
   /// is not all zero (the controller's shift), from those multipliers. Fewer interior-point
@@ -169,6 +181,7 @@ struct SqpResult {
   /// controller keeps an iterate stopped by the time budget when it dominates its guess).
   double initial_violation = 0.0, initial_objective = 0.0, violation = 0.0;
   bool qp_failed = false;         ///< the status is a QP subproblem's (its iteration cap, say)
+  int elastic_qps = 0;            ///< QPs solved in elastic mode (SqpOptions::elastic_mode)
 };
 
 class SqpSolver {
@@ -205,6 +218,10 @@ class SqpSolver {
   void build_qp(const Vector& w);
   void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
   void expand_step();
+  /// Elastic mode: eqp_ from qp_ with every inequality row relaxed (penalty rho), solved cold;
+  /// on success its step and multipliers are copied into sol_ (in qp_'s layout).
+  RiccatiIpmResult solve_elastic(double rho);
+  void setup_elastic();
   void qp_guess_from(const Vector& lambda, const Vector& z);
   /// General rows of interval k's QP stage: its soft-bound and path rows, and for the last
   /// interval the terminal rows.
@@ -254,6 +271,13 @@ class SqpSolver {
   RiccatiIpm ipm_;
   Eigen::LLT<Matrix> llt_z_, llt_n_;
   Matrix V_z_, V_n_, work_z_, work_n_;
+
+  // Elastic mode: the relaxed QP (stage k's inputs [v_k; e+; e-], one slack pair per general row
+  // then per state bound; the state bounds become general rows after the original ones).
+  OcpQp eqp_;
+  OcpQpSolution esol_;
+  RiccatiIpm eipm_;
+  bool elastic_ready_ = false;
 
   // Step, new multipliers, KKT and line-search workspaces.
   Vector p_, lambda_qp_, z_qp_, dy_, rc_, lam_k_, stat_, w_trial_, g_trial_;

@@ -94,11 +94,19 @@ class Transcription : public NlpProblem {
   const std::vector<SoftRow>& soft_rows() const { return soft_rows_; }
   /// First soft row of an interval, relative to the interval's first row.
   Index soft_row_offset() const { return dyn_rows_ + rate_rows_; }
-  /// The path rows of every interval, in row order after the soft rows; they act on (x_k, u_k)
-  /// and the interval's slacks. Interval 0's rows on x alone have infinite bounds.
+  /// The path rows of one state point, in row order after the soft rows: every point of the
+  /// interval (x_k, then the extra states, as the state bounds) has them, on (point state, u_k)
+  /// and the interval's slacks. x_0's rows on x alone have infinite bounds.
   const std::vector<NonlinearRow>& path_rows() const { return path_rows_; }
-  /// First path row of an interval, relative to the interval's first row.
-  Index path_row_offset() const { return dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size()); }
+  /// State points of an interval with path rows: 1 + extra_states().
+  int path_points() const { return path_points_; }
+  /// First path row of point j of an interval, relative to the interval's first row.
+  Index path_row_offset(int j = 0) const {
+    return dyn_rows_ + rate_rows_ + static_cast<Index>(soft_rows_.size()) +
+           static_cast<Index>(j) * static_cast<Index>(path_rows_.size());
+  }
+  /// Offset of state point j of interval k: x_k for j = 0, extra state j - 1 after.
+  Index point_offset(int k, int j) const { return j == 0 ? state_offset(k) : extra_state_offset(k, j - 1); }
   /// The terminal rows, after every interval's block (rows terminal_row_offset() on); they act on
   /// x_N and the last interval's slacks.
   const std::vector<NonlinearRow>& terminal_rows() const { return terminal_rows_; }
@@ -163,6 +171,8 @@ class Transcription : public NlpProblem {
   int nsl_ = 0;                     ///< slacks per interval
   std::vector<SoftRow> soft_rows_;  ///< soft-bound rows per interval
   std::vector<NonlinearRow> path_rows_, terminal_rows_;
+  int path_points_ = 1;
+  Index path_entries_ = 0;  ///< Jacobian entries of one point's path rows
   Index block_rows_;  ///< dynamics + rate + soft + path rows of one interval
 
  private:
@@ -175,7 +185,7 @@ class Transcription : public NlpProblem {
   std::map<std::pair<Index, Index>, int> hess_index_;
   std::vector<std::vector<Eigen::MatrixXi>> cost_tables_;  ///< [k][j] over (point j state, u_k)
   Eigen::MatrixXi terminal_table_;
-  std::vector<Eigen::MatrixXi> path_tables_;  ///< [k] over (x_k, u_k): the path rows' Hessian
+  std::vector<std::vector<Eigen::MatrixXi>> path_tables_;  ///< [k][j] over (point j state, u_k)
   Matrix cost_H_;  ///< workspace
   Vector dx_, qx_, du_, ru_;  ///< workspaces
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
