@@ -51,7 +51,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
-               "min_eigenvalue_relative", "watchdog_trigger", "max_soc"}},
+               "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty"}},
   };
   return s;
 }
@@ -685,6 +685,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.watchdog_trigger = static_cast<int>(in.integer("sqp.watchdog_trigger", false, sq.watchdog_trigger));
   sq.max_soc = static_cast<int>(in.integer("sqp.max_soc", false, sq.max_soc));
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
+  sq.elastic_mode = in.boolean("sqp.elastic_mode", false, sq.elastic_mode);
+  sq.elastic_penalty = in.real("sqp.elastic_penalty", false, sq.elastic_penalty);
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
   // One budget for every solver's step: IPOPT's CPU-time limit, the wall-time limit of our QP
   // solver, and that of the whole SQP solve (its QPs get what is left).
