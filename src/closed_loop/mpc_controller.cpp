@@ -3,10 +3,9 @@
 #include "nmpc/closed_loop/sqp_controller.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
 
-#include "detail/plan_memory.hpp"
+#include "detail/controller_base.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 
 namespace nmpc {
@@ -70,75 +69,47 @@ void fallback_input(const OcpProblem& problem, const Vector& plan_next, ConstVec
 
 namespace {
 
-using detail::PlanMemory;
-
-double seconds_since(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
 // A transcription (multiple shooting or collocation) solved by IPOPT.
-class NlpIpoptController final : public MpcController {
+class NlpIpoptController final : public detail::ControllerBase {
  public:
   NlpIpoptController(std::unique_ptr<Transcription> transcription, const ControllerOptions& options)
       : nlp_(std::move(transcription)), options_(options), ipopt_(options.ipopt) {
-    plan_.resize(nlp_->horizon(), nlp_->nu());
-  }
-
-  ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
-    const auto start = std::chrono::steady_clock::now();
-    ControlStep out;
-    nlp_->set_initial_state(x, u_prev);
-    nlp_->initial_guess(options_.initial_guess, have_solution_ ? &result_.w : nullptr, w0_);
-    ipopt_.solve(*nlp_, w0_, result_);
-    out.status = result_.status;
-    out.iterations = result_.iterations;
-    const bool usable = result_.status == SolveStatus::Solved && result_.w.size() == nlp_->num_variables() &&
-                        result_.w.allFinite();
-    if (usable) {
-      u = nlp_->control(result_.w, 0);
-      // Guard against a solution that sits a hair outside the bounds (IPOPT's interior tolerance).
-      const OcpProblem& p = nlp_->problem();
-      u = u.cwiseMax(p.u_min).cwiseMin(p.u_max);
-      have_solution_ = true;
-      for (int k = 0; k < nlp_->horizon(); ++k) plan_.remember_row(k, nlp_->control(result_.w, k));
-      plan_.mark_valid();
-      out.status_word = "ok";
-    } else {
-      plan_.fallback(nlp_->problem(), u_prev, u);
-      have_solution_ = false;  // an invalid iterate is not a warm start
-      out.fallback = true;
-      out.status_word = to_string(result_.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed
-                                                                        : result_.status);
-    }
-    out.time_s = seconds_since(start);
-    return out;
+    initialize();
   }
 
   const char* method_name() const override { return nlp_->method_name(); }
   const char* solver_name() const override { return "ipopt"; }
 
-  void prediction(Matrix& X, Matrix& U) const override {
-    if (!have_solution_) {
-      X.resize(0, 0);
-      U.resize(0, 0);
-      return;
-    }
-    nlp_->trajectory(result_.w, X, U);
+ private:
+  const OcpProblem& problem() const override { return nlp_->problem(); }
+
+  void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) override {
+    nlp_->set_initial_state(x, u_prev);
+    nlp_->initial_guess(options_.initial_guess, have_solution() ? &result_.w : nullptr, w0_);
+    ipopt_.solve(*nlp_, w0_, result_);
+    out.status = result_.status;
+    out.iterations = result_.iterations;
   }
 
- private:
+  bool usable(const ControlStep&) const override {
+    return result_.status == SolveStatus::Solved && result_.w.size() == nlp_->num_variables() &&
+           result_.w.allFinite();
+  }
+
+  Eigen::VectorBlock<const Vector> planned_control(int k) const override { return nlp_->control(result_.w, k); }
+
+  void predicted_trajectory(Matrix& X, Matrix& U) const override { nlp_->trajectory(result_.w, X, U); }
+
   std::unique_ptr<Transcription> nlp_;
   ControllerOptions options_;
   IpoptSolver ipopt_;
   NlpResult result_;
   Vector w0_;
-  PlanMemory plan_;
-  bool have_solution_ = false;
 };
 
 // Successive linearization: one QP per step, solved by our Riccati interior point (`qp`) or by
 // IPOPT (`ipopt`, the authors' isQP=False variant).
-class SuccessiveLinearizationController final : public MpcController {
+class SuccessiveLinearizationController final : public detail::ControllerBase {
  public:
   SuccessiveLinearizationController(const OcpProblem& problem, const ControllerOptions& options)
       : sl_(problem, options.successive_linearization),
@@ -147,24 +118,27 @@ class SuccessiveLinearizationController final : public MpcController {
         solution_(sl_.dims()),
         ipm_(options.qp) {
     ipm_.setup(sl_.dims());
-    plan_.resize(sl_.problem().N, sl_.problem().nu());
     if (options_.solver == SolverKind::Ipopt) {
       sl_.prepare(Vector::Zero(sl_.problem().nx()), sl_.problem().us, qp_);
       nlp_ = std::make_unique<OcpQpNlp>(qp_);
       ipopt_ = std::make_unique<IpoptSolver>(options_.ipopt);
       sl_.reject();
     }
+    initialize();
   }
 
-  ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
-    const auto start = std::chrono::steady_clock::now();
-    ControlStep out;
-    const OcpProblem& p = sl_.problem();
+  const char* method_name() const override { return "successive-linearization"; }
+  const char* solver_name() const override { return to_string(options_.solver); }
+
+ private:
+  const OcpProblem& problem() const override { return sl_.problem(); }
+
+  void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) override {
     if (!sl_.prepare(x, u_prev, qp_)) {
       out.status = SolveStatus::EvaluationFailed;
     } else if (options_.solver == SolverKind::Qp) {
-      const RiccatiIpmResult r = (options_.qp_warm_start && have_solution_) ? ipm_.solve_warm(qp_, solution_)
-                                                                             : ipm_.solve(qp_, solution_);
+      const RiccatiIpmResult r = (options_.qp_warm_start && have_solution()) ? ipm_.solve_warm(qp_, solution_)
+                                                                              : ipm_.solve(qp_, solution_);
       out.status = r.status;
       out.iterations = r.iterations;
     } else {
@@ -176,34 +150,17 @@ class SuccessiveLinearizationController final : public MpcController {
       if (nlp_result_.status == SolveStatus::Solved && nlp_result_.w.allFinite())
         nlp_->solution_from_nlp(nlp_result_.w, nlp_result_.lambda, solution_);
     }
-    const bool usable = out.status == SolveStatus::Solved && sl_.control(solution_, 0).allFinite();
-    if (usable) {
-      u = sl_.control(solution_, 0).cwiseMax(p.u_min).cwiseMin(p.u_max);
-      sl_.accept(solution_);
-      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, sl_.control(solution_, k));
-      plan_.mark_valid();
-      have_solution_ = true;
-      out.status_word = "ok";
-    } else {
-      plan_.fallback(p, u_prev, u);
-      sl_.reject();
-      have_solution_ = false;
-      out.fallback = true;
-      out.status_word = to_string(out.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed : out.status);
-    }
-    out.time_s = seconds_since(start);
-    return out;
   }
 
-  const char* method_name() const override { return "successive-linearization"; }
-  const char* solver_name() const override { return to_string(options_.solver); }
+  bool usable(const ControlStep& out) const override {
+    return out.status == SolveStatus::Solved && sl_.control(solution_, 0).allFinite();
+  }
 
-  void prediction(Matrix& X, Matrix& U) const override {
-    if (!have_solution_) {
-      X.resize(0, 0);
-      U.resize(0, 0);
-      return;
-    }
+  Eigen::VectorBlock<const Vector> planned_control(int k) const override { return sl_.control(solution_, k); }
+  void accept() override { sl_.accept(solution_); }
+  void reject() override { sl_.reject(); }
+
+  void predicted_trajectory(Matrix& X, Matrix& U) const override {
     const OcpProblem& p = sl_.problem();
     X.resize(p.N + 1, p.nx());
     U.resize(p.N, p.nu());
@@ -211,7 +168,6 @@ class SuccessiveLinearizationController final : public MpcController {
     for (int k = 0; k < p.N; ++k) U.row(k) = sl_.control(solution_, k).transpose();
   }
 
- private:
   SuccessiveLinearization sl_;
   ControllerOptions options_;
   OcpQp qp_;
@@ -221,8 +177,6 @@ class SuccessiveLinearizationController final : public MpcController {
   std::unique_ptr<IpoptSolver> ipopt_;
   NlpResult nlp_result_;
   Vector w0_;
-  PlanMemory plan_;
-  bool have_solution_ = false;
 };
 
 }  // namespace

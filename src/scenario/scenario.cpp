@@ -51,7 +51,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
-               "min_eigenvalue_relative", "watchdog_trigger", "max_soc"}},
+               "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "qp"}},
+      {"sqp.qp", {"tolerance", "max_iterations", "warm_start"}},
   };
   return s;
 }
@@ -70,10 +71,11 @@ class Reader {
 
   void check_keys() const {
     for (const auto& [table_name, allowed] : schema()) {
-      const toml::table* t = table_name.empty() ? &root_ : root_[table_name].as_table();
+      // A dotted name is a sub-table ([sqp.qp]).
+      const toml::node* at = table_name.empty() ? nullptr : root_.at_path(table_name).node();
+      const toml::table* t = table_name.empty() ? &root_ : (at != nullptr ? at->as_table() : nullptr);
       if (t == nullptr) {
-        if (!table_name.empty() && root_.contains(table_name))
-          fail(table_name, "must be a table ([" + table_name + "])", root_.get(table_name));
+        if (at != nullptr) fail(table_name, "must be a table ([" + table_name + "])", at);
         continue;
       }
       for (const auto& [k, node] : *t) {
@@ -603,6 +605,12 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.watchdog_trigger = static_cast<int>(in.integer("sqp.watchdog_trigger", false, sq.watchdog_trigger));
   sq.max_soc = static_cast<int>(in.integer("sqp.max_soc", false, sq.max_soc));
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
+  // The SQP's QP subproblems: RiccatiIpm with tolerances below the SQP's (1e-10 by default).
+  sq.qp_warm_start = in.boolean("sqp.qp.warm_start", false, sq.qp_warm_start);
+  sq.qp.max_iterations = static_cast<int>(in.integer("sqp.qp.max_iterations", false, sq.qp.max_iterations));
+  const double sqp_qp_tol = in.real("sqp.qp.tolerance", false, sq.qp.tol_stationarity);
+  sq.qp.tol_stationarity = sq.qp.tol_equality = sq.qp.tol_inequality = sq.qp.tol_complementarity = sqp_qp_tol;
+  if (std::string err = sq.qp.validate(); !err.empty()) in.fail("sqp.qp", err, in.node("sqp.qp"));
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
   // One budget for every solver's step: IPOPT's CPU-time limit, the wall-time limit of our QP
   // solver, and that of the whole SQP solve (its QPs get what is left).

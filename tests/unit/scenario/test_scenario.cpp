@@ -89,6 +89,38 @@ TEST(Scenario, SqpGlobalizationAndRegularizationKeysAreRead) {
   }
 }
 
+TEST(Scenario, SqpQpSubproblemKeysAreRead) {
+  const Scenario d = parse_scenario(kValid, "mini.toml");
+  EXPECT_EQ(d.controller.sqp.qp.tol_stationarity, default_sqp_qp_options().tol_stationarity);
+  EXPECT_EQ(d.controller.sqp.qp.max_iterations, default_sqp_qp_options().max_iterations);
+  EXPECT_TRUE(d.controller.sqp.qp_warm_start);
+  const Scenario s = parse_scenario(
+      kValid + std::string("[sqp]\nmax_soc = 2\n[sqp.qp]\ntolerance = 1e-11\nmax_iterations = 80\nwarm_start = false\n"),
+      "sqp_qp.toml");
+  EXPECT_EQ(s.controller.sqp.max_soc, 2);
+  EXPECT_EQ(s.controller.sqp.qp.tol_stationarity, 1e-11);
+  EXPECT_EQ(s.controller.sqp.qp.tol_equality, 1e-11);
+  EXPECT_EQ(s.controller.sqp.qp.tol_inequality, 1e-11);
+  EXPECT_EQ(s.controller.sqp.qp.tol_complementarity, 1e-11);
+  EXPECT_EQ(s.controller.sqp.qp.max_iterations, 80);
+  EXPECT_FALSE(s.controller.sqp.qp_warm_start);
+  // The solver `qp`'s own options are not the SQP's subproblems'.
+  EXPECT_EQ(s.controller.qp.max_iterations, RiccatiIpmOptions{}.max_iterations);
+  const auto message = [](const std::string& text) {
+    try {
+      parse_scenario(text, "bad.toml");
+    } catch (const ScenarioError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_NE(message(kValid + std::string("[sqp.qp]\nmax_iteration = 3\n")).find("sqp.qp.max_iteration: unknown key (did you mean 'max_iterations'?)"),
+            std::string::npos);
+  EXPECT_NE(message(kValid + std::string("[sqp.qp]\nmax_iterations = 0\n")).find("sqp.qp: "), std::string::npos);
+  EXPECT_NE(message(kValid + std::string("[sqp.qp]\ntolerance = -1.0\n")).find("sqp.qp: "), std::string::npos);
+  EXPECT_NE(message(kValid + std::string("[sqp]\nqp = 3\n")).find("sqp.qp: must be a table"), std::string::npos);
+}
+
 TEST(Scenario, FullMatrixWeightsAreAccepted) {
   std::string text = kValid;
   text.replace(text.find("Q = [1.0, 1.0]"), 14, "Q = [[2.0, 0.5], [0.5, 1.0]]");

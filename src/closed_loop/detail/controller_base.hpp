@@ -1,0 +1,100 @@
+// ControllerBase: the step of every MpcController, written once (private to src/closed_loop).
+//
+// One step is always the same skeleton: solve (fix x_0 and u_prev, build the guess, run the
+// solver), judge the answer, then either apply it (u_0 clipped to the input bounds, the plan and
+// the warm start remembered, status "ok") or fall back (the previous plan's next input, or the
+// reference us, clipped to the input and rate bounds; the warm start forgotten; a status word
+// naming the failure), all inside one wall-time measurement. A controller supplies the hooks:
+//
+//     solve()            set the initial state, the guess, run the solver; fill status, iterations
+//     usable()           the answer is a solution to apply
+//     improved()         not usable, yet better than the fallback (the SQP's time-budget iterate):
+//                        applied clipped to the input AND rate bounds, remembered, status word kept
+//     planned_control(k) u_k of the current answer
+//     accept() / reject() remember the answer as the next warm start / forget it
+//     failure_word()     the status word of a failed step (default: the status's word)
+//     predicted_trajectory(X, U) the remembered solution's open-loop prediction
+//
+// Common mistakes: call initialize() at the end of the derived constructor (it sizes the plan, so that
+// no step allocates); planned_control must read the answer of this step's
+// solve, before and after accept().
+#pragma once
+
+#include "nmpc/closed_loop/mpc_controller.hpp"
+
+#include "plan_memory.hpp"
+
+#include <chrono>
+
+namespace nmpc::detail {
+
+class ControllerBase : public MpcController {
+ public:
+  ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) final {
+    const auto start = std::chrono::steady_clock::now();
+    ControlStep out;
+    solve(x, u_prev, out);
+    const bool ok = usable(out);
+    const bool better = !ok && improved(out);
+    if (ok || better) {
+      const OcpProblem& p = problem();
+      if (ok) {
+        // Guard against a solution a hair outside the bounds (an interior point's tolerance).
+        u = planned_control(0).cwiseMax(p.u_min).cwiseMin(p.u_max);
+      } else {
+        u0_ = planned_control(0);
+        fallback_input(p, u0_, u_prev, u);
+      }
+      accept();
+      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, planned_control(k));
+      plan_.mark_valid();
+      have_solution_ = true;
+      out.status_word = ok ? "ok" : to_string(out.status);
+    } else {
+      plan_.fallback(problem(), u_prev, u);
+      reject();
+      have_solution_ = false;  // an unusable answer is not a warm start
+      out.fallback = true;
+      out.status_word = failure_word(out);
+    }
+    out.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return out;
+  }
+
+  void prediction(Matrix& X, Matrix& U) const final {
+    if (!have_solution_) {
+      X.resize(0, 0);
+      U.resize(0, 0);
+      return;
+    }
+    predicted_trajectory(X, U);
+  }
+
+ protected:
+  /// Sizes the plan. Call once, at the end of the derived constructor.
+  void initialize() {
+    const OcpProblem& p = problem();
+    plan_.resize(p.N, p.nu());
+    u0_.setZero(p.nu());
+  }
+  bool have_solution() const { return have_solution_; }
+
+  virtual const OcpProblem& problem() const = 0;
+  virtual void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) = 0;
+  virtual bool usable(const ControlStep& out) const = 0;
+  virtual bool improved(const ControlStep&) const { return false; }
+  virtual Eigen::VectorBlock<const Vector> planned_control(int k) const = 0;
+  virtual void accept() {}
+  virtual void reject() {}
+  virtual const char* failure_word(const ControlStep& out) const {
+    return to_string(out.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed : out.status);
+  }
+  virtual void predicted_trajectory(Matrix& X, Matrix& U) const = 0;
+
+ private:
+  PlanMemory plan_;
+  Vector u0_;
+  bool have_solution_ = false;
+};
+
+}  // namespace nmpc::detail
