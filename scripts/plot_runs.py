@@ -3,7 +3,8 @@
 
 For each scenario folder DIR/<scenario>/ holding runs <method>-<solver>/{trajectory.csv,summary.json},
 writes DIR/figures/<scenario>_<variable>.png and .svg: every state, every input (as steps), and the
-time per MPC step, the runs overlaid, bounds dashed, axes labelled with units.
+time per MPC step, the runs overlaid, bounds dashed grey, the reference dashed black (constant, or as it
+moved), axes labelled with units.
 
 Usage: plot_runs.py DIR [SCENARIO ...]
 Exit status 0 on success, 3 when matplotlib is missing (the caller then says how to get it).
@@ -62,6 +63,31 @@ def draw_bounds(ax, lo, hi):
         ax.axhline(b, color="0.4", linestyle=(0, (4, 3)), linewidth=0.9, label="bound" if n == 0 else None)
 
 
+def draw_reference(ax, summary, kind, i):
+    """The reference the controller tracked, dashed black: constant, or per step when it moves."""
+    ref = summary.get("reference")
+    if not ref:
+        return
+    key = "xs" if kind == "x" else "us"
+    if ref.get("kind", "constant") == "constant":
+        values = ref.get(key) or []
+        if i < len(values):
+            ax.axhline(values[i], color="k", linestyle="--", linewidth=1.0, label="reference")
+        return
+    t = ref.get("t") or []
+    rows = ref.get(key) or []
+    if not rows or not t:
+        return
+    y = [r[i] for r in rows]
+    if kind == "u":  # inputs hold over each sample
+        tt = t[: len(y)] + [t[len(y)] if len(t) > len(y) else t[-1] + float(summary["Ts"])]
+        ax.step(tt, y + y[-1:], where="post", color="k", linestyle="--", linewidth=1.0, label="reference")
+    elif ref.get("kind") == "changes":
+        ax.step(t[: len(y)], y, where="post", color="k", linestyle="--", linewidth=1.0, label="reference")
+    else:
+        ax.plot(t[: len(y)], y, color="k", linestyle="--", linewidth=1.0, label="reference")
+
+
 def save(fig, out_dir, stem):
     for ext in ("png", "svg"):
         fig.savefig(os.path.join(out_dir, f"{stem}.{ext}"), dpi=130 if ext == "png" else None)
@@ -101,6 +127,7 @@ def plot_scenario(root, scenario, out_dir):
         lo = (bounds.get(f"{key}_min") or [None] * (i + 1))[i]
         hi = (bounds.get(f"{key}_max") or [None] * (i + 1))[i]
         draw_bounds(ax, lo, hi)
+        draw_reference(ax, first, kind, i)
         ax.set_xlabel(f"time [{time_unit}]")
         ax.set_ylabel(label_with_unit(name, unit))
         ax.set_title(f"{scenario}: {'state' if kind == 'x' else 'input'} {name}")

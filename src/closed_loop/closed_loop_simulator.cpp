@@ -22,7 +22,13 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
   log.iterations.reserve(steps);
   log.status.reserve(steps);
 
-  Vector x = x0, x_next(nx), u(nu), u_prev = problem.us;
+  // The reference: stage k of the step at t sees that of t + k Ts; the log keeps stage 0's.
+  const bool moving = !problem.reference.empty();
+  Matrix Xs, Us;
+  problem.reference_preview(0.0, Xs, Us);
+  log.Xref.resize(steps + 1, nx);
+  log.Uref.resize(steps, nu);
+  Vector x = x0, x_next(nx), u(nu), u_prev = Us.row(0).transpose();
   // Noise is drawn in a fixed order (the state's entries, then the input's) from one generator.
   std::mt19937_64 rng(disturbance.seed);
   std::normal_distribution<double> normal(0.0, 1.0);
@@ -34,6 +40,12 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
     measured = x;
     if (noisy)
       for (Index i = 0; i < nx; ++i) measured[i] += disturbance.noise_std[i] * normal(rng);
+    if (moving) {
+      problem.reference_preview(k * problem.Ts, Xs, Us);
+      controller.set_reference(Xs, Us);
+    }
+    log.Xref.row(k) = Xs.row(0);
+    log.Uref.row(k) = Us.row(0);
     const ControlStep s = controller.step(measured, u_prev, u);
     log.U.row(k) = u.transpose();
     log.solve_time_s.push_back(s.time_s);
@@ -48,6 +60,8 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
       log.termination = "plant integration failed at step " + std::to_string(k) + " (" + r.message + ")";
       log.X.conservativeResize(k + 1, nx);
       log.U.conservativeResize(k, nu);
+      log.Xref.conservativeResize(k + 1, nx);
+      log.Uref.conservativeResize(k, nu);
       log.solve_time_s.pop_back();
       log.iterations.pop_back();
       log.status.pop_back();
@@ -56,6 +70,10 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
     x = x_next;
     u_prev = u;
     log.X.row(k + 1) = x.transpose();
+    if (k + 1 == steps) {  // the final state's reference
+      if (moving) problem.reference_preview((k + 1) * problem.Ts, Xs, Us);
+      log.Xref.row(k + 1) = Xs.row(0);
+    }
     if (progress) progress(k);
   }
   return log;

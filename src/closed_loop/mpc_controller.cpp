@@ -48,9 +48,14 @@ const char* to_string(SolverKind solver) {
 }
 
 void fallback_input(const OcpProblem& problem, const Vector& plan_next, ConstVectorRef u_prev, VectorRef u) {
+  fallback_input(problem, problem.us, plan_next, u_prev, u);
+}
+
+void fallback_input(const OcpProblem& problem, ConstVectorRef us, const Vector& plan_next, ConstVectorRef u_prev,
+                    VectorRef u) {
   const bool usable = plan_next.size() == u.size() && plan_next.allFinite();
   for (Index i = 0; i < u.size(); ++i) {
-    double v = usable ? plan_next[i] : problem.us[i];
+    double v = usable ? plan_next[i] : us[i];
     double lo = problem.u_min[i], hi = problem.u_max[i];
     if (std::isfinite(u_prev[i])) {
       // Honour the rate bounds where they are compatible with the input bounds.
@@ -99,6 +104,7 @@ class NlpIpoptController final : public detail::ControllerBase {
   Eigen::VectorBlock<const Vector> planned_control(int k) const override { return nlp_->control(result_.w, k); }
 
   void predicted_trajectory(Matrix& X, Matrix& U) const override { nlp_->trajectory(result_.w, X, U); }
+  void apply_reference(const Matrix& Xs, const Matrix& Us) override { nlp_->set_reference(Xs, Us); }
 
   std::unique_ptr<Transcription> nlp_;
   ControllerOptions options_;
@@ -158,6 +164,7 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
 
   Eigen::VectorBlock<const Vector> planned_control(int k) const override { return sl_.control(solution_, k); }
   void accept() override { sl_.accept(solution_); }
+  void apply_reference(const Matrix& Xs, const Matrix& Us) override { sl_.set_reference(Xs, Us); }
   void reject() override { sl_.reject(); }
 
   void predicted_trajectory(Matrix& X, Matrix& U) const override {

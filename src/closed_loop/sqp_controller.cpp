@@ -72,6 +72,8 @@ class SqpController final : public detail::ControllerBase {
   }
 
   void predicted_trajectory(Matrix& X, Matrix& U) const override { nlp_->trajectory(w_prev_, X, U); }
+  // The SQP reads the cost's gradient and Hessian from the transcription at every iterate.
+  void apply_reference(const Matrix& Xs, const Matrix& Us) override { nlp_->set_reference(Xs, Us); }
 
   std::unique_ptr<Transcription> nlp_;
   ControllerOptions options_;

@@ -72,6 +72,10 @@ void OcpProblem::validate() const {
   check_size(us, m, "us");
   if (!xs.allFinite()) throw SetupError("xs: entries must be finite");
   if (!us.allFinite()) throw SetupError("us: entries must be finite");
+  if (!reference.empty() && (reference.nx() != n || reference.nu() != m))
+    throw SetupError("reference: rows of " + std::to_string(reference.nx()) + " states and " +
+                     std::to_string(reference.nu()) + " inputs, expected " + std::to_string(n) + " and " +
+                     std::to_string(m));
   check_bounds(x_min, x_max, n, "x_min", "x_max");
   check_bounds(u_min, u_max, m, "u_min", "u_max");
   check_bounds(du_min, du_max, m, "du_min", "du_max");
@@ -98,6 +102,22 @@ bool OcpProblem::has_rate_bounds() const {
 double OcpProblem::stage_cost(ConstVectorRef x, ConstVectorRef u) const {
   const Vector dx = x - xs, du = u - us;
   return dx.dot(Q * dx) + du.dot(R * du);
+}
+
+double OcpProblem::stage_cost(ConstVectorRef x, ConstVectorRef u, ConstVectorRef x_ref, ConstVectorRef u_ref) const {
+  const Vector dx = x - x_ref, du = u - u_ref;
+  return dx.dot(Q * dx) + du.dot(R * du);
+}
+
+void OcpProblem::reference_preview(double t, Matrix& Xs, Matrix& Us) const {
+  if (!reference.empty()) {
+    reference.preview(t, Ts, N, Xs, Us);
+    return;
+  }
+  if (Xs.rows() != N + 1 || Xs.cols() != nx()) Xs.resize(N + 1, nx());
+  if (Us.rows() != N || Us.cols() != nu()) Us.resize(N, nu());
+  Xs.rowwise() = xs.transpose();
+  Us.rowwise() = us.transpose();
 }
 
 double OcpProblem::terminal_cost(ConstVectorRef x) const {

@@ -139,7 +139,18 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
     md << "| horizon | N = " << p.N << ", Ts = " << p.Ts << ' ' << mi.time_unit << ", " << s.steps
        << " closed-loop steps |\n";
     md << "| initial state | x0 = " << vec(s.x0) << " |\n";
-    md << "| references | xs = " << vec(p.xs) << ", us = " << vec(p.us) << " |\n";
+    md << "| references | xs = " << vec(p.xs) << ", us = " << vec(p.us);
+    if (p.reference.kind() == ReferenceSchedule::Kind::Changes)
+      md << "; then " << p.reference.times().size() - 1 << " setpoint change(s), at t = " << [&] {
+        std::string t;
+        for (std::size_t i = 1; i < p.reference.times().size(); ++i)
+          t += (i > 1 ? ", " : "") + fmt("%g", p.reference.times()[i]);
+        return t;
+      }() << " (with preview; the figures draw the reference dashed)";
+    else if (p.reference.kind() == ReferenceSchedule::Kind::Table)
+      md << "; moving: a table of " << p.reference.times().size() << " rows from t = " << fmt("%g", p.reference.times().front())
+         << " to " << fmt("%g", p.reference.times().back()) << ", linear in between (with preview)";
+    md << " |\n";
     md << "| weights | Q = " << mat(p.Q) << ", R = " << mat(p.R) << ", QN = " << mat(p.QN) << " |\n";
     md << "| input bounds | " << vec(p.u_min) << " <= u <= " << vec(p.u_max) << " |\n";
     md << "| rate bounds | " << vec(p.du_min) << " <= u_k - u_{k-1} <= " << vec(p.du_max) << " |\n";

@@ -35,11 +35,15 @@ double violation(double v, double lo, double hi) {
 ClosedLoopMetrics compute_metrics(const OcpProblem& problem, const ClosedLoopLog& log) {
   ClosedLoopMetrics m;
   const int steps = log.steps();
-  Vector u_prev = problem.us;
+  // Against the reference the controller saw at each step (the log's), else the constant one.
+  const bool logged = log.Xref.rows() >= steps && log.Uref.rows() == steps && log.Xref.cols() == log.X.cols() &&
+                      log.Uref.cols() == log.U.cols();
+  Vector u_prev = logged && steps > 0 ? Vector(log.Uref.row(0).transpose()) : problem.us;
   for (int k = 0; k < steps; ++k) {
     const Vector x = log.X.row(k).transpose();
     const Vector u = log.U.row(k).transpose();
-    m.closed_loop_cost += problem.stage_cost(x, u);
+    m.closed_loop_cost += logged ? problem.stage_cost(x, u, log.Xref.row(k).transpose(), log.Uref.row(k).transpose())
+                                 : problem.stage_cost(x, u);
     for (Index i = 0; i < u.size(); ++i) {
       m.max_constraint_violation =
           std::max({m.max_constraint_violation, violation(u[i], problem.u_min[i], problem.u_max[i]),

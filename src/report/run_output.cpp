@@ -4,6 +4,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <vector>
 #include <stdexcept>
 
 namespace nmpc {
@@ -56,6 +57,31 @@ std::string summary_json(const RunInfo& info, const OcpProblem& problem, const C
   j["bounds"] = {{"x_min", bound_list(problem.x_min)}, {"x_max", bound_list(problem.x_max)},
                  {"u_min", bound_list(problem.u_min)}, {"u_max", bound_list(problem.u_max)},
                  {"du_min", bound_list(problem.du_min)}, {"du_max", bound_list(problem.du_max)}};
+  // The reference the controller tracked: constant (xs, us), or per step (stage 0's at k Ts, the
+  // final state's at steps Ts) when it moves; the figures draw it.
+  nlohmann::json ref;
+  const auto row = [](const Matrix& M, Index k) {
+    std::vector<double> v(static_cast<std::size_t>(M.cols()));
+    for (Index i = 0; i < M.cols(); ++i) v[static_cast<std::size_t>(i)] = M(k, i);
+    return v;
+  };
+  if (problem.reference.empty() || log.Xref.rows() != log.X.rows() || log.Uref.rows() != log.U.rows()) {
+    ref["kind"] = "constant";
+    ref["xs"] = std::vector<double>(problem.xs.data(), problem.xs.data() + problem.xs.size());
+    ref["us"] = std::vector<double>(problem.us.data(), problem.us.data() + problem.us.size());
+  } else {
+    ref["kind"] = problem.reference.kind() == ReferenceSchedule::Kind::Changes ? "changes" : "table";
+    nlohmann::json t = nlohmann::json::array(), xs = nlohmann::json::array(), us = nlohmann::json::array();
+    for (Index k = 0; k < log.Xref.rows(); ++k) {
+      t.push_back(static_cast<double>(k) * log.Ts);
+      xs.push_back(row(log.Xref, k));
+    }
+    for (Index k = 0; k < log.Uref.rows(); ++k) us.push_back(row(log.Uref, k));
+    ref["t"] = t;
+    ref["xs"] = xs;
+    ref["us"] = us;
+  }
+  j["reference"] = ref;
   j["completed"] = log.termination.empty();
   if (!log.termination.empty()) j["termination"] = log.termination;
 

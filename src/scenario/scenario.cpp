@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 #include <set>
@@ -38,7 +39,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "time_budget", "ipopt", "qp", "sqp", "plant", "sweep"}},
+            "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference"}},
+      {"reference", {"changes", "file"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
       {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max", "soft_state_bounds", "soft_l1",
                        "soft_l2"}},
@@ -148,6 +150,11 @@ class Reader {
       if (required) fail(key, "missing required key");
       return fallback;
     }
+    return vector_at(key, n, size, finite);
+  }
+
+  /// The vector held by node n (named `key` in messages).
+  Vector vector_at(const std::string& key, const toml::node* n, int size, bool finite) const {
     const toml::array* a = n->as_array();
     if (a == nullptr) fail(key, "must be an array of " + std::to_string(size) + " numbers", n);
     if (static_cast<int>(a->size()) != size)
@@ -345,6 +352,180 @@ std::unique_ptr<Model> read_text_model(const Reader& in, const toml::table& tabl
     }
   }
   return compile_text_model(graph, JitOptions::from_environment(), &s.model_load);
+}
+
+// A CSV file of the scenario ([reference] file): a relative path inside the scenario file's
+// folder (no absolute path, no "..", no symbolic link out of the folder), a regular file of at
+// most max_file_bytes. Returns its text.
+std::string read_scenario_file(const Reader& in, const std::string& key, const std::string& name,
+                               const std::filesystem::path& folder, const ScenarioLimits& limits) {
+  namespace fs = std::filesystem;
+  const toml::node* at = in.node(key);
+  if (name.empty()) in.fail(key, "must name a file", at);
+  if (name.find('\0') != std::string::npos) in.fail(key, "must be a file name", at);
+  const fs::path rel(name);
+  if (rel.is_absolute() || rel.has_root_name() || rel.has_root_directory())
+    in.fail(key, "'" + name + "' must be a path relative to the scenario file's folder", at);
+  for (const fs::path& part : rel)
+    if (part == "..") in.fail(key, "'" + name + "' must not leave the scenario file's folder ('..')", at);
+  std::error_code ec;
+  const fs::path base = fs::weakly_canonical(folder.empty() ? fs::path(".") : folder, ec);
+  if (ec) in.fail(key, "cannot resolve the scenario file's folder", at);
+  const fs::path full = base / rel;
+  if (!fs::exists(full, ec)) in.fail(key, "'" + name + "': no such file (relative to " + base.string() + ")", at);
+  const fs::path real = fs::canonical(full, ec);
+  if (ec) in.fail(key, "'" + name + "': cannot resolve the path", at);
+  const auto [end, _] = std::mismatch(base.begin(), base.end(), real.begin(), real.end());
+  if (end != base.end()) in.fail(key, "'" + name + "' leads out of the scenario file's folder", at);
+  if (!fs::is_regular_file(real, ec)) in.fail(key, "'" + name + "' is not a regular file", at);
+  const auto size = fs::file_size(real, ec);
+  if (ec) in.fail(key, "'" + name + "': cannot read the file size", at);
+  if (size > limits.max_file_bytes)
+    in.fail(key, "'" + name + "': file of " + std::to_string(size) + " bytes exceeds the limit of " +
+                     std::to_string(limits.max_file_bytes), at);
+  std::ifstream f(real, std::ios::binary);
+  if (!f) in.fail(key, "'" + name + "': cannot open", at);
+  std::stringstream buf;
+  buf << f.rdbuf();
+  return buf.str();
+}
+
+// The fields of one CSV line, split at commas, surrounding blanks (and a trailing '\r') removed.
+std::vector<std::string> csv_fields(const std::string& line) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (true) {
+    const std::size_t comma = line.find(',', start);
+    std::string f = line.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    const auto first = f.find_first_not_of(" \t\r");
+    const auto last = f.find_last_not_of(" \t\r");
+    out.push_back(first == std::string::npos ? std::string() : f.substr(first, last - first + 1));
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  return out;
+}
+
+// [reference] file = "ref.csv": a header `t,<state names>,<control names>` (every name exactly
+// once, in any order after t), then rows of numbers with strictly increasing finite t.
+ReferenceSchedule read_reference_table(const Reader& in, const std::string& text, const std::string& name,
+                                       const ModelInfo& info) {
+  const std::string key = "reference.file";
+  const toml::node* at = in.node(key);
+  const auto fail = [&](std::size_t line, const std::string& what) {
+    in.fail(key, name + (line > 0 ? " line " + std::to_string(line) : std::string()) + ": " + what, at);
+  };
+  constexpr std::size_t kMaxRows = 100000;
+  const int nx = static_cast<int>(info.state_names.size()), nu = static_cast<int>(info.control_names.size());
+  std::vector<std::string> columns = {"t"};
+  columns.insert(columns.end(), info.state_names.begin(), info.state_names.end());
+  columns.insert(columns.end(), info.control_names.begin(), info.control_names.end());
+  std::istringstream lines(text);
+  std::string line;
+  std::size_t number = 0;
+  std::vector<int> target;  // column j of the file -> index into columns
+  std::vector<double> times;
+  std::vector<std::vector<double>> rows;
+  while (std::getline(lines, line)) {
+    ++number;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;  // blank line
+    const std::vector<std::string> fields = csv_fields(line);
+    if (target.empty()) {
+      std::vector<bool> seen(columns.size(), false);
+      for (std::size_t j = 0; j < fields.size(); ++j) {
+        const auto it = std::find(columns.begin(), columns.end(), fields[j]);
+        if (it == columns.end()) {
+          const std::string best = closest_name(fields[j], columns);
+          fail(number, "unknown column '" + fields[j] + "'" +
+                           (best.empty() ? std::string() : " (did you mean '" + best + "'?)") +
+                           "; the header is t, then the state names, then the input names");
+        }
+        const auto c = static_cast<std::size_t>(it - columns.begin());
+        if (seen[c]) fail(number, "column '" + fields[j] + "' appears twice");
+        if (j == 0 && c != 0) fail(number, "the first column must be 't'");
+        seen[c] = true;
+        target.push_back(static_cast<int>(c));
+      }
+      for (std::size_t c = 0; c < columns.size(); ++c)
+        if (!seen[c]) fail(number, "missing column '" + columns[c] + "'");
+      continue;
+    }
+    if (fields.size() != target.size())
+      fail(number, "expected " + std::to_string(target.size()) + " columns, got " + std::to_string(fields.size()));
+    if (rows.size() >= kMaxRows) fail(number, "more than " + std::to_string(kMaxRows) + " rows");
+    std::vector<double> row(columns.size());
+    for (std::size_t j = 0; j < fields.size(); ++j) {
+      const std::string& f = fields[j];
+      char* stop = nullptr;
+      const double v = f.empty() ? std::nan("") : std::strtod(f.c_str(), &stop);
+      if (f.empty() || stop != f.c_str() + f.size() || !std::isfinite(v))
+        fail(number, "column '" + columns[static_cast<std::size_t>(target[j])] + "': '" + f.substr(0, 40) +
+                         "' is not a finite number");
+      row[static_cast<std::size_t>(target[j])] = v;
+    }
+    if (!times.empty() && !(row[0] > times.back()))
+      fail(number, "t = " + fields[0] + " does not increase (the times must increase strictly)");
+    times.push_back(row[0]);
+    rows.push_back(std::move(row));
+  }
+  if (target.empty()) fail(number, "empty file: expected a header t," + [&] {
+    std::string h;
+    for (std::size_t c = 1; c < columns.size(); ++c) h += (c > 1 ? "," : "") + columns[c];
+    return h;
+  }());
+  if (rows.empty()) fail(number, "no rows after the header");
+  Matrix Xs(static_cast<Index>(rows.size()), nx), Us(static_cast<Index>(rows.size()), nu);
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    for (int i = 0; i < nx; ++i) Xs(static_cast<Index>(r), i) = rows[r][static_cast<std::size_t>(1 + i)];
+    for (int i = 0; i < nu; ++i) Us(static_cast<Index>(r), i) = rows[r][static_cast<std::size_t>(1 + nx + i)];
+  }
+  try {
+    return ReferenceSchedule::table(times, Xs, Us);
+  } catch (const SetupError& e) {
+    in.fail(key, name + ": " + e.what(), at);
+  }
+}
+
+// [[reference.changes]]: t, then xs and/or us; a key left out keeps its value.
+ReferenceSchedule read_reference_changes(const Reader& in, const OcpProblem& p) {
+  const std::string key = "reference.changes";
+  const toml::node* n = in.node(key);
+  const toml::array* a = n->as_array();
+  if (a == nullptr || !a->is_array_of_tables() || a->empty())
+    in.fail(key, "must be one or more [[reference.changes]] tables (t, and xs and/or us)", n);
+  constexpr std::size_t kMaxChanges = 10000;
+  if (a->size() > kMaxChanges) in.fail(key, "more than " + std::to_string(kMaxChanges) + " changes", n);
+  const int nx = p.nx(), nu = p.nu();
+  std::vector<double> times;
+  Matrix Xs(static_cast<Index>(a->size()), nx), Us(static_cast<Index>(a->size()), nu);
+  Vector xs = p.xs, us = p.us;
+  const std::vector<std::string> keys = {"t", "xs", "us"};
+  for (std::size_t i = 0; i < a->size(); ++i) {
+    const std::string ki = key + "[" + std::to_string(i + 1) + "]";
+    const toml::table& t = *a->get(i)->as_table();
+    for (const auto& [k, node] : t) {
+      const std::string name(k.str());
+      if (std::find(keys.begin(), keys.end(), name) != keys.end()) continue;
+      const std::string best = closest_name(name, keys);
+      in.fail(ki + "." + name, "unknown key" + (best.empty() ? std::string() : " (did you mean '" + best + "'?)"),
+              &node);
+    }
+    // Keys name the change 1-based; toml++ paths would count from 0, so read the table itself.
+    const toml::node* tn = t.get("t");
+    if (tn == nullptr) in.fail(ki + ".t", "missing required key", a->get(i));
+    const double time = in.number(ki + ".t", tn);
+    if (!std::isfinite(time)) in.fail(ki + ".t", "must be finite", tn);
+    if (!times.empty() && !(time > times.back())) in.fail(ki + ".t", "must be later than the previous change's t", tn);
+    const toml::node* xn = t.get("xs");
+    const toml::node* un = t.get("us");
+    if (xn == nullptr && un == nullptr) in.fail(ki, "gives neither xs nor us", a->get(i));
+    if (xn != nullptr) xs = in.vector_at(ki + ".xs", xn, nx, true);
+    if (un != nullptr) us = in.vector_at(ki + ".us", un, nu, true);
+    times.push_back(time);
+    Xs.row(static_cast<Index>(i)) = xs.transpose();
+    Us.row(static_cast<Index>(i)) = us.transpose();
+  }
+  return ReferenceSchedule::changes(p.xs, p.us, times, Xs, Us);
 }
 
 // The [sweep] table: a campaign over initial states (samples in a box, or a grid) and plant
@@ -545,6 +726,21 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     const bool is_cost = field == "Q" || field == "R" || field == "QN" || field == "xs" || field == "us";
     const std::string key = (is_cost ? "cost." : "constraints.") + field;
     in.fail(key, what.substr(what.find(':') + 2), in.node(key));
+  }
+
+  if (in.has("reference")) {
+    const bool has_changes = in.has("reference.changes"), has_file = in.has("reference.file");
+    if (has_changes == has_file)
+      in.fail("reference", "give exactly one of [[reference.changes]] (setpoint changes) and file (a CSV table)",
+              in.node("reference"));
+    if (has_changes) {
+      p.reference = read_reference_changes(in, p);
+    } else {
+      const std::string name = in.text("reference.file", true, "");
+      const std::string text =
+          read_scenario_file(in, "reference.file", name, std::filesystem::path(source).parent_path(), limits);
+      p.reference = read_reference_table(in, text, name, p.model->info());
+    }
   }
 
   ControllerOptions& c = s.controller;

@@ -201,7 +201,10 @@ std::string SweepRun::run_case(long long id) const {
     const RunRecord r = run_scenario(s, method, solver, false);
     const ClosedLoopLog& log = r.log;
     const Vector x_final = log.X.row(log.X.rows() - 1).transpose();
-    const double error = ((x_final - s.problem.xs).cwiseQuotient(scale_)).cwiseAbs().maxCoeff();
+    // Against the final reference (xs unless the reference moves).
+    const Vector x_ref = log.Xref.rows() == log.X.rows() ? Vector(log.Xref.row(log.Xref.rows() - 1).transpose())
+                                                         : s.problem.xs;
+    const double error = ((x_final - x_ref).cwiseQuotient(scale_)).cwiseAbs().maxCoeff();
     const bool complete = log.termination.empty() && log.steps() == s.steps;
     const bool converged = complete && r.metrics.failures == 0 && std::isfinite(error) && error < w.tolerance;
     char timing[64];

@@ -60,6 +60,23 @@ SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
   xb_.setZero(nx_);
   ub_.setZero(nu_);
   J_.setZero(nx_, nx_ + nu_);
+  xs_ref_.assign(static_cast<std::size_t>(N_) + 1, problem_.xs);
+  us_ref_.assign(static_cast<std::size_t>(N_), problem_.us);
+  if (!problem_.reference.empty()) {
+    Matrix Xs, Us;
+    problem_.reference_preview(0.0, Xs, Us);
+    set_reference(Xs, Us);
+  }
+}
+
+void SuccessiveLinearization::set_reference(const Matrix& Xs, const Matrix& Us) {
+  if (Xs.rows() != N_ + 1 || Xs.cols() != nx_ || Us.rows() != N_ || Us.cols() != nu_)
+    throw SetupError("set_reference: expected Xs " + std::to_string(N_ + 1) + "x" + std::to_string(nx_) +
+                     " and Us " + std::to_string(N_) + "x" + std::to_string(nu_) + ", got " +
+                     std::to_string(Xs.rows()) + "x" + std::to_string(Xs.cols()) + " and " +
+                     std::to_string(Us.rows()) + "x" + std::to_string(Us.cols()));
+  for (int k = 0; k <= N_; ++k) xs_ref_[static_cast<std::size_t>(k)] = Xs.row(k).transpose();
+  for (int k = 0; k < N_; ++k) us_ref_[static_cast<std::size_t>(k)] = Us.row(k).transpose();
 }
 
 bool SuccessiveLinearization::linearize(int k, ConstVectorRef xb, ConstVectorRef ub) {
@@ -73,7 +90,7 @@ bool SuccessiveLinearization::linearize(int k, ConstVectorRef xb, ConstVectorRef
 bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, OcpQp& qp) {
   bool ok = true;
   if (!have_solution_) {
-    for (int k = 0; k < N_; ++k) ok = linearize(k, x0, problem_.us) && ok;
+    for (int k = 0; k < N_; ++k) ok = linearize(k, x0, reference_control(0)) && ok;
   } else if (options_.update == LinearizationUpdate::Full || solves_since_reset_ == 1) {
     for (int k = 0; k < N_; ++k) {
       if (options_.point == LinearizationPoint::SameIndex) {
@@ -108,13 +125,13 @@ bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, 
     qp.Q[k].setZero();
     qp.Q[k].topLeftCorner(nx_, nx_) = 2.0 * W;
     qp.q[k].setZero();
-    qp.q[k].head(nx_).noalias() = -2.0 * (W * problem_.xs);
+    qp.q[k].head(nx_).noalias() = -2.0 * (W * reference_state(k));
     qp.S[k].setZero();
     qp.R[k].setZero();
     qp.r[k].setZero();
     if (k < N_) {
       qp.R[k].topLeftCorner(nu_, nu_) = 2.0 * R;
-      qp.r[k].head(nu_).noalias() = -2.0 * (R * problem_.us);
+      qp.r[k].head(nu_).noalias() = -2.0 * (R * reference_control(k));
       for (int i = 0; i < nu_; ++i) qp.idxbu[k][i] = i;
       qp.lbu[k].head(nu_) = problem_.u_min;
       qp.ubu[k].head(nu_) = problem_.u_max;

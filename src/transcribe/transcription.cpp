@@ -89,6 +89,23 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
     }
   }
   set_initial_state(Vector::Zero(nx_), problem_.us);
+  xs_ref_.assign(static_cast<std::size_t>(N_) + 1, problem_.xs);
+  us_ref_.assign(static_cast<std::size_t>(N_), problem_.us);
+  if (!problem_.reference.empty()) {
+    Matrix Xs, Us;
+    problem_.reference_preview(0.0, Xs, Us);
+    set_reference(Xs, Us);
+  }
+}
+
+void Transcription::set_reference(const Matrix& Xs, const Matrix& Us) {
+  if (Xs.rows() != N_ + 1 || Xs.cols() != nx_ || Us.rows() != N_ || Us.cols() != nu_)
+    throw SetupError("set_reference: expected Xs " + std::to_string(N_ + 1) + "x" + std::to_string(nx_) +
+                     " and Us " + std::to_string(N_) + "x" + std::to_string(nu_) + ", got " +
+                     std::to_string(Xs.rows()) + "x" + std::to_string(Xs.cols()) + " and " +
+                     std::to_string(Us.rows()) + "x" + std::to_string(Us.cols()));
+  for (int k = 0; k <= N_; ++k) xs_ref_[static_cast<std::size_t>(k)] = Xs.row(k).transpose();
+  for (int k = 0; k < N_; ++k) us_ref_[static_cast<std::size_t>(k)] = Us.row(k).transpose();
 }
 
 void Transcription::finish_setup() {
@@ -186,9 +203,9 @@ void Transcription::initial_guess(InitialGuess guess, const Vector* previous, Ve
     const int points = 1 + extra_ / nx_;
     for (int k = 0; k <= N_; ++k) {
       for (int j = 0; j < (k < N_ ? points : 1); ++j)
-        w0.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = problem_.xs;
+        w0.segment(state_offset(k) + static_cast<Index>(j) * nx_, nx_) = reference_state(k);
       if (k < N_) {
-        w0.segment(control_offset(k), nu_) = problem_.us;
+        w0.segment(control_offset(k), nu_) = reference_control(k);
         w0.segment(slack_offset(k), nsl_).setZero();
       }
     }
@@ -207,19 +224,19 @@ bool Transcription::eval_objective(ConstVectorRef w, double& f) {
   const int points = 1 + extra_ / nx_;
   f = 0.0;
   for (int k = 0; k < N_; ++k) {
-    du_ = w.segment(control_offset(k), nu_) - problem_.us;
+    du_ = w.segment(control_offset(k), nu_) - reference_control(k);
     ru_.noalias() = problem_.R * du_;
     const double input_cost = du_.dot(ru_);
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
-      dx_ = w.segment(xo, nx_) - problem_.xs;
+      dx_ = w.segment(xo, nx_) - reference_state(k);
       qx_.noalias() = problem_.Q * dx_;
       f += weight * (dx_.dot(qx_) + input_cost);
     }
   }
-  dx_ = w.segment(state_offset(N_), nx_) - problem_.xs;
+  dx_ = w.segment(state_offset(N_), nx_) - reference_state(N_);
   qx_.noalias() = problem_.QN * dx_;
   f += dx_.dot(qx_);
   for (int k = 0; k < N_ && nsl_ > 0; ++k) {
@@ -233,17 +250,17 @@ bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
   const int points = 1 + extra_ / nx_;
   grad.setZero();
   for (int k = 0; k < N_; ++k) {
-    du_ = w.segment(control_offset(k), nu_) - problem_.us;
+    du_ = w.segment(control_offset(k), nu_) - reference_control(k);
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
-      dx_ = w.segment(xo, nx_) - problem_.xs;
+      dx_ = w.segment(xo, nx_) - reference_state(k);
       grad.segment(xo, nx_).noalias() += (2.0 * weight) * (problem_.Q * dx_);
       grad.segment(control_offset(k), nu_).noalias() += (2.0 * weight) * (problem_.R * du_);
     }
   }
-  dx_ = w.segment(state_offset(N_), nx_) - problem_.xs;
+  dx_ = w.segment(state_offset(N_), nx_) - reference_state(N_);
   grad.segment(state_offset(N_), nx_).noalias() += 2.0 * (problem_.QN * dx_);
   for (int k = 0; k < N_ && nsl_ > 0; ++k)
     grad.segment(slack_offset(k), nsl_).array() =

@@ -14,6 +14,11 @@ inline constexpr double kFiniteDifferenceSecond = 1e-6;
 inline constexpr double kCstrSetpoint = 1e-3;
 /// CSTR: multiple shooting vs collocation, scaled by each column's largest magnitude.
 inline constexpr double kCstrMethodsAgree = 1e-3;
+/// A setpoint change (examples/cstr_setpoint_change.toml): distance to the new setpoint at the
+/// last step, |x - xs_new| / |xs_new| (the runs end within 2e-6 of it, h still closing in).
+inline constexpr double kSetpointChange = 1e-4;
+/// Our SQP (or QP solver) against IPOPT over a closed loop, scaled by each column's largest magnitude.
+inline constexpr double kSqpVsIpopt = 1e-6;
 /// Bounds respected by the applied inputs (IPOPT's bound relaxation is 1e-8 relative).
 inline constexpr double kBoundViolation = 1e-7;
 

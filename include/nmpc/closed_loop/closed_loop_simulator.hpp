@@ -24,6 +24,8 @@ struct ClosedLoopLog {
   double Ts = 0.0;
   Matrix X;                         ///< (steps + 1) x nx, the plant state at the start of each step
   Matrix U;                         ///< steps x nu, the input applied during each step
+  Matrix Xref;                      ///< (steps + 1) x nx, the state reference at each step's time k Ts
+  Matrix Uref;                      ///< steps x nu, the input reference at each step's time
   std::vector<double> solve_time_s; ///< wall time of each controller step
   std::vector<int> iterations;
   std::vector<std::string> status;  ///< "ok" or the failure's word
@@ -44,7 +46,9 @@ struct PlantDisturbance {
   }
 };
 
-/// Runs `steps` closed-loop steps from x0 with u_{-1} = problem.us. `progress(k)` is called after
+/// Runs `steps` closed-loop steps from x0 with u_{-1} = the input reference at t = 0 (problem.us
+/// unless the reference moves). Before step k (t = k Ts) a moving reference (problem.reference)
+/// is evaluated at t + j Ts for every stage j and given to controller.set_reference. `progress(k)` is called after
 /// step k when given. A plant integration failure ends the run early: the log then holds the steps
 /// completed (X one row more than U) and `termination` says why.
 ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& controller,

@@ -3,12 +3,13 @@
 // step(x, u_prev, u) does everything a control loop does per sample: fixes the initial state,
 // builds the initial guess (warm start), solves, and writes the input to apply. It never throws
 // and never writes a non-finite or out-of-bounds input: when the solver fails, the controller falls
-// back to its previous plan shifted by one step (or, where there is none, to the input reference),
+// back to its previous plan shifted by one step (or, where there is none, to the input reference us_0),
 // clipped to the input and rate bounds, and the returned ControlStep says so.
 //
 //     ControllerOptions opt;  opt.method = Method::MultipleShooting;  opt.solver = SolverKind::Ipopt;
 //     auto mpc = make_controller(problem, opt);
 //     ControlStep s = mpc->step(x, u_prev, u);   // s.status, s.iterations, s.time_s
+//     mpc->set_reference(Xs, Us);                  // a moving reference: stage k's xs_k, us_k
 //
 // Common mistakes: u_prev is the input applied during the previous sample (the reference us at the
 // first step): the rate bounds of u_0 are measured from it.
@@ -69,6 +70,13 @@ class MpcController {
   virtual const char* solver_name() const = 0;
   /// The last solve's open-loop prediction: X is (N+1) x nx, U is N x nu (empty before a solve).
   virtual void prediction(Matrix& X, Matrix& U) const = 0;
+  /// The reference of the next steps, per stage: Xs.row(k) is stage k's state reference (k =
+  /// 0..N, x_N's last), Us.row(k) its input reference (k < N); with preview, the reference of
+  /// t + k Ts at closed-loop time t (OcpProblem::reference_preview). It stays until set again
+  /// (the default: the problem's reference at k Ts, i.e. xs, us when it does not move); the
+  /// fallback without a plan uses Us.row(0). Throws SetupError for a wrong size or a non-finite
+  /// entry; allocates nothing otherwise.
+  virtual void set_reference(const Matrix& Xs, const Matrix& Us) = 0;
 };
 
 /// The controller for options.method x options.solver. Throws SetupError for a combination that
@@ -78,5 +86,8 @@ std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const 
 /// The fallback input: `plan_next` (the previous plan's next input, may be empty) or us, clipped to
 /// the input bounds and to the rate bounds around u_prev.
 void fallback_input(const OcpProblem& problem, const Vector& plan_next, ConstVectorRef u_prev, VectorRef u);
+/// The same with the input reference `us` (nu) in place of problem.us.
+void fallback_input(const OcpProblem& problem, ConstVectorRef us, const Vector& plan_next, ConstVectorRef u_prev,
+                    VectorRef u);
 
 }  // namespace nmpc

@@ -1,11 +1,13 @@
 // OcpProblem: the continuous-time optimal control problem that every method transcribes.
 //
-//     min   sum_{k<N} (x_k-xs)'Q(x_k-xs) + (u_k-us)'R(u_k-us)  +  (x_N-xs)'QN(x_N-xs)
+//     min   sum_{k<N} (x_k-xs_k)'Q(x_k-xs_k) + (u_k-us_k)'R(u_k-us_k)  +  (x_N-xs_N)'QN(x_N-xs_N)
 //     s.t.  x_0 = measured state,  x' = f(x, u) with u piecewise constant over intervals of Ts,
 //           x_min <= x_k <= x_max,  u_min <= u_k <= u_max,
 //           du_min <= u_k - u_{k-1} <= du_max   (u_{-1} = the input applied before the step)
 //
-// The cost has no factor 1/2, as in the paper. Absent bounds are +-kInf. It sits after the model and
+// The reference (xs_k, us_k) is xs, us at every stage unless `reference` moves (stage k then sees
+// the reference of t + k Ts; the methods take it through set_reference). The cost has no factor
+// 1/2, as in the paper. Absent bounds are +-kInf. It sits after the model and
 // before the transcription (multiple shooting, collocation, successive linearization).
 //
 //     OcpProblem p;
@@ -20,6 +22,7 @@
 
 #include "nmpc/core/types.hpp"
 #include "nmpc/model/model.hpp"
+#include "nmpc/ocp/reference_schedule.hpp"
 
 #include <memory>
 #include <vector>
@@ -32,7 +35,10 @@ struct OcpProblem {
   double Ts = 0.0;   ///< sampling time, in the model's time unit
 
   Matrix Q, R, QN;   ///< nx x nx, nu x nu, nx x nx
-  Vector xs, us;     ///< state and input references
+  Vector xs, us;     ///< state and input references (constant; the default of `reference`)
+  /// A reference that moves over closed-loop time (empty: xs, us at every time). The closed loop
+  /// gives the controller stage k's reference at t + k Ts (reference_preview).
+  ReferenceSchedule reference;
 
   Vector x_min, x_max;    ///< state bounds (nx)
   Vector u_min, u_max;    ///< input bounds (nu)
@@ -62,6 +68,13 @@ struct OcpProblem {
 
   double stage_cost(ConstVectorRef x, ConstVectorRef u) const;
   double terminal_cost(ConstVectorRef x) const;
+  /// The stage cost against a given reference (x_ref, u_ref) instead of xs, us.
+  double stage_cost(ConstVectorRef x, ConstVectorRef u, ConstVectorRef x_ref, ConstVectorRef u_ref) const;
+
+  /// The reference over the horizon seen at closed-loop time t: Xs.row(k) (k = 0..N) and
+  /// Us.row(k) (k < N) at t + k Ts; xs, us in every row when `reference` is empty. Resizes Xs
+  /// (N+1 x nx) and Us (N x nu) only when their size is wrong.
+  void reference_preview(double t, Matrix& Xs, Matrix& Us) const;
 };
 
 }  // namespace nmpc

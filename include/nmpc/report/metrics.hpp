@@ -19,7 +19,7 @@ struct SampleStats {
 SampleStats sample_stats(std::vector<double> samples);
 
 struct ClosedLoopMetrics {
-  double closed_loop_cost = 0.0;          ///< sum_{k<steps} stage cost at (x_k, u_k)
+  double closed_loop_cost = 0.0;          ///< sum_{k<steps} stage cost at (x_k, u_k), against the reference of k Ts
   double max_constraint_violation = 0.0;  ///< input, rate (u_{-1} = us) and state bounds, 0 when none
   SampleStats solve_time;                 ///< seconds per controller step
   double iterations_mean = 0.0;

@@ -4,7 +4,7 @@
 // MPC problem becomes one OCP-structured QP (qp/ocp_qp.hpp).
 //
 // Linearization points, as the authors' code chooses them (SPEC.md):
-//   - the first QP: every stage at (x0, us);
+//   - the first QP: every stage at (x0, us_0) (us_0: stage 0's input reference, us when it is constant);
 //   - afterwards stage k at the last solution's (x*_k, u*_k) (same index), or, as an option,
 //     at the time-shifted (x*_{k+1}, u*_{k+1}) (the last stage at (x*_N, u*_{N-1}));
 //   - update Full relinearizes every stage after every solve; update Shift does so after the
@@ -20,7 +20,7 @@
 //     sl.accept(sol);                  // remember the trajectory for the next linearization
 //
 // Common mistakes: call accept() only with a solution the solver reported as solved; after a
-// failure call reject(), and the next step starts again from (x, us) at every stage.
+// failure call reject(), and the next step starts again from (x, us_0) at every stage.
 #pragma once
 
 #include "nmpc/integrate/zoh_discretization.hpp"
@@ -52,6 +52,13 @@ class SuccessiveLinearization {
   const OcpQpDims& dims() const { return dims_; }
   const SuccessiveLinearizationOptions& options() const { return options_; }
   bool augmented() const { return augmented_; }
+
+  /// Sets the reference of every stage (Xs (N+1) x nx, Us N x nu; a wrong size throws
+  /// SetupError): the QP's q_k, r_k follow it, and the first linearization (and the one after a
+  /// reject()) is at (x0, us_0). Allocates nothing. Default: the problem's reference at k Ts.
+  void set_reference(const Matrix& Xs, const Matrix& Us);
+  const Vector& reference_state(int k) const { return xs_ref_[static_cast<std::size_t>(k)]; }
+  const Vector& reference_control(int k) const { return us_ref_[static_cast<std::size_t>(k)]; }
 
   /// Linearizes per the update rule, discretizes, and writes the step's QP into qp (sized by
   /// dims()). Returns false, leaving the QP unusable, if the model is not finite at a point.
@@ -93,6 +100,7 @@ class SuccessiveLinearization {
   int solves_since_reset_ = 0;
   Vector xdot_, xb_, ub_;
   Matrix J_;
+  std::vector<Vector> xs_ref_, us_ref_;  ///< the reference per stage (N+1 states, N inputs)
 };
 
 }  // namespace nmpc

@@ -37,7 +37,7 @@ namespace nmpc {
 enum class InitialGuess {
   Shift,      ///< the previous solution shifted by one stage (the reference guess at the first step)
   Zeros,      ///< zero except x_0 (the authors' VdP scripts)
-  Reference,  ///< xs and us everywhere except x_0
+  Reference,  ///< the stage references (xs_k, us_k) everywhere except x_0
 };
 InitialGuess parse_initial_guess(const std::string& word);
 const char* to_string(InitialGuess guess);
@@ -52,6 +52,15 @@ class Transcription : public NlpProblem {
 
   /// Fixes x_0 to the measured state and the rate bound of u_0 to the previous input.
   void set_initial_state(ConstVectorRef x0, ConstVectorRef u_prev);
+
+  /// Sets the reference of every stage: stage k's cost measures x_k (and, for collocation, the
+  /// points of interval k) from Xs.row(k) and u_k from Us.row(k); x_N from Xs.row(N). Xs is
+  /// (N+1) x nx, Us N x nu (a wrong size throws SetupError). Allocates nothing. Until it is
+  /// called the reference is the problem's: xs, us at every stage, or its `reference` at k Ts.
+  void set_reference(const Matrix& Xs, const Matrix& Us);
+  /// Stage k's reference (k = 0..N for the state, 0..N-1 for the input).
+  const Vector& reference_state(int k) const { return xs_ref_[static_cast<std::size_t>(k)]; }
+  const Vector& reference_control(int k) const { return us_ref_[static_cast<std::size_t>(k)]; }
 
   /// Writes the initial point for the next solve into w0 (resized on first use).
   /// `previous` is the last step's solution, or nullptr when there is none.
@@ -163,6 +172,7 @@ class Transcription : public NlpProblem {
   std::map<std::pair<Index, Index>, int> hess_index_;
   std::vector<std::vector<Eigen::MatrixXi>> cost_tables_;  ///< [k][j] over (point j state, u_k)
   Eigen::MatrixXi terminal_table_;
+  std::vector<Vector> xs_ref_, us_ref_;  ///< the reference per stage (N+1 states, N inputs)
   Matrix cost_H_;  ///< workspace
   Vector dx_, qx_, du_, ru_;  ///< workspaces
 };

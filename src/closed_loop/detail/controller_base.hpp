@@ -14,6 +14,7 @@
 //     accept() / reject() remember the answer as the next warm start / forget it
 //     failure_word()     the status word of a failed step (default: the status's word)
 //     predicted_trajectory(X, U) the remembered solution's open-loop prediction
+//     apply_reference(Xs, Us) the per-stage reference (set_reference checked the sizes) to the method
 //
 // Common mistakes: call initialize() at the end of the derived constructor (it sizes the plan, so that
 // no step allocates); planned_control must read the answer of this step's
@@ -43,7 +44,7 @@ class ControllerBase : public MpcController {
         u = planned_control(0).cwiseMax(p.u_min).cwiseMin(p.u_max);
       } else {
         u0_ = planned_control(0);
-        fallback_input(p, u0_, u_prev, u);
+        fallback_input(p, us0_, u0_, u_prev, u);
       }
       accept();
       for (int k = 0; k < p.N; ++k) plan_.remember_row(k, planned_control(k));
@@ -51,7 +52,7 @@ class ControllerBase : public MpcController {
       have_solution_ = true;
       out.status_word = ok ? "ok" : to_string(out.status);
     } else {
-      plan_.fallback(problem(), u_prev, u);
+      plan_.fallback(problem(), us0_, u_prev, u);
       reject();
       have_solution_ = false;  // an unusable answer is not a warm start
       out.fallback = true;
@@ -70,12 +71,27 @@ class ControllerBase : public MpcController {
     predicted_trajectory(X, U);
   }
 
+  void set_reference(const Matrix& Xs, const Matrix& Us) final {
+    const OcpProblem& p = problem();
+    if (Xs.rows() != p.N + 1 || Xs.cols() != p.nx() || Us.rows() != p.N || Us.cols() != p.nu())
+      throw SetupError("set_reference: expected Xs " + std::to_string(p.N + 1) + "x" + std::to_string(p.nx()) +
+                       " and Us " + std::to_string(p.N) + "x" + std::to_string(p.nu()) + ", got " +
+                       std::to_string(Xs.rows()) + "x" + std::to_string(Xs.cols()) + " and " +
+                       std::to_string(Us.rows()) + "x" + std::to_string(Us.cols()));
+    if (!Xs.allFinite() || !Us.allFinite()) throw SetupError("set_reference: entries must be finite");
+    us0_ = Us.row(0).transpose();
+    apply_reference(Xs, Us);
+  }
+
  protected:
   /// Sizes the plan. Call once, at the end of the derived constructor.
   void initialize() {
     const OcpProblem& p = problem();
     plan_.resize(p.N, p.nu());
     u0_.setZero(p.nu());
+    Matrix Xs, Us;
+    p.reference_preview(0.0, Xs, Us);
+    us0_ = Us.row(0).transpose();
   }
   bool have_solution() const { return have_solution_; }
 
@@ -90,10 +106,12 @@ class ControllerBase : public MpcController {
     return to_string(out.status == SolveStatus::Solved ? SolveStatus::EvaluationFailed : out.status);
   }
   virtual void predicted_trajectory(Matrix& X, Matrix& U) const = 0;
+  /// Passes a checked per-stage reference to the method (its cost, guess and linearization).
+  virtual void apply_reference(const Matrix& Xs, const Matrix& Us) = 0;
 
  private:
   PlanMemory plan_;
-  Vector u0_;
+  Vector u0_, us0_;  ///< u_0 of an improved iterate; the input reference of stage 0 (the fallback's)
   bool have_solution_ = false;
 };
 

@@ -5,12 +5,12 @@
 // k = 0..N-1, then mark_valid); after a failure, fallback() writes the plan's next input (one
 // sample further along it per consecutive failure, the last input once the plan runs out), or the
 // reference us when there is no plan, clipped to the input bounds and to the rate bounds around
-// u_prev (fallback_input in mpc_controller.hpp).
+// u_prev (fallback_input in mpc_controller.hpp); `us` is the current input reference us_0.
 //
 //     detail::PlanMemory plan;
 //     plan.resize(N, nu);                          // once, in the controller's constructor
 //     ... solved:  for k: plan.remember_row(k, u_k);  plan.mark_valid();
-//     ... failed:  plan.fallback(problem, u_prev, u);
+//     ... failed:  plan.fallback(problem, us_0, u_prev, u);
 //
 // Common mistakes: call mark_valid() only after every row of a solved plan is stored; a failed
 // step must not overwrite rows (the fallback walks along the old plan).
@@ -34,14 +34,14 @@ class PlanMemory {
     age_ = 0;
     valid_ = true;
   }
-  /// Fallback input after a failure, clipped to the input and rate bounds.
-  void fallback(const OcpProblem& problem, ConstVectorRef u_prev, VectorRef u) {
+  /// Fallback input after a failure (`us` when there is no plan), clipped to the input and rate bounds.
+  void fallback(const OcpProblem& problem, ConstVectorRef us, ConstVectorRef u_prev, VectorRef u) {
     ++age_;
     if (valid_ && plan_.rows() > 0)
       next_ = plan_.row(std::min<Index>(age_, plan_.rows() - 1)).transpose();
     else
       next_.resize(0);
-    fallback_input(problem, next_, u_prev, u);
+    fallback_input(problem, us, next_, u_prev, u);
   }
 
  private:
