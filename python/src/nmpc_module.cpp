@@ -98,6 +98,30 @@ Matrix matrix_arg(py::handle obj, Index n, const std::string& name) {
   return m;
 }
 
+/// A rows x cols matrix of finite numbers; a 1-d array of cols numbers is repeated in every row.
+Matrix rows_arg(py::handle obj, Index rows, Index cols, const std::string& name, const std::string& what) {
+  const py::array_t<double> a = number_array(obj, name);
+  const bool one = a.ndim() == 1 && a.shape(0) == cols;
+  if (!one && (a.ndim() != 2 || a.shape(0) != rows || a.shape(1) != cols))
+    throw py::value_error(name + ": expected shape (" + std::to_string(rows) + ", " + std::to_string(cols) + ") (" +
+                          what + ") or (" + std::to_string(cols) + ",) for every stage, got shape " + shape_text(a));
+  Matrix m(rows, cols);
+  if (one) {
+    auto r = a.unchecked<1>();
+    for (Index i = 0; i < rows; ++i)
+      for (Index j = 0; j < cols; ++j) m(i, j) = r(j);
+  } else {
+    auto r = a.unchecked<2>();
+    for (Index i = 0; i < rows; ++i)
+      for (Index j = 0; j < cols; ++j) m(i, j) = r(i, j);
+  }
+  for (Index i = 0; i < rows; ++i)
+    for (Index j = 0; j < cols; ++j)
+      if (!std::isfinite(m(i, j)))
+        throw py::value_error(name + "[" + std::to_string(i) + ", " + std::to_string(j) + "]: must be finite");
+  return m;
+}
+
 long long integer_arg(py::handle obj, const std::string& name) {
   if (py::isinstance<py::bool_>(obj) || !PyIndex_Check(obj.ptr()))
     throw py::type_error(name + ": expected an integer, got " + std::string(py::str(py::type::of(obj).attr("__name__"))));
@@ -266,6 +290,22 @@ class Controller {
     return to_numpy(u);
   }
 
+  void set_reference(py::handle xs_obj, py::handle us_obj) {
+    const OcpProblem& p = scenario_.problem;
+    const Matrix Xs = rows_arg(xs_obj, p.N + 1, p.nx(), "xs", "stage k's state reference, k = 0..N");
+    const Matrix Us = rows_arg(us_obj, p.N, p.nu(), "us", "stage k's input reference, k = 0..N-1");
+    std::unique_lock<std::mutex> busy = claim("set_reference");
+    controller_->set_reference(Xs, Us);  // sizes and values checked above
+  }
+
+  py::tuple reference_preview(py::handle t_obj) const {
+    const double t = real_arg(t_obj, "t");
+    if (!std::isfinite(t)) throw py::value_error("t: must be finite");
+    Matrix Xs, Us;
+    scenario_.problem.reference_preview(t, Xs, Us);
+    return py::make_tuple(to_numpy(Xs, Xs.rows()), to_numpy(Us, Us.rows()));
+  }
+
   py::array_t<double> predicted_states() {
     std::unique_lock<std::mutex> busy = claim("predicted_states");
     Matrix X, U;
@@ -298,7 +338,10 @@ class Controller {
     } catch (const SetupError& e) {
       throw ScenarioError(source_of(scenario_) + ": " + e.what());  // as run_scenario says it
     }
-    u_prev_ = scenario_.problem.us;
+    // u_{-1}: the input reference at t = 0, as simulate_closed_loop's (us unless it moves).
+    Matrix Xs, Us;
+    scenario_.problem.reference_preview(0.0, Xs, Us);
+    u_prev_ = Us.row(0).transpose();
     last_ = ControlStep{};
     last_.status_word = "";
     steps_ = 0;
@@ -623,6 +666,14 @@ during the solve; one controller serves one thread at a time (a concurrent call 
       .def("step", &Controller::step, py::arg("x"), py::arg("u_prev") = py::none(),
            "Solves at measured state x (shape (nx,)) and returns the input to apply (shape (nu,)). Never "
            "raises for a failed solve: the input is then the fallback and `status` says why.")
+      .def("set_reference", &Controller::set_reference, py::arg("xs"), py::arg("us"),
+           "Sets the reference of the next steps per stage: xs of shape (N+1, nx) (stage k's state "
+           "reference, x_N's last), us of shape (N, nu); a shape (nx,) / (nu,) is the same at every stage. "
+           "It stays until set again (reset() restores the scenario's). For the scenario's own moving "
+           "reference at time t: ctrl.set_reference(*ctrl.reference_preview(t)).")
+      .def("reference_preview", &Controller::reference_preview, py::arg("t"),
+           "The scenario's reference over the horizon seen at time t: (xs, us), shapes (N+1, nx) and (N, nu), "
+           "row k at t + k Ts ([reference] of the scenario; its constant xs, us without one).")
       .def("predicted_states", &Controller::predicted_states,
            "The last solve's predicted states, shape (N+1, nx) (empty before a step).")
       .def("predicted_controls", &Controller::predicted_controls,
