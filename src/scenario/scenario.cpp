@@ -728,6 +728,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     in.fail(key, what.substr(what.find(':') + 2), in.node(key));
   }
 
+  std::string reference_text;  // the CSV's text: part of the scenario's identity (its digest)
   if (in.has("reference")) {
     const bool has_changes = in.has("reference.changes"), has_file = in.has("reference.file");
     if (has_changes == has_file)
@@ -737,9 +738,9 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
       p.reference = read_reference_changes(in, p);
     } else {
       const std::string name = in.text("reference.file", true, "");
-      const std::string text =
+      reference_text =
           read_scenario_file(in, "reference.file", name, std::filesystem::path(source).parent_path(), limits);
-      p.reference = read_reference_table(in, text, name, p.model->info());
+      p.reference = read_reference_table(in, reference_text, name, p.model->info());
     }
   }
 
@@ -846,6 +847,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   if (in.has("sweep")) s.sweep = read_sweep(in, s);
   Hash128 digest;
   digest.add(content);
+  if (!reference_text.empty()) digest.add(reference_text);
   s.source_digest = digest.hex();
   return s;
 }

@@ -84,7 +84,7 @@ struct Scenario {
   const Model& plant_or_model() const { return plant_model ? *plant_model : *problem.model; }
   std::optional<TextModelSpec> text_model;  ///< the model as written, when the file defines it
   std::optional<SweepSpec> sweep;           ///< the [sweep] table, if any
-  std::string source_digest;                ///< hash of the file's text (a sweep's identity)
+  std::string source_digest;                ///< hash of the file's text and of its reference CSV, if any (a sweep's identity)
   JitLoad model_load;                       ///< how the text model was obtained (compiled or cached)
 };
 

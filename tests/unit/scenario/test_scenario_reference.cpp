@@ -100,6 +100,15 @@ TEST(ScenarioReference, CsvTableIsReadByColumnName) {
   EXPECT_EQ(xs, (Vector(2) << -1.0, 1.0).finished());
 }
 
+TEST(ScenarioReference, CsvIsPartOfTheScenariosDigest) {
+  Folder dir;
+  const fs::path sc = dir.write("s.toml", kBase + std::string("[reference]\nfile = \"ref.csv\"\n"));
+  dir.write("ref.csv", "t,x1,x2,u\n0,0,0,0\n");
+  const std::string a = load_scenario(sc).source_digest;
+  dir.write("ref.csv", "t,x1,x2,u\n0,0,0.5,0\n");
+  EXPECT_NE(load_scenario(sc).source_digest, a);  // a sweep resumed with another table is refused
+}
+
 TEST(ScenarioReference, CsvOutsideTheScenarioFolderIsRefused) {
   Folder dir;
   dir.write("outside.csv", "t,x1,x2,u\n0,0,0,0\n");
