@@ -912,9 +912,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
           // No acceptable point along p: IPOPT would restore feasibility here. The l1 merit with a
           // penalty above the multipliers weighs the violation up; its step restarts the filter.
           if (!merit_search(w, f, mu, alpha, f_trial)) {
-            r.status = SolveStatus::NumericalFailure;
-            r.message = "line search failed";
-            r.last_step = alpha;
+            line_search_failed(r.elastic_qps > 0, alpha, r);
             return r;
           }
           filter_.clear();
@@ -922,9 +920,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       }
     } else if (options_.globalization == SqpGlobalization::MeritLineSearch) {
       if (!merit_search(w, f, mu, alpha, f_trial)) {
-        r.status = SolveStatus::NumericalFailure;
-        r.message = "line search failed";
-        r.last_step = alpha;
+        line_search_failed(r.elastic_qps > 0, alpha, r);
         return r;
       }
     } else {
@@ -947,6 +943,20 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       return r;
     }
   }
+}
+
+void SqpSolver::line_search_failed(bool after_elastic, double alpha, SqpResult& r) const {
+  r.last_step = alpha;
+  if (after_elastic) {
+    // A linearization of this solve was inconsistent, and the steps since lower the violation no
+    // further: a stationary point of the violation that is not feasible (IPOPT's local
+    // infeasibility).
+    r.status = SolveStatus::Infeasible;
+    r.message = "locally infeasible: the linearization is inconsistent and no step lowers the violation";
+    return;
+  }
+  r.status = SolveStatus::NumericalFailure;
+  r.message = "line search failed";
 }
 
 void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f) {

@@ -165,7 +165,8 @@ struct SqpResult {
   /// Solved; MaxIterations (the SQP's or a QP's iteration cap; `message` says which);
   /// EvaluationFailed (the model returned a non-finite value at an accepted point); TimeLimit
   /// (max_time_s ran out: w is the last accepted iterate); Infeasible or Unbounded (a QP
-  /// subproblem was); NumericalFailure (a QP broke down or the line search failed); Failed (bad
+  /// subproblem was; Infeasible also when, after an elastic QP, the line search finds no point
+  /// that lowers the violation: locally infeasible); NumericalFailure (a QP broke down or the line search failed); Failed (bad
   /// input sizes, or another QP failure).
   SolveStatus status = SolveStatus::Failed;
   const char* message = "";       ///< a static string: solve() allocates nothing
@@ -314,6 +315,9 @@ class SqpSolver {
   /// The l1-merit Armijo backtracking along p_ (mu is raised as needed). False when alpha fell
   /// below min_step.
   bool merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial);
+  /// The outcome of a failed line search: Infeasible when the solve needed an elastic QP, else
+  /// NumericalFailure.
+  void line_search_failed(bool after_elastic, double alpha, SqpResult& r) const;
   double rounding_noise_f(double f) const;
   double rounding_noise_theta(const Vector& w) const;
 };
