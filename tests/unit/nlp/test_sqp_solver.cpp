@@ -291,10 +291,34 @@ TEST(SqpSolver, SolveAllocatesNothingAfterSetup) {
   }
 }
 
+TEST(SqpSolver, PathRowsAndTheElasticQpAllocateNothingAfterSetup) {
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
+  // The obstacle example from the zero guess: its first QP is infeasible, so the solve takes the
+  // elastic QP, then the path rows' general rows.
+  const Scenario s = scenario("vdp_keep_out.toml");
+  ASSERT_EQ(s.problem.path.size(), 1);
+  for (Kind kind : {Kind::Ms, Kind::DcMesh}) {
+    std::unique_ptr<Transcription> nlp = transcription(s, kind);
+    SqpSolver sqp(*nlp, {});
+    Vector w(nlp->num_variables()), lambda(nlp->num_constraints()), z(nlp->num_variables());
+    nlp->set_initial_state(s.x0, s.problem.us);
+    nlp->initial_guess(InitialGuess::Zeros, nullptr, w);
+    lambda.setZero();
+    z.setZero();
+    test::NoAllocGuard guard;
+    const SqpResult r = sqp.solve(w, lambda, z);
+    const std::int64_t allocations = guard.allocations();
+    ASSERT_EQ(r.status, SolveStatus::Solved) << name(kind) << ": " << r.message;
+    EXPECT_GT(r.elastic_qps, 0) << name(kind) << ": the elastic path was not taken";
+    EXPECT_EQ(allocations, 0) << name(kind);
+  }
+}
+
 TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
   if (!test::counts_malloc())
     GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
-  for (const char* file : {"vdp.toml", "cstr.toml"}) {
+  for (const char* file : {"vdp.toml", "cstr.toml", "vdp_keep_out.toml", "cstr_setpoint_change.toml"}) {
     const Scenario s = scenario(file);
     for (const auto& [method, rti] : {std::pair{Method::MultipleShooting, false}, std::pair{Method::Collocation, false},
                                       std::pair{Method::MultipleShooting, true}, std::pair{Method::Collocation, true}}) {

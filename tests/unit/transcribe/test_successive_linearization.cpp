@@ -2,6 +2,7 @@
 // rules' bookkeeping, the augmented rate-limit state, and the allocation-free MPC step.
 #include "nmpc/closed_loop/mpc_controller.hpp"
 #include "nmpc/model/ode_model.hpp"
+#include "nmpc/model/stage_function.hpp"
 #include "nmpc/transcribe/successive_linearization.hpp"
 #include "support/no_alloc_guard.hpp"
 
@@ -147,14 +148,43 @@ TEST(SuccessiveLinearization, RateBoundsAugmentTheStateWithThePreviousInput) {
   EXPECT_EQ(qp.ug[1][0], 0.2);
 }
 
+// Loose path rows (one soft, one hard) and a soft terminal row: their linearization is on the
+// hot path of every step.
+struct LoosePath {
+  static constexpr int nx = 2, nu = 1, ny = 2;
+  template <class T>
+  void operator()(const T* x, const T* u, const double*, T* y) const {
+    y[0] = x[0] * x[0] + x[1] * x[1];
+    y[1] = x[0] * u[0];
+  }
+};
+struct LooseTerminal {
+  static constexpr int nx = 2, nu = 1, ny = 1;
+  template <class T>
+  void operator()(const T* x, const T*, const double*, T* y) const {
+    y[0] = x[0] * x[0] + x[1] * x[1];
+  }
+};
+
 TEST(SuccessiveLinearization, MpcStepWithOurQpAllocatesNothingAfterTheFirst) {
   if (!test::counts_malloc())
     GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
-  for (bool rate : {false, true}) {
+  for (int variant = 0; variant < 3; ++variant) {
+    const bool rate = variant >= 1;
     OcpProblem p = vdp(10);
     if (rate) {
       p.du_min = Vector::Constant(1, -0.3);
       p.du_max = Vector::Constant(1, 0.3);
+    }
+    if (variant == 2) {
+      p.path.function = std::make_shared<AdStageFunction<LoosePath>>();
+      p.path.lower = Vector::Constant(2, -kInf);
+      p.path.upper = (Vector(2) << 4.0, 10.0).finished();
+      p.path.soft = {true, false};
+      p.terminal.function = std::make_shared<AdStageFunction<LooseTerminal>>();
+      p.terminal.lower = Vector::Constant(1, -kInf);
+      p.terminal.upper = Vector::Constant(1, 4.0);
+      p.terminal.soft = {true};
     }
     ControllerOptions options;
     options.method = Method::SuccessiveLinearization;
@@ -174,7 +204,8 @@ TEST(SuccessiveLinearization, MpcStepWithOurQpAllocatesNothingAfterTheFirst) {
       allocations += guard.allocations();
       ASSERT_EQ(s.status_word, "ok");
     }
-    EXPECT_EQ(allocations, 0) << (rate ? "with" : "without") << " rate bounds";
+    EXPECT_EQ(allocations, 0) << (rate ? "with" : "without") << " rate bounds"
+                              << (variant == 2 ? ", with path and terminal rows" : "");
   }
 }
 
