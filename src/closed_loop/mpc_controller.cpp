@@ -188,7 +188,64 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
 
 }  // namespace
 
+namespace {
+
+// A controller of the scaled problem (x~ = x / sx, u~ = u / su) seen from outside in the
+// problem's units: the state and the reference scaled in, the input and the prediction out.
+class ScaledController final : public MpcController {
+ public:
+  ScaledController(std::unique_ptr<MpcController> inner, const OcpProblem& problem, Vector sx, Vector su)
+      : inner_(std::move(inner)), sx_(std::move(sx)), su_(std::move(su)) {
+    x_.setZero(sx_.size());
+    u_prev_.setZero(su_.size());
+    u_.setZero(su_.size());
+    Xs_.setZero(problem.N + 1, sx_.size());
+    Us_.setZero(problem.N, su_.size());
+  }
+
+  ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
+    x_ = x.cwiseQuotient(sx_);
+    u_prev_ = u_prev.cwiseQuotient(su_);
+    const ControlStep out = inner_->step(x_, u_prev_, u_);
+    u = u_.cwiseProduct(su_);
+    return out;
+  }
+  const char* method_name() const override { return inner_->method_name(); }
+  const char* solver_name() const override { return inner_->solver_name(); }
+  void prediction(Matrix& X, Matrix& U) const override {
+    inner_->prediction(X, U);
+    if (X.rows() > 0) X = X * sx_.asDiagonal();
+    if (U.rows() > 0) U = U * su_.asDiagonal();
+  }
+  void set_reference(const Matrix& Xs, const Matrix& Us) override {
+    if (Xs.rows() != Xs_.rows() || Xs.cols() != Xs_.cols() || Us.rows() != Us_.rows() || Us.cols() != Us_.cols()) {
+      inner_->set_reference(Xs, Us);  // the inner controller names the sizes it expects
+      return;
+    }
+    Xs_.noalias() = Xs * sx_.cwiseInverse().asDiagonal();
+    Us_.noalias() = Us * su_.cwiseInverse().asDiagonal();
+    inner_->set_reference(Xs_, Us_);
+  }
+
+ private:
+  std::unique_ptr<MpcController> inner_;
+  Vector sx_, su_, x_, u_prev_, u_;
+  Matrix Xs_, Us_;
+};
+
+}  // namespace
+
 std::unique_ptr<MpcController> make_controller(const OcpProblem& problem, const ControllerOptions& options) {
+  if (options.scaling.mode != ScalingMode::None) {
+    OcpProblem p = problem;
+    p.fill_defaults();
+    p.validate();
+    Vector sx, su;
+    scaling_factors(p, options.scaling, sx, su);
+    ControllerOptions inner = options;
+    inner.scaling.mode = ScalingMode::None;  // the inner controller sees the scaled problem as it is
+    return std::make_unique<ScaledController>(make_controller(scale_problem(p, sx, su), inner), p, sx, su);
+  }
   if (options.method == Method::SuccessiveLinearization) {
     if (options.solver == SolverKind::Sqp)
       throw SetupError("solver sqp is not available for method successive-linearization (use qp or ipopt)");

@@ -39,7 +39,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference"}},
+            "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference", "scaling"}},
+      {"scaling", {"mode", "x", "u"}},
       {"reference", {"changes", "file"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
       {"constraints", {"x_min", "x_max", "u_min", "u_max", "du_min", "du_max", "soft_state_bounds", "soft_l1",
@@ -856,6 +857,21 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   c.successive_linearization.point =
       word("successive_linearization.linearization_point", "same-index", parse_linearization_point);
   c.qp_warm_start = in.boolean("qp.warm_start", false, c.qp_warm_start);
+  // [scaling]: x and u given (typical magnitudes), or mode = "auto".
+  {
+    const bool given = in.has("scaling.x") || in.has("scaling.u");
+    c.scaling.mode = word("scaling.mode", given ? "given" : "none", parse_scaling_mode);
+    if (c.scaling.mode == ScalingMode::Given) {
+      c.scaling.x = in.vector("scaling.x", nx, true, Vector(), true);
+      c.scaling.u = in.vector("scaling.u", nu, true, Vector(), true);
+      for (int i = 0; i < nx; ++i)
+        if (!(c.scaling.x[i] > 0.0)) in.fail("scaling.x[" + std::to_string(i + 1) + "]", "must be positive", in.node("scaling.x"));
+      for (int i = 0; i < nu; ++i)
+        if (!(c.scaling.u[i] > 0.0)) in.fail("scaling.u[" + std::to_string(i + 1) + "]", "must be positive", in.node("scaling.u"));
+    } else if (given) {
+      in.fail("scaling", "x and u are the scales of mode \"given\"", in.node("scaling"));
+    }
+  }
   RiccatiIpmOptions& qpo = c.qp;
   qpo.max_iterations = static_cast<int>(in.integer("qp.max_iterations", false, qpo.max_iterations));
   const double qp_tol = in.real("qp.tolerance", false, qpo.tol_stationarity);

@@ -169,7 +169,8 @@ TEST(HardClosedLoops, FarStartsOnThePapersPlants) {
 // iterations than the twin: not reached yet with the exact Hessian (SQP iterations over the run,
 // shift guess: multiple shooting 147 against 132, collocation 149 against 130; Gauss-Newton 164
 // against 174 and 159 against 164) nor by our QP solver (successive linearization, 418 against
-// 316 interior-point iterations): there is no automatic scaling of the QP and the tolerances yet.
+// 316 interior-point iterations) without scaling; with ControllerOptions::scaling automatic the
+// physical problem is solved in the twin's units, with the twin's iteration counts.
 TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
   const Scenario s = test::load_example("cstr.toml");
   const Vector dx = s.problem.xs.cwiseInverse(), du = s.problem.us.cwiseInverse();
@@ -183,6 +184,9 @@ TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
       o.sqp.hessian = hessian;
       const ClosedLoopLog physical = run(s.problem, o, s.x0, s.steps);
       const ClosedLoopLog scaled = run(twin, o, x0, s.steps);
+      ControllerOptions automatic = o;
+      automatic.scaling.mode = ScalingMode::Automatic;  // physical units in and out, scaled inside
+      const ClosedLoopLog rescaled = run(s.problem, automatic, s.x0, s.steps);
       const std::string name = std::string(to_string(method)) + "/" + to_string(o.solver) +
                                (method == Method::SuccessiveLinearization ? "" : std::string("/") + to_string(hessian));
       ASSERT_EQ(physical.steps(), s.steps) << name;
@@ -193,10 +197,18 @@ TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
       for (int k = 0; k <= s.steps; ++k)
         for (Index i = 0; i < dx.size(); ++i) worst = std::max(worst, std::abs(physical.X(k, i) * dx[i] - scaled.X(k, i)));
       EXPECT_LT(worst, 1e-5) << name;
+      EXPECT_EQ(solved(rescaled), s.steps) << name << " (automatic scaling)";
+      EXPECT_LT(test::scaled_difference(physical.X, rescaled.X), 1e-5) << name << " (automatic scaling)";
+      EXPECT_LT(test::scaled_difference(physical.U, rescaled.U), 1e-5) << name << " (automatic scaling)";
       const int it_physical = std::accumulate(physical.iterations.begin(), physical.iterations.end(), 0);
       const int it_scaled = std::accumulate(scaled.iterations.begin(), scaled.iterations.end(), 0);
-      std::printf("cstr %s: %d iterations in physical units, %d in the well-scaled twin\n", name.c_str(), it_physical,
-                  it_scaled);
+      const int it_auto = std::accumulate(rescaled.iterations.begin(), rescaled.iterations.end(), 0);
+      std::printf("cstr %s: %d iterations in physical units, %d in the well-scaled twin, %d with automatic scaling\n",
+                  name.c_str(), it_physical, it_scaled, it_auto);
+      // Automatic scaling (each variable divided by its reference's magnitude: the twin's units)
+      // costs no more iterations than the twin. Measured: equal in all five cases (SQP 132, 174,
+      // 130, 164; our QP solver 316 against 418 in physical units).
+      EXPECT_LE(it_auto, it_scaled) << name;
       if (method == Method::SuccessiveLinearization) break;
     }
   }

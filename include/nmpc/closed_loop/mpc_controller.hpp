@@ -18,6 +18,7 @@
 #include "nmpc/nlp/ipopt_solver.hpp"
 #include "nmpc/nlp/sqp_solver.hpp"
 #include "nmpc/ocp/ocp_problem.hpp"
+#include "nmpc/ocp/scaling.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 #include "nmpc/transcribe/direct_collocation.hpp"
 #include "nmpc/transcribe/multiple_shooting.hpp"
@@ -51,6 +52,9 @@ struct ControllerOptions {
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
   bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
   SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
+  /// The variables the solvers see (ocp/scaling.hpp): none (the problem's units, the default),
+  /// automatic or given scales. The controller scales the state in and the input out.
+  ScalingOptions scaling;
 };
 
 struct ControlStep {
