@@ -1,5 +1,6 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
+#include "detail/sqp_internal.hpp"
 #include "core/detail/initialized_llt.hpp"
 
 #include <algorithm>
@@ -7,15 +8,10 @@
 #include <cmath>
 #include <limits>
 
-// Notation of docs/formulation.md, "SQP". Interval k's NLP block is y_k = (x_k, c_k, u_k) (c_k the
-// collocation states, empty for multiple shooting) with dynamics rows g_k(y_k, x_{k+1}) = 0 and
-// Jacobian [J_x, J_c, J_u, J_next]. The unknowns (dc_k, dx_{k+1}) are as many as the rows, and
-// K_k = [J_c, J_next] is invertible (-I for multiple shooting; block triangular for collocation),
-// so the linearized rows give [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k with
-// E_k = -K_k^{-1} [J_x, J_u], e_k = -K_k^{-1} g_k. The QP in (dx_k, du_k) is the full SQP QP with
-// (dc_k, dx_{k+1}) substituted; its dynamics multiplier pi_k and the full QP's lambda_k satisfy
-//     K_k' lambda_k = [ -(H_y dy_k + grad_y + z_c)_c ;  -pi_k ],
-// the stationarity of the full QP with respect to the eliminated unknowns.
+// The SQP solver: options, setup, the iteration (solve) and the KKT test. Its pieces live beside
+// it: sqp_qp.cpp (the QP of an iteration, from the stage blocks, and its elastic twin),
+// sqp_globalization.cpp (filter, watchdog, second-order correction, merit search),
+// sqp_regularization.cpp (the stage Hessian blocks made positive definite).
 
 namespace nmpc {
 
@@ -116,12 +112,6 @@ const char* qp_failure_message(SolveStatus status) {
     default: return "the QP subproblem was not solved";
   }
 }
-
-double inf_norm(const Vector& v) { return v.size() > 0 ? v.cwiseAbs().maxCoeff() : 0.0; }
-
-// Distance of v outside [lb, ub] (0 inside).
-double outside(double v, double lb, double ub) { return std::max({lb - v, v - ub, 0.0}); }
-
 // |m| times the distance to the side m belongs to (m > 0: upper, m < 0: lower); a multiplier on
 // an absent side counts in full.
 double complementarity(double m, double v, double lb, double ub) {
@@ -132,63 +122,6 @@ double complementarity(double m, double v, double lb, double ub) {
 
 }  // namespace
 
-namespace detail {
-
-void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work, double relative) {
-  // Cyclic Jacobi: rotations J with J'AJ zeroing A(p, q), sweeps until the off-diagonal part is
-  // at rounding level. Eigen's SelfAdjointEigenSolver allocates a workspace for the eigenvectors;
-  // the blocks here are small (nx + nu), where Jacobi is as fast and needs no workspace.
-  const Index n = H.rows();
-  work = H;
-  V.setIdentity();
-  const double scale = std::max(work.cwiseAbs().maxCoeff(), std::numeric_limits<double>::min());
-  for (int sweep = 0; sweep < 60; ++sweep) {
-    double off = 0.0;
-    for (Index q = 1; q < n; ++q)
-      for (Index p = 0; p < q; ++p) off = std::max(off, std::abs(work(p, q)));
-    if (off <= 1e-17 * scale) break;
-    for (Index q = 1; q < n; ++q) {
-      for (Index p = 0; p < q; ++p) {
-        const double apq = work(p, q);
-        if (std::abs(apq) <= 1e-300) continue;
-        const double theta = (work(q, q) - work(p, p)) / (2.0 * apq);
-        const double t = (theta >= 0.0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1.0));
-        const double c = 1.0 / std::sqrt(t * t + 1.0);
-        const double s = t * c;
-        for (Index r = 0; r < n; ++r) {  // columns: A J
-          const double arp = work(r, p), arq = work(r, q);
-          work(r, p) = c * arp - s * arq;
-          work(r, q) = s * arp + c * arq;
-        }
-        for (Index r = 0; r < n; ++r) {  // rows: J' (A J)
-          const double apr = work(p, r), aqr = work(q, r);
-          work(p, r) = c * apr - s * aqr;
-          work(q, r) = s * apr + c * aqr;
-        }
-        work(p, q) = 0.0;
-        work(q, p) = 0.0;
-        for (Index r = 0; r < n; ++r) {  // V J
-          const double vrp = V(r, p), vrq = V(r, q);
-          V(r, p) = c * vrp - s * vrq;
-          V(r, q) = s * vrp + c * vrq;
-        }
-      }
-    }
-  }
-  // H = V D' V', column by column (no temporaries): each eigenvalue below the floor is replaced
-  // by the larger of the floor and `relative` x the block's largest |eigenvalue|.
-  double largest = 0.0;
-  for (Index j = 0; j < n; ++j) largest = std::max(largest, std::abs(work(j, j)));
-  const double raised = std::max(floor, relative * largest);
-  H.setZero();
-  for (Index j = 0; j < n; ++j) {
-    const double d = work(j, j) < floor ? raised : work(j, j);
-    for (Index b = 0; b < n; ++b)
-      for (Index a = 0; a < n; ++a) H(a, b) += d * V(a, j) * V(b, j);
-  }
-}
-
-}  // namespace detail
 
 SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
     : nlp_(problem), options_(checked(options)), ipm_(qp_options(problem, options_)) {
@@ -348,7 +281,6 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_}) v->setZero(ng_);
   if (options_.elastic_mode) setup_elastic();  // here, so that no solve allocates
 }
-
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   const bool ok = nlp_.eval_objective(w, f) && nlp_.eval_constraints(w, g_trial_);
   return ok && std::isfinite(f) && g_trial_.allFinite();
@@ -401,18 +333,18 @@ void SqpSolver::kkt_residuals(const Vector& w, const Vector& lambda, const Vecto
     for (Index i = 0; i < nd_; ++i) eq = std::max(eq, std::abs(g_[row0 + i]));
     for (Index i = nd_; i < nb_; ++i) {
       const Index row = row0 + i;
-      ineq = std::max(ineq, outside(g_[row], glb[row], gub[row]));
+      ineq = std::max(ineq, detail::outside(g_[row], glb[row], gub[row]));
       comp = std::max(comp, complementarity(lambda[row], g_[row], glb[row], gub[row]));
     }
   }
   for (Index row = nlp_.terminal_row_offset(); row < ng_; ++row) {
-    ineq = std::max(ineq, outside(g_[row], glb[row], gub[row]));
+    ineq = std::max(ineq, detail::outside(g_[row], glb[row], gub[row]));
     comp = std::max(comp, complementarity(lambda[row], g_[row], glb[row], gub[row]));
   }
   const Vector& lb = nlp_.variable_lower();
   const Vector& ub = nlp_.variable_upper();
   for (Index j = 0; j < nw_; ++j) {
-    ineq = std::max(ineq, outside(w[j], lb[j], ub[j]));
+    ineq = std::max(ineq, detail::outside(w[j], lb[j], ub[j]));
     if (j >= nx_) comp = std::max(comp, complementarity(z[j], w[j], lb[j], ub[j]));
   }
   r.res_equality = eq;
@@ -429,305 +361,12 @@ double SqpSolver::violation_l1(const Vector& w, const Vector& g) const {
   for (int k = 0; k < N_; ++k) {
     const Index row0 = nlp_.constraint_offset(k);
     for (Index i = 0; i < nd_; ++i) v += std::abs(g[row0 + i]);
-    for (Index i = nd_; i < nb_; ++i) v += outside(g[row0 + i], glb[row0 + i], gub[row0 + i]);
+    for (Index i = nd_; i < nb_; ++i) v += detail::outside(g[row0 + i], glb[row0 + i], gub[row0 + i]);
   }
-  for (Index row = nlp_.terminal_row_offset(); row < ng_; ++row) v += outside(g[row], glb[row], gub[row]);
-  for (Index j = 0; j < nw_; ++j) v += outside(w[j], lb[j], ub[j]);
+  for (Index row = nlp_.terminal_row_offset(); row < ng_; ++row) v += detail::outside(g[row], glb[row], gub[row]);
+  for (Index j = 0; j < nw_; ++j) v += detail::outside(w[j], lb[j], ub[j]);
   return v;
 }
-
-void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt) {
-  // Cheap test first: H - e I positive definite means every eigenvalue is above e already.
-  work = H;
-  work.diagonal().array() -= options_.min_eigenvalue;
-  llt.compute(work);
-  if (llt.info() == Eigen::Success) return;
-  detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);
-}
-
-void SqpSolver::build_qp(const Vector& w) {
-  const Vector& lb = nlp_.variable_lower();
-  const Vector& ub = nlp_.variable_upper();
-  const Vector& glb = nlp_.constraint_lower();
-  const Vector& gub = nlp_.constraint_upper();
-  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
-  qp_.x0.head(nx_) = lb.head(nx_) - w.head(nx_);  // x_0 is fixed at lb = ub = the measured state
-  for (int k = 0; k < N_; ++k) {
-    const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
-    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
-    // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k).
-    K_.leftCols(nc_) = J.middleCols(nx_, nc_);
-    K_.rightCols(nx_) = J.rightCols(nx_);
-    lu_[k].compute(K_);
-    rhs_.leftCols(nx_) = -J.leftCols(nx_);
-    rhs_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
-    rhs_.col(nz_) = -g_.segment(row0, nd_);
-    E_ = lu_[k].solve(rhs_);
-    qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
-    qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
-    qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
-    T_[k].middleRows(nx_, nc_) = E_.topLeftCorner(nc_, nz_);
-    t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
-
-    // Condensed cost: H_z = T' H_y T, g_z = T' (grad_y + H_y t).
-    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
-    gy_ = grad_.segment(so, ns_);
-    gy_.noalias() += Hy * t_[k];
-    HT_.noalias() = Hy * T_[k];
-    Hz_.noalias() = T_[k].transpose() * HT_;
-    gz_.noalias() = T_[k].transpose() * gy_;
-    clip(Hz_, V_z_, work_z_, llt_z_);
-    qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
-    qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nv_, nx_);
-    qp_.R[k] = Hz_.bottomRightCorner(nv_, nv_);
-    qp_.q[k].head(nx_) = gz_.head(nx_);
-    qp_.r[k] = gz_.tail(nv_);
-
-    // Bounds as bounds on the step.
-    for (std::size_t i = 0; i < bx_[k].size(); ++i) {
-      const Index v = so + bx_[k][i];
-      qp_.lbx[k][static_cast<Index>(i)] = lb[v] - w[v];
-      qp_.ubx[k][static_cast<Index>(i)] = ub[v] - w[v];
-    }
-    for (std::size_t i = 0; i < bu_[k].size(); ++i) {
-      const Index v = co + bu_[k][i];
-      qp_.lbu[k][static_cast<Index>(i)] = lb[v] - w[v];
-      qp_.ubu[k][static_cast<Index>(i)] = ub[v] - w[v];
-    }
-    for (int i = 0; i < nr_; ++i) {
-      const Index row = row0 + nd_ + i;
-      qp_.lg[k][i] = glb[row] - g_[row];
-      qp_.ug[k][i] = gub[row] - g_[row];
-    }
-    // Collocation-state bounds: general rows on dc = E_c (dx, du) + e_c.
-    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
-      const Index c = bc_[k][j], row = nr_ + static_cast<Index>(j), v = so + nx_ + c;
-      qp_.C[k].row(row).head(nx_) = E_.row(c).head(nx_);
-      qp_.D[k].row(row) = E_.row(c).segment(nx_, nv_);
-      qp_.lg[k][row] = lb[v] - w[v] - E_(c, nz_);
-      qp_.ug[k][row] = ub[v] - w[v] - E_(c, nz_);
-    }
-    // General rows (soft-bound, path, terminal): linearized, J_y dy + J_next dx_{k+1}, with
-    // dy = T (dx, dv) + t and dx_{k+1} from the elimination, as rows in (dx_k, dv_k).
-    const int ngk = general_rows(k);
-    if (ngk > 0) {
-      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
-      auto G = G_.topRows(ngk);
-      auto c = gconst_.head(ngk);
-      G.noalias() = Jg.topRows(ngk).leftCols(ns_) * T_[k];
-      G.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.block(nc_, 0, nx_, nz_);
-      c.noalias() = Jg.topRows(ngk).leftCols(ns_) * t_[k];
-      c.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
-      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
-      for (int i = 0; i < ngk; ++i) {
-        const Index row = gen0 + i, g = general_row(k, i);
-        qp_.C[k].row(row).head(nx_) = G.row(i).head(nx_);
-        qp_.D[k].row(row) = G.row(i).tail(nv_);
-        qp_.lg[k][row] = glb[g] - g_[g] - c[i];
-        qp_.ug[k][row] = gub[g] - g_[g] - c[i];
-      }
-    }
-  }
-  const Index soN = nlp_.state_offset(N_);
-  Hn_ = Eigen::Map<const Matrix>(hess_dense_.data() + N_ * ns_ * ns_, nx_, nx_);
-  clip(Hn_, V_n_, work_n_, llt_n_);
-  qp_.Q[N_].topLeftCorner(nx_, nx_) = Hn_;
-  qp_.q[N_].head(nx_) = grad_.segment(soN, nx_);
-  for (std::size_t i = 0; i < bx_[N_].size(); ++i) {
-    const Index v = soN + bx_[N_][i];
-    qp_.lbx[N_][static_cast<Index>(i)] = lb[v] - w[v];
-    qp_.ubx[N_][static_cast<Index>(i)] = ub[v] - w[v];
-  }
-}
-
-void SqpSolver::setup_elastic() {
-  const OcpQpDims& d = qp_.dims;
-  OcpQpDims e = d;
-  for (int k = 0; k <= N_; ++k) {
-    const Index rows = d.ng[k] + d.nbx[k];
-    e.nu[k] = d.nu[k] + 2 * rows;
-    e.nbu[k] = d.nbu[k] + 2 * rows;
-    e.nbx[k] = 0;
-    e.ng[k] = rows;
-  }
-  eqp_ = OcpQp(e);
-  esol_ = OcpQpSolution(e);
-  eipm_ = RiccatiIpm(options_.qp);
-  eipm_.setup(e);
-  elastic_ready_ = true;
-}
-
-RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
-  if (!elastic_ready_) setup_elastic();
-  const OcpQpDims& d = qp_.dims;
-  constexpr double l2 = 1.0;  // the slacks' quadratic term: strict convexity, negligible against rho
-  for (int k = 0; k <= N_; ++k) {
-    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], rows = ngk + nbx;
-    if (k < N_) {
-      eqp_.A[k] = qp_.A[k];
-      eqp_.B[k].setZero();
-      eqp_.B[k].leftCols(nv) = qp_.B[k];
-      eqp_.b[k] = qp_.b[k];
-    }
-    eqp_.Q[k] = qp_.Q[k];
-    eqp_.q[k] = qp_.q[k];
-    eqp_.S[k].setZero();
-    eqp_.S[k].topRows(nv) = qp_.S[k];
-    eqp_.R[k].setZero();
-    eqp_.R[k].topLeftCorner(nv, nv) = qp_.R[k];
-    eqp_.R[k].diagonal().tail(2 * rows).setConstant(2.0 * l2);
-    eqp_.r[k].head(nv) = qp_.r[k];
-    eqp_.r[k].tail(2 * rows).setConstant(rho);
-    const Index nbu = d.nbu[k];
-    for (Index i = 0; i < nbu; ++i) {
-      eqp_.idxbu[k][i] = qp_.idxbu[k][i];
-      eqp_.lbu[k][i] = qp_.lbu[k][i];
-      eqp_.ubu[k][i] = qp_.ubu[k][i];
-    }
-    for (Index j = 0; j < 2 * rows; ++j) {
-      eqp_.idxbu[k][nbu + j] = nv + j;
-      eqp_.lbu[k][nbu + j] = 0.0;
-      eqp_.ubu[k][nbu + j] = kInf;
-    }
-    // Row i: (the original row, or the state bound's x component) + e+_i - e-_i.
-    eqp_.C[k].setZero();
-    eqp_.D[k].setZero();
-    eqp_.C[k].topRows(ngk) = qp_.C[k];
-    eqp_.D[k].topLeftCorner(ngk, nv) = qp_.D[k];
-    eqp_.lg[k].head(ngk) = qp_.lg[k];
-    eqp_.ug[k].head(ngk) = qp_.ug[k];
-    for (Index i = 0; i < nbx; ++i) {
-      eqp_.C[k](ngk + i, qp_.idxbx[k][i]) = 1.0;
-      eqp_.lg[k][ngk + i] = qp_.lbx[k][i];
-      eqp_.ug[k][ngk + i] = qp_.ubx[k][i];
-    }
-    for (Index i = 0; i < rows; ++i) {
-      eqp_.D[k](i, nv + i) = 1.0;
-      eqp_.D[k](i, nv + rows + i) = -1.0;
-    }
-  }
-  eqp_.x0 = qp_.x0;
-  const RiccatiIpmResult er = eipm_.solve(eqp_, esol_);
-  if (er.status != SolveStatus::Solved) return er;
-  // Back into the original QP's layout: the step, the dynamics' and the rows' multipliers.
-  for (int k = 0; k <= N_; ++k) {
-    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], nbu = d.nbu[k];
-    sol_.x[k] = esol_.x[k];
-    sol_.u[k] = esol_.u[k].head(nv);
-    if (k < N_) sol_.pi[k] = esol_.pi[k];
-    sol_.lam_lbu[k] = esol_.lam_lbu[k].head(nbu);
-    sol_.lam_ubu[k] = esol_.lam_ubu[k].head(nbu);
-    sol_.lam_lg[k] = esol_.lam_lg[k].head(ngk);
-    sol_.lam_ug[k] = esol_.lam_ug[k].head(ngk);
-    sol_.lam_lbx[k] = esol_.lam_lg[k].segment(ngk, nbx);
-    sol_.lam_ubx[k] = esol_.lam_ug[k].segment(ngk, nbx);
-  }
-  return er;
-}
-
-void SqpSolver::expand_step() {
-  z_qp_.setZero();
-  for (int k = 0; k <= N_; ++k) {
-    const Index so = nlp_.state_offset(k);
-    p_.segment(so, nx_) = sol_.x[k].head(nx_);
-    for (std::size_t i = 0; i < bx_[k].size(); ++i)
-      z_qp_[so + bx_[k][i]] = sol_.lam_ubx[k][static_cast<Index>(i)] - sol_.lam_lbx[k][static_cast<Index>(i)];
-  }
-  for (int k = 0; k < N_; ++k) {
-    const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
-    zz_.head(nx_) = sol_.x[k].head(nx_);
-    zz_.tail(nv_) = sol_.u[k];
-    dy_ = t_[k];
-    dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k, ds_k)
-    p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
-    p_.segment(co, nv_) = sol_.u[k];
-    for (std::size_t i = 0; i < bu_[k].size(); ++i)
-      z_qp_[co + bu_[k][i]] = sol_.lam_ubu[k][static_cast<Index>(i)] - sol_.lam_lbu[k][static_cast<Index>(i)];
-    for (int i = 0; i < nr_; ++i) lambda_qp_[row0 + nd_ + i] = sol_.lam_ug[k][i] - sol_.lam_lg[k][i];
-    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
-      const Index row = nr_ + static_cast<Index>(j);
-      z_qp_[so + nx_ + bc_[k][j]] = sol_.lam_ug[k][row] - sol_.lam_lg[k][row];
-    }
-    // Multipliers of the eliminated rows: K' lambda_k = [-(H_y dy + grad_y + z)_c; -pi_k].
-    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
-    gy_ = grad_.segment(so, ns_);
-    gy_.noalias() += Hy * dy_;
-    rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
-    rc_.tail(nx_) = -sol_.pi[k].head(nx_);
-    // General rows act on the eliminated unknowns too: rc -= [J_c, J_next]' m.
-    const int ngk = general_rows(k);
-    if (ngk > 0) {
-      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
-      auto m = gm_.head(ngk);
-      for (int i = 0; i < ngk; ++i) {
-        m[i] = sol_.lam_ug[k][gen0 + i] - sol_.lam_lg[k][gen0 + i];
-        lambda_qp_[general_row(k, i)] = m[i];
-      }
-      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
-      rc_.head(nc_).noalias() -= Jg.topRows(ngk).middleCols(nx_, nc_).transpose() * m;
-      rc_.tail(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
-    }
-    // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
-    // (PartialPivLU's own transposed solve permutes in place, which allocates).
-    const Matrix& LU = lu_[k].matrixLU();
-    LU.triangularView<Eigen::Upper>().transpose().solveInPlace(rc_);
-    LU.triangularView<Eigen::UnitLower>().transpose().solveInPlace(rc_);
-    lam_k_.noalias() = lu_[k].permutationP().transpose() * rc_;
-    lambda_qp_.segment(row0, nd_) = lam_k_;
-  }
-}
-
-void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
-  // Inverse of expand_step's multiplier map: pi_k = -J_next' lambda_k (lambda_k itself for
-  // multiple shooting), bound and rate multipliers split by sign; zero step.
-  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
-  for (int k = 0; k <= N_; ++k) {
-    const Index so = nlp_.state_offset(k);
-    sol_.x[k].setZero();
-    sol_.u[k].setZero();
-    for (std::size_t i = 0; i < bx_[k].size(); ++i) {
-      const double m = z[so + bx_[k][i]];
-      sol_.lam_ubx[k][static_cast<Index>(i)] = std::max(m, 0.0);
-      sol_.lam_lbx[k][static_cast<Index>(i)] = std::max(-m, 0.0);
-    }
-    if (k == N_) break;
-    const Index co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
-    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
-    sol_.pi[k].setZero();
-    sol_.pi[k].head(nx_).noalias() = J.rightCols(nx_).transpose() * lambda.segment(row0, nd_);
-    sol_.pi[k].head(nx_) *= -1.0;  // negating the product expression would evaluate a temporary
-    for (std::size_t i = 0; i < bu_[k].size(); ++i) {
-      const double m = z[co + bu_[k][i]];
-      sol_.lam_ubu[k][static_cast<Index>(i)] = std::max(m, 0.0);
-      sol_.lam_lbu[k][static_cast<Index>(i)] = std::max(-m, 0.0);
-    }
-    for (int i = 0; i < nr_; ++i) {
-      const double m = lambda[row0 + nd_ + i];
-      sol_.lam_ug[k][i] = std::max(m, 0.0);
-      sol_.lam_lg[k][i] = std::max(-m, 0.0);
-    }
-    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
-      const Index row = nr_ + static_cast<Index>(j);
-      const double m = z[so + nx_ + bc_[k][j]];
-      sol_.lam_ug[k][row] = std::max(m, 0.0);
-      sol_.lam_lg[k][row] = std::max(-m, 0.0);
-    }
-    // General rows: their multipliers, and their share of x_{k+1}'s stationarity in pi_k.
-    const int ngk = general_rows(k);
-    if (ngk > 0) {
-      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
-      auto m = gm_.head(ngk);
-      for (int i = 0; i < ngk; ++i) {
-        m[i] = lambda[general_row(k, i)];
-        sol_.lam_ug[k][gen0 + i] = std::max(m[i], 0.0);
-        sol_.lam_lg[k][gen0 + i] = std::max(-m[i], 0.0);
-      }
-      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
-      sol_.pi[k].head(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
-    }
-  }
-}
-
 SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
   SqpResult r;
   if (w.size() != nw_) {
@@ -821,7 +460,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     }
     if (options_.elastic_mode && (qr.status == SolveStatus::Infeasible || qr.status == SolveStatus::MaxIterations)) {
       // An inconsistent linearization: the elastic QP's step instead (a failure keeps the QP's status).
-      const double rho = std::max({options_.elastic_penalty, 10.0 * inf_norm(lambda), 10.0 * inf_norm(z)});
+      const double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
       const RiccatiIpmResult er = solve_elastic(rho);
       r.qp_iterations += er.iterations;
       if (er.status == SolveStatus::Solved) {
@@ -944,168 +583,6 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     }
   }
 }
-
-void SqpSolver::line_search_failed(bool after_elastic, double alpha, SqpResult& r) const {
-  r.last_step = alpha;
-  if (after_elastic) {
-    // A linearization of this solve was inconsistent, and the steps since lower the violation no
-    // further: a stationary point of the violation that is not feasible (IPOPT's local
-    // infeasibility).
-    r.status = SolveStatus::Infeasible;
-    r.message = "locally infeasible: the linearization is inconsistent and no step lowers the violation";
-    return;
-  }
-  r.status = SolveStatus::NumericalFailure;
-  r.message = "line search failed";
-}
-
-void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f) {
-  w_wd_ = w;
-  lambda_wd_ = lambda;
-  z_wd_ = z;
-  f_wd_ = f;
-  g_wd_ = g_;
-  grad_wd_ = grad_;
-  p_wd_ = p_;
-  lambda_qp_wd_ = lambda_qp_;
-  z_qp_wd_ = z_qp_;
-}
-
-void SqpSolver::restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f) {
-  w = w_wd_;
-  lambda = lambda_wd_;
-  z = z_wd_;
-  f = f_wd_;
-  g_ = g_wd_;
-  grad_ = grad_wd_;
-  p_ = p_wd_;
-  lambda_qp_ = lambda_qp_wd_;
-  z_qp_ = z_qp_wd_;
-}
-
-double SqpSolver::rounding_noise_f(double f) const {
-  return 10.0 * std::numeric_limits<double>::epsilon() * (1.0 + std::abs(f));
-}
-
-double SqpSolver::rounding_noise_theta(const Vector& w) const {
-  // Each |g_i| is a difference of terms of the size of w.
-  return 10.0 * std::numeric_limits<double>::epsilon() * static_cast<double>(ng_ + nw_) * std::max(1.0, inf_norm(w));
-}
-
-bool SqpSolver::merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial) {
-  const double largest = std::max(inf_norm(lambda_qp_), inf_norm(z_qp_));
-  mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);
-  const double violation = violation_l1(w, g_);
-  const double gp = grad_.dot(p_);
-  // The step satisfies the linearized constraints, so the merit's directional derivative is
-  // grad f' p - mu violation. With a positive grad f' p the penalty is raised until that is at
-  // most -grad f' p (mu >= 2 grad f' p / violation); a step that is not a descent direction at a
-  // feasible point (grad f' p >= 0, violation 0) is tested for a decrease all the same.
-  if (gp > 0.0 && violation > 0.0) mu = std::max(mu, 2.0 * gp / violation);
-  const double merit = f + mu * violation;
-  const double slope = std::min(gp - mu * violation, 0.0);
-  // Merit differences below rounding level are noise, not an increase (near the solution,
-  // rejecting them stalls a converging iteration).
-  const double noise = rounding_noise_f(f) + mu * rounding_noise_theta(w);
-  alpha = 1.0;
-  for (;;) {
-    w_trial_ = w + alpha * p_;
-    if (evaluate_point(w_trial_, f_trial)) {
-      const double merit_trial = f_trial + mu * violation_l1(w_trial_, g_trial_);
-      if (merit_trial <= merit + options_.armijo * alpha * slope + noise) return true;
-    }
-    alpha *= options_.backtracking;
-    if (alpha < options_.min_step) return false;
-  }
-}
-
-bool SqpSolver::filter_accepts(double theta_trial, double f_trial, double theta, double f, double gp, double alpha,
-                               double noise_f, double noise_theta, bool& f_type) const {
-  f_type = false;
-  if (!(theta_trial <= theta_max_)) return false;
-  for (const FilterEntry& e : filter_)
-    if (theta_trial >= e.theta && f_trial >= e.f + noise_f) return false;
-  const bool switching = gp < 0.0 && alpha * std::pow(-gp, options_.filter_s_f) >
-                                         options_.filter_delta * std::pow(theta, options_.filter_s_theta);
-  if (theta <= theta_min_ && switching) {
-    // Nearly feasible and f's decrease dominates: Armijo on f.
-    f_type = true;
-    return f_trial <= f + options_.armijo * alpha * gp + noise_f;
-  }
-  return theta_trial <= (1.0 - options_.filter_gamma_theta) * theta + noise_theta ||
-         f_trial <= f - options_.filter_gamma_f * theta + noise_f;
-}
-
-SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_step_only, double& alpha,
-                                           double& f_trial, SqpResult& r) {
-  const double theta = violation_l1(w, g_);
-  const double gp = grad_.dot(p_);
-  const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
-  alpha = 1.0;
-  for (;;) {
-    w_trial_ = w + alpha * p_;
-    bool f_type = false;
-    const bool finite = evaluate_point(w_trial_, f_trial);
-    const double theta_trial = finite ? violation_l1(w_trial_, g_trial_) : kInf;
-    if (finite && filter_accepts(theta_trial, f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
-      // A theta-type point: the current point (with margins) joins the filter.
-      if (!f_type && filter_.size() < filter_.capacity())
-        filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
-      return Search::Accepted;
-    }
-    if (alpha == 1.0 && finite && theta_trial >= theta && options_.max_soc > 0 &&
-        second_order_correction(w, f, theta, gp, theta_trial, f_trial, r)) {
-      alpha = 1.0;
-      return Search::Accepted;
-    }
-    if (full_step_only) return Search::FullStepRefused;
-    alpha *= options_.backtracking;
-    if (alpha < options_.min_step) return Search::Failed;
-  }
-}
-
-bool SqpSolver::second_order_correction(const Vector& w, double f, double theta, double gp, double theta_trial,
-                                        double& f_trial, SqpResult& r) {
-  // Waechter and Biegler's step on the QP: the dynamics rows' constants become
-  // c_soc = c_soc_prev + c(w + p_soc_prev) (c_soc_0 = c(w)), the rest of the QP stays; the
-  // corrected full step w + p_soc is tested as the full step was.
-  p_save_ = p_;
-  lambda_qp_save_ = lambda_qp_;
-  z_qp_save_ = z_qp_;
-  g_soc_ = g_;
-  const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
-  double theta_prev = theta_trial;
-  bool accepted = false;
-  for (int i = 0; i < options_.max_soc; ++i) {
-    for (int k = 0; k < N_; ++k) g_soc_.segment(nlp_.constraint_offset(k), nd_) += g_trial_.segment(nlp_.constraint_offset(k), nd_);
-    g_.swap(g_soc_);
-    build_qp(w);
-    g_.swap(g_soc_);
-    const RiccatiIpmResult qr = ipm_.solve_warm(qp_, sol_);
-    r.qp_iterations += qr.iterations;
-    if (qr.status != SolveStatus::Solved) break;
-    expand_step();
-    w_trial_ = w + p_;
-    if (!evaluate_point(w_trial_, f_trial)) break;
-    const double theta_soc = violation_l1(w_trial_, g_trial_);
-    bool f_type = false;
-    if (filter_accepts(theta_soc, f_trial, theta, f, gp, 1.0, noise_f, noise_theta, f_type)) {
-      if (!f_type && filter_.size() < filter_.capacity())
-        filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
-      accepted = true;
-      break;
-    }
-    if (theta_soc > options_.soc_decrease * theta_prev) break;  // the corrections stopped helping
-    theta_prev = theta_soc;
-  }
-  if (!accepted) {
-    p_ = p_save_;
-    lambda_qp_ = lambda_qp_save_;
-    z_qp_ = z_qp_save_;
-  }
-  return accepted;
-}
-
 void SqpSolver::shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda,
                                   Vector& z) const {
   lambda.resize(ng_);

@@ -1,0 +1,174 @@
+#include "nmpc/nlp/sqp_solver.hpp"
+
+#include "detail/sqp_internal.hpp"
+
+#include <cmath>
+#include <limits>
+
+// The SQP's globalization (docs/formulation.md, "Globalization"): the filter line search with
+// its watchdog and second-order correction, the l1-merit search, and the outcome of a failed one.
+
+namespace nmpc {
+
+void SqpSolver::line_search_failed(bool after_elastic, double alpha, SqpResult& r) const {
+  r.last_step = alpha;
+  if (after_elastic) {
+    // A linearization of this solve was inconsistent, and the steps since lower the violation no
+    // further: a stationary point of the violation that is not feasible (IPOPT's local
+    // infeasibility).
+    r.status = SolveStatus::Infeasible;
+    r.message = "locally infeasible: the linearization is inconsistent and no step lowers the violation";
+    return;
+  }
+  r.status = SolveStatus::NumericalFailure;
+  r.message = "line search failed";
+}
+
+void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f) {
+  w_wd_ = w;
+  lambda_wd_ = lambda;
+  z_wd_ = z;
+  f_wd_ = f;
+  g_wd_ = g_;
+  grad_wd_ = grad_;
+  p_wd_ = p_;
+  lambda_qp_wd_ = lambda_qp_;
+  z_qp_wd_ = z_qp_;
+}
+
+void SqpSolver::restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f) {
+  w = w_wd_;
+  lambda = lambda_wd_;
+  z = z_wd_;
+  f = f_wd_;
+  g_ = g_wd_;
+  grad_ = grad_wd_;
+  p_ = p_wd_;
+  lambda_qp_ = lambda_qp_wd_;
+  z_qp_ = z_qp_wd_;
+}
+
+double SqpSolver::rounding_noise_f(double f) const {
+  return 10.0 * std::numeric_limits<double>::epsilon() * (1.0 + std::abs(f));
+}
+
+double SqpSolver::rounding_noise_theta(const Vector& w) const {
+  // Each |g_i| is a difference of terms of the size of w.
+  return 10.0 * std::numeric_limits<double>::epsilon() * static_cast<double>(ng_ + nw_) * std::max(1.0, detail::inf_norm(w));
+}
+
+bool SqpSolver::merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial) {
+  const double largest = std::max(detail::inf_norm(lambda_qp_), detail::inf_norm(z_qp_));
+  mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);
+  const double violation = violation_l1(w, g_);
+  const double gp = grad_.dot(p_);
+  // The step satisfies the linearized constraints, so the merit's directional derivative is
+  // grad f' p - mu violation. With a positive grad f' p the penalty is raised until that is at
+  // most -grad f' p (mu >= 2 grad f' p / violation); a step that is not a descent direction at a
+  // feasible point (grad f' p >= 0, violation 0) is tested for a decrease all the same.
+  if (gp > 0.0 && violation > 0.0) mu = std::max(mu, 2.0 * gp / violation);
+  const double merit = f + mu * violation;
+  const double slope = std::min(gp - mu * violation, 0.0);
+  // Merit differences below rounding level are noise, not an increase (near the solution,
+  // rejecting them stalls a converging iteration).
+  const double noise = rounding_noise_f(f) + mu * rounding_noise_theta(w);
+  alpha = 1.0;
+  for (;;) {
+    w_trial_ = w + alpha * p_;
+    if (evaluate_point(w_trial_, f_trial)) {
+      const double merit_trial = f_trial + mu * violation_l1(w_trial_, g_trial_);
+      if (merit_trial <= merit + options_.armijo * alpha * slope + noise) return true;
+    }
+    alpha *= options_.backtracking;
+    if (alpha < options_.min_step) return false;
+  }
+}
+
+bool SqpSolver::filter_accepts(double theta_trial, double f_trial, double theta, double f, double gp, double alpha,
+                               double noise_f, double noise_theta, bool& f_type) const {
+  f_type = false;
+  if (!(theta_trial <= theta_max_)) return false;
+  for (const FilterEntry& e : filter_)
+    if (theta_trial >= e.theta && f_trial >= e.f + noise_f) return false;
+  const bool switching = gp < 0.0 && alpha * std::pow(-gp, options_.filter_s_f) >
+                                         options_.filter_delta * std::pow(theta, options_.filter_s_theta);
+  if (theta <= theta_min_ && switching) {
+    // Nearly feasible and f's decrease dominates: Armijo on f.
+    f_type = true;
+    return f_trial <= f + options_.armijo * alpha * gp + noise_f;
+  }
+  return theta_trial <= (1.0 - options_.filter_gamma_theta) * theta + noise_theta ||
+         f_trial <= f - options_.filter_gamma_f * theta + noise_f;
+}
+
+SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_step_only, double& alpha,
+                                           double& f_trial, SqpResult& r) {
+  const double theta = violation_l1(w, g_);
+  const double gp = grad_.dot(p_);
+  const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
+  alpha = 1.0;
+  for (;;) {
+    w_trial_ = w + alpha * p_;
+    bool f_type = false;
+    const bool finite = evaluate_point(w_trial_, f_trial);
+    const double theta_trial = finite ? violation_l1(w_trial_, g_trial_) : kInf;
+    if (finite && filter_accepts(theta_trial, f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
+      // A theta-type point: the current point (with margins) joins the filter.
+      if (!f_type && filter_.size() < filter_.capacity())
+        filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
+      return Search::Accepted;
+    }
+    if (alpha == 1.0 && finite && theta_trial >= theta && options_.max_soc > 0 &&
+        second_order_correction(w, f, theta, gp, theta_trial, f_trial, r)) {
+      alpha = 1.0;
+      return Search::Accepted;
+    }
+    if (full_step_only) return Search::FullStepRefused;
+    alpha *= options_.backtracking;
+    if (alpha < options_.min_step) return Search::Failed;
+  }
+}
+
+bool SqpSolver::second_order_correction(const Vector& w, double f, double theta, double gp, double theta_trial,
+                                        double& f_trial, SqpResult& r) {
+  // Waechter and Biegler's step on the QP: the dynamics rows' constants become
+  // c_soc = c_soc_prev + c(w + p_soc_prev) (c_soc_0 = c(w)), the rest of the QP stays; the
+  // corrected full step w + p_soc is tested as the full step was.
+  p_save_ = p_;
+  lambda_qp_save_ = lambda_qp_;
+  z_qp_save_ = z_qp_;
+  g_soc_ = g_;
+  const double noise_f = rounding_noise_f(f), noise_theta = rounding_noise_theta(w);
+  double theta_prev = theta_trial;
+  bool accepted = false;
+  for (int i = 0; i < options_.max_soc; ++i) {
+    for (int k = 0; k < N_; ++k) g_soc_.segment(nlp_.constraint_offset(k), nd_) += g_trial_.segment(nlp_.constraint_offset(k), nd_);
+    g_.swap(g_soc_);
+    build_qp(w);
+    g_.swap(g_soc_);
+    const RiccatiIpmResult qr = ipm_.solve_warm(qp_, sol_);
+    r.qp_iterations += qr.iterations;
+    if (qr.status != SolveStatus::Solved) break;
+    expand_step();
+    w_trial_ = w + p_;
+    if (!evaluate_point(w_trial_, f_trial)) break;
+    const double theta_soc = violation_l1(w_trial_, g_trial_);
+    bool f_type = false;
+    if (filter_accepts(theta_soc, f_trial, theta, f, gp, 1.0, noise_f, noise_theta, f_type)) {
+      if (!f_type && filter_.size() < filter_.capacity())
+        filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
+      accepted = true;
+      break;
+    }
+    if (theta_soc > options_.soc_decrease * theta_prev) break;  // the corrections stopped helping
+    theta_prev = theta_soc;
+  }
+  if (!accepted) {
+    p_ = p_save_;
+    lambda_qp_ = lambda_qp_save_;
+    z_qp_ = z_qp_save_;
+  }
+  return accepted;
+}
+
+}  // namespace nmpc

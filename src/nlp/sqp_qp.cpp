@@ -1,0 +1,302 @@
+#include "nmpc/nlp/sqp_solver.hpp"
+
+#include "detail/sqp_internal.hpp"
+
+// Notation of docs/formulation.md, "SQP". Interval k's NLP block is y_k = (x_k, c_k, u_k) (c_k the
+// collocation states, empty for multiple shooting) with dynamics rows g_k(y_k, x_{k+1}) = 0 and
+// Jacobian [J_x, J_c, J_u, J_next]. The unknowns (dc_k, dx_{k+1}) are as many as the rows, and
+// K_k = [J_c, J_next] is invertible (-I for multiple shooting; block triangular for collocation),
+// so the linearized rows give [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k with
+// E_k = -K_k^{-1} [J_x, J_u], e_k = -K_k^{-1} g_k. The QP in (dx_k, du_k) is the full SQP QP with
+// (dc_k, dx_{k+1}) substituted; its dynamics multiplier pi_k and the full QP's lambda_k satisfy
+//     K_k' lambda_k = [ -(H_y dy_k + grad_y + z_c)_c ;  -pi_k ] - [J_c, J_next]' m
+// (m the general rows' multipliers), the stationarity of the full QP with respect to the
+// eliminated unknowns. The general rows (soft-bound, path, terminal) are linearized from their
+// dense stage blocks; the elastic QP is the same QP with every inequality row relaxed.
+
+namespace nmpc {
+
+void SqpSolver::build_qp(const Vector& w) {
+  const Vector& lb = nlp_.variable_lower();
+  const Vector& ub = nlp_.variable_upper();
+  const Vector& glb = nlp_.constraint_lower();
+  const Vector& gub = nlp_.constraint_upper();
+  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
+  qp_.x0.head(nx_) = lb.head(nx_) - w.head(nx_);  // x_0 is fixed at lb = ub = the measured state
+  for (int k = 0; k < N_; ++k) {
+    const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
+    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
+    // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k).
+    K_.leftCols(nc_) = J.middleCols(nx_, nc_);
+    K_.rightCols(nx_) = J.rightCols(nx_);
+    lu_[k].compute(K_);
+    rhs_.leftCols(nx_) = -J.leftCols(nx_);
+    rhs_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
+    rhs_.col(nz_) = -g_.segment(row0, nd_);
+    E_ = lu_[k].solve(rhs_);
+    qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
+    qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
+    qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
+    T_[k].middleRows(nx_, nc_) = E_.topLeftCorner(nc_, nz_);
+    t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
+
+    // Condensed cost: H_z = T' H_y T, g_z = T' (grad_y + H_y t).
+    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
+    gy_ = grad_.segment(so, ns_);
+    gy_.noalias() += Hy * t_[k];
+    HT_.noalias() = Hy * T_[k];
+    Hz_.noalias() = T_[k].transpose() * HT_;
+    gz_.noalias() = T_[k].transpose() * gy_;
+    clip(Hz_, V_z_, work_z_, llt_z_);
+    qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
+    qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nv_, nx_);
+    qp_.R[k] = Hz_.bottomRightCorner(nv_, nv_);
+    qp_.q[k].head(nx_) = gz_.head(nx_);
+    qp_.r[k] = gz_.tail(nv_);
+
+    // Bounds as bounds on the step.
+    for (std::size_t i = 0; i < bx_[k].size(); ++i) {
+      const Index v = so + bx_[k][i];
+      qp_.lbx[k][static_cast<Index>(i)] = lb[v] - w[v];
+      qp_.ubx[k][static_cast<Index>(i)] = ub[v] - w[v];
+    }
+    for (std::size_t i = 0; i < bu_[k].size(); ++i) {
+      const Index v = co + bu_[k][i];
+      qp_.lbu[k][static_cast<Index>(i)] = lb[v] - w[v];
+      qp_.ubu[k][static_cast<Index>(i)] = ub[v] - w[v];
+    }
+    for (int i = 0; i < nr_; ++i) {
+      const Index row = row0 + nd_ + i;
+      qp_.lg[k][i] = glb[row] - g_[row];
+      qp_.ug[k][i] = gub[row] - g_[row];
+    }
+    // Collocation-state bounds: general rows on dc = E_c (dx, du) + e_c.
+    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
+      const Index c = bc_[k][j], row = nr_ + static_cast<Index>(j), v = so + nx_ + c;
+      qp_.C[k].row(row).head(nx_) = E_.row(c).head(nx_);
+      qp_.D[k].row(row) = E_.row(c).segment(nx_, nv_);
+      qp_.lg[k][row] = lb[v] - w[v] - E_(c, nz_);
+      qp_.ug[k][row] = ub[v] - w[v] - E_(c, nz_);
+    }
+    // General rows (soft-bound, path, terminal): linearized, J_y dy + J_next dx_{k+1}, with
+    // dy = T (dx, dv) + t and dx_{k+1} from the elimination, as rows in (dx_k, dv_k).
+    const int ngk = general_rows(k);
+    if (ngk > 0) {
+      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
+      auto G = G_.topRows(ngk);
+      auto c = gconst_.head(ngk);
+      G.noalias() = Jg.topRows(ngk).leftCols(ns_) * T_[k];
+      G.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.block(nc_, 0, nx_, nz_);
+      c.noalias() = Jg.topRows(ngk).leftCols(ns_) * t_[k];
+      c.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
+      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      for (int i = 0; i < ngk; ++i) {
+        const Index row = gen0 + i, g = general_row(k, i);
+        qp_.C[k].row(row).head(nx_) = G.row(i).head(nx_);
+        qp_.D[k].row(row) = G.row(i).tail(nv_);
+        qp_.lg[k][row] = glb[g] - g_[g] - c[i];
+        qp_.ug[k][row] = gub[g] - g_[g] - c[i];
+      }
+    }
+  }
+  const Index soN = nlp_.state_offset(N_);
+  Hn_ = Eigen::Map<const Matrix>(hess_dense_.data() + N_ * ns_ * ns_, nx_, nx_);
+  clip(Hn_, V_n_, work_n_, llt_n_);
+  qp_.Q[N_].topLeftCorner(nx_, nx_) = Hn_;
+  qp_.q[N_].head(nx_) = grad_.segment(soN, nx_);
+  for (std::size_t i = 0; i < bx_[N_].size(); ++i) {
+    const Index v = soN + bx_[N_][i];
+    qp_.lbx[N_][static_cast<Index>(i)] = lb[v] - w[v];
+    qp_.ubx[N_][static_cast<Index>(i)] = ub[v] - w[v];
+  }
+}
+
+void SqpSolver::setup_elastic() {
+  const OcpQpDims& d = qp_.dims;
+  OcpQpDims e = d;
+  for (int k = 0; k <= N_; ++k) {
+    const Index rows = d.ng[k] + d.nbx[k];
+    e.nu[k] = d.nu[k] + 2 * rows;
+    e.nbu[k] = d.nbu[k] + 2 * rows;
+    e.nbx[k] = 0;
+    e.ng[k] = rows;
+  }
+  eqp_ = OcpQp(e);
+  esol_ = OcpQpSolution(e);
+  eipm_ = RiccatiIpm(options_.qp);
+  eipm_.setup(e);
+  elastic_ready_ = true;
+}
+
+RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
+  if (!elastic_ready_) setup_elastic();
+  const OcpQpDims& d = qp_.dims;
+  constexpr double l2 = 1.0;  // the slacks' quadratic term: strict convexity, negligible against rho
+  for (int k = 0; k <= N_; ++k) {
+    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], rows = ngk + nbx;
+    if (k < N_) {
+      eqp_.A[k] = qp_.A[k];
+      eqp_.B[k].setZero();
+      eqp_.B[k].leftCols(nv) = qp_.B[k];
+      eqp_.b[k] = qp_.b[k];
+    }
+    eqp_.Q[k] = qp_.Q[k];
+    eqp_.q[k] = qp_.q[k];
+    eqp_.S[k].setZero();
+    eqp_.S[k].topRows(nv) = qp_.S[k];
+    eqp_.R[k].setZero();
+    eqp_.R[k].topLeftCorner(nv, nv) = qp_.R[k];
+    eqp_.R[k].diagonal().tail(2 * rows).setConstant(2.0 * l2);
+    eqp_.r[k].head(nv) = qp_.r[k];
+    eqp_.r[k].tail(2 * rows).setConstant(rho);
+    const Index nbu = d.nbu[k];
+    for (Index i = 0; i < nbu; ++i) {
+      eqp_.idxbu[k][i] = qp_.idxbu[k][i];
+      eqp_.lbu[k][i] = qp_.lbu[k][i];
+      eqp_.ubu[k][i] = qp_.ubu[k][i];
+    }
+    for (Index j = 0; j < 2 * rows; ++j) {
+      eqp_.idxbu[k][nbu + j] = nv + j;
+      eqp_.lbu[k][nbu + j] = 0.0;
+      eqp_.ubu[k][nbu + j] = kInf;
+    }
+    // Row i: (the original row, or the state bound's x component) + e+_i - e-_i.
+    eqp_.C[k].setZero();
+    eqp_.D[k].setZero();
+    eqp_.C[k].topRows(ngk) = qp_.C[k];
+    eqp_.D[k].topLeftCorner(ngk, nv) = qp_.D[k];
+    eqp_.lg[k].head(ngk) = qp_.lg[k];
+    eqp_.ug[k].head(ngk) = qp_.ug[k];
+    for (Index i = 0; i < nbx; ++i) {
+      eqp_.C[k](ngk + i, qp_.idxbx[k][i]) = 1.0;
+      eqp_.lg[k][ngk + i] = qp_.lbx[k][i];
+      eqp_.ug[k][ngk + i] = qp_.ubx[k][i];
+    }
+    for (Index i = 0; i < rows; ++i) {
+      eqp_.D[k](i, nv + i) = 1.0;
+      eqp_.D[k](i, nv + rows + i) = -1.0;
+    }
+  }
+  eqp_.x0 = qp_.x0;
+  const RiccatiIpmResult er = eipm_.solve(eqp_, esol_);
+  if (er.status != SolveStatus::Solved) return er;
+  // Back into the original QP's layout: the step, the dynamics' and the rows' multipliers.
+  for (int k = 0; k <= N_; ++k) {
+    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], nbu = d.nbu[k];
+    sol_.x[k] = esol_.x[k];
+    sol_.u[k] = esol_.u[k].head(nv);
+    if (k < N_) sol_.pi[k] = esol_.pi[k];
+    sol_.lam_lbu[k] = esol_.lam_lbu[k].head(nbu);
+    sol_.lam_ubu[k] = esol_.lam_ubu[k].head(nbu);
+    sol_.lam_lg[k] = esol_.lam_lg[k].head(ngk);
+    sol_.lam_ug[k] = esol_.lam_ug[k].head(ngk);
+    sol_.lam_lbx[k] = esol_.lam_lg[k].segment(ngk, nbx);
+    sol_.lam_ubx[k] = esol_.lam_ug[k].segment(ngk, nbx);
+  }
+  return er;
+}
+
+void SqpSolver::expand_step() {
+  z_qp_.setZero();
+  for (int k = 0; k <= N_; ++k) {
+    const Index so = nlp_.state_offset(k);
+    p_.segment(so, nx_) = sol_.x[k].head(nx_);
+    for (std::size_t i = 0; i < bx_[k].size(); ++i)
+      z_qp_[so + bx_[k][i]] = sol_.lam_ubx[k][static_cast<Index>(i)] - sol_.lam_lbx[k][static_cast<Index>(i)];
+  }
+  for (int k = 0; k < N_; ++k) {
+    const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
+    zz_.head(nx_) = sol_.x[k].head(nx_);
+    zz_.tail(nv_) = sol_.u[k];
+    dy_ = t_[k];
+    dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k, ds_k)
+    p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
+    p_.segment(co, nv_) = sol_.u[k];
+    for (std::size_t i = 0; i < bu_[k].size(); ++i)
+      z_qp_[co + bu_[k][i]] = sol_.lam_ubu[k][static_cast<Index>(i)] - sol_.lam_lbu[k][static_cast<Index>(i)];
+    for (int i = 0; i < nr_; ++i) lambda_qp_[row0 + nd_ + i] = sol_.lam_ug[k][i] - sol_.lam_lg[k][i];
+    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
+      const Index row = nr_ + static_cast<Index>(j);
+      z_qp_[so + nx_ + bc_[k][j]] = sol_.lam_ug[k][row] - sol_.lam_lg[k][row];
+    }
+    // Multipliers of the eliminated rows: K' lambda_k = [-(H_y dy + grad_y + z)_c; -pi_k].
+    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
+    gy_ = grad_.segment(so, ns_);
+    gy_.noalias() += Hy * dy_;
+    rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
+    rc_.tail(nx_) = -sol_.pi[k].head(nx_);
+    // General rows act on the eliminated unknowns too: rc -= [J_c, J_next]' m.
+    const int ngk = general_rows(k);
+    if (ngk > 0) {
+      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      auto m = gm_.head(ngk);
+      for (int i = 0; i < ngk; ++i) {
+        m[i] = sol_.lam_ug[k][gen0 + i] - sol_.lam_lg[k][gen0 + i];
+        lambda_qp_[general_row(k, i)] = m[i];
+      }
+      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
+      rc_.head(nc_).noalias() -= Jg.topRows(ngk).middleCols(nx_, nc_).transpose() * m;
+      rc_.tail(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
+    }
+    // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
+    // (PartialPivLU's own transposed solve permutes in place, which allocates).
+    const Matrix& LU = lu_[k].matrixLU();
+    LU.triangularView<Eigen::Upper>().transpose().solveInPlace(rc_);
+    LU.triangularView<Eigen::UnitLower>().transpose().solveInPlace(rc_);
+    lam_k_.noalias() = lu_[k].permutationP().transpose() * rc_;
+    lambda_qp_.segment(row0, nd_) = lam_k_;
+  }
+}
+
+void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
+  // Inverse of expand_step's multiplier map: pi_k = -J_next' lambda_k (lambda_k itself for
+  // multiple shooting), bound and rate multipliers split by sign; zero step.
+  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
+  for (int k = 0; k <= N_; ++k) {
+    const Index so = nlp_.state_offset(k);
+    sol_.x[k].setZero();
+    sol_.u[k].setZero();
+    for (std::size_t i = 0; i < bx_[k].size(); ++i) {
+      const double m = z[so + bx_[k][i]];
+      sol_.lam_ubx[k][static_cast<Index>(i)] = std::max(m, 0.0);
+      sol_.lam_lbx[k][static_cast<Index>(i)] = std::max(-m, 0.0);
+    }
+    if (k == N_) break;
+    const Index co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
+    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
+    sol_.pi[k].setZero();
+    sol_.pi[k].head(nx_).noalias() = J.rightCols(nx_).transpose() * lambda.segment(row0, nd_);
+    sol_.pi[k].head(nx_) *= -1.0;  // negating the product expression would evaluate a temporary
+    for (std::size_t i = 0; i < bu_[k].size(); ++i) {
+      const double m = z[co + bu_[k][i]];
+      sol_.lam_ubu[k][static_cast<Index>(i)] = std::max(m, 0.0);
+      sol_.lam_lbu[k][static_cast<Index>(i)] = std::max(-m, 0.0);
+    }
+    for (int i = 0; i < nr_; ++i) {
+      const double m = lambda[row0 + nd_ + i];
+      sol_.lam_ug[k][i] = std::max(m, 0.0);
+      sol_.lam_lg[k][i] = std::max(-m, 0.0);
+    }
+    for (std::size_t j = 0; j < bc_[k].size(); ++j) {
+      const Index row = nr_ + static_cast<Index>(j);
+      const double m = z[so + nx_ + bc_[k][j]];
+      sol_.lam_ug[k][row] = std::max(m, 0.0);
+      sol_.lam_lg[k][row] = std::max(-m, 0.0);
+    }
+    // General rows: their multipliers, and their share of x_{k+1}'s stationarity in pi_k.
+    const int ngk = general_rows(k);
+    if (ngk > 0) {
+      const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      auto m = gm_.head(ngk);
+      for (int i = 0; i < ngk; ++i) {
+        m[i] = lambda[general_row(k, i)];
+        sol_.lam_ug[k][gen0 + i] = std::max(m[i], 0.0);
+        sol_.lam_lg[k][gen0 + i] = std::max(-m[i], 0.0);
+      }
+      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
+      sol_.pi[k].head(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
+    }
+  }
+}
+
+}  // namespace nmpc
