@@ -111,4 +111,17 @@ void ReferenceSchedule::preview(double t, double Ts, int N, Matrix& Xs, Matrix& 
   }
 }
 
+void store_stage_reference(const Matrix& Xs, const Matrix& Us, std::vector<Vector>& xs, std::vector<Vector>& us) {
+  const Index N = static_cast<Index>(us.size()), nx = xs.empty() ? 0 : xs[0].size(),
+              nu = us.empty() ? 0 : us[0].size();
+  if (static_cast<Index>(xs.size()) != N + 1 || Xs.rows() != N + 1 || Xs.cols() != nx || Us.rows() != N ||
+      Us.cols() != nu)
+    throw SetupError("set_reference: expected Xs " + std::to_string(N + 1) + "x" + std::to_string(nx) + " and Us " +
+                     std::to_string(N) + "x" + std::to_string(nu) + ", got " + std::to_string(Xs.rows()) + "x" +
+                     std::to_string(Xs.cols()) + " and " + std::to_string(Us.rows()) + "x" +
+                     std::to_string(Us.cols()));
+  for (Index k = 0; k <= N; ++k) xs[static_cast<std::size_t>(k)] = Xs.row(k).transpose();
+  for (Index k = 0; k < N; ++k) us[static_cast<std::size_t>(k)] = Us.row(k).transpose();
+}
+
 }  // namespace nmpc

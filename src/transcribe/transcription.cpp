@@ -131,13 +131,7 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
 }
 
 void Transcription::set_reference(const Matrix& Xs, const Matrix& Us) {
-  if (Xs.rows() != N_ + 1 || Xs.cols() != nx_ || Us.rows() != N_ || Us.cols() != nu_)
-    throw SetupError("set_reference: expected Xs " + std::to_string(N_ + 1) + "x" + std::to_string(nx_) +
-                     " and Us " + std::to_string(N_) + "x" + std::to_string(nu_) + ", got " +
-                     std::to_string(Xs.rows()) + "x" + std::to_string(Xs.cols()) + " and " +
-                     std::to_string(Us.rows()) + "x" + std::to_string(Us.cols()));
-  for (int k = 0; k <= N_; ++k) xs_ref_[static_cast<std::size_t>(k)] = Xs.row(k).transpose();
-  for (int k = 0; k < N_; ++k) us_ref_[static_cast<std::size_t>(k)] = Us.row(k).transpose();
+  store_stage_reference(Xs, Us, xs_ref_, us_ref_);
 }
 
 void Transcription::finish_setup() {

@@ -67,4 +67,8 @@ class ReferenceSchedule {
   Matrix Xs_, Us_;  ///< one row per time
 };
 
+/// Copies a per-stage reference (Xs: N+1 rows, Us: N rows) into the methods' stage vectors
+/// (xs: N+1 entries, us: N, each already sized); throws SetupError naming the expected sizes.
+void store_stage_reference(const Matrix& Xs, const Matrix& Us, std::vector<Vector>& xs, std::vector<Vector>& us);
+
 }  // namespace nmpc
