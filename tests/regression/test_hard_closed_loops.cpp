@@ -214,5 +214,58 @@ TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
   }
 }
 
+// The badly scaled reactor: the Van de Vusse CSTR in mol/m3, K and kJ/h
+// (examples/van_de_vusse.toml, automatic scaling on). Every method x solver, both SQP Hessians
+// and real-time iteration, fails no step that IPOPT solves; our SQP in the physical units (no
+// scaling) costs no more iterations than in the scaled ones (the well-scaled twin).
+TEST(HardClosedLoops, BadlyScaledReactorWithAutomaticScaling) {
+  const Scenario s = test::load_example("van_de_vusse.toml");
+  ASSERT_EQ(s.controller.scaling.mode, ScalingMode::Automatic);
+  for (Method method : {Method::MultipleShooting, Method::Collocation, Method::SuccessiveLinearization}) {
+    ControllerOptions base = s.controller;
+    const ClosedLoopLog truth = ipopt_truth(s.problem, base, method, s.x0, s.steps);
+    ASSERT_EQ(truth.steps(), s.steps);
+    if (method == Method::SuccessiveLinearization) {
+      base.method = method;
+      base.solver = SolverKind::Qp;
+      const ClosedLoopLog log = run(s.problem, base, s.x0, s.steps);
+      for (int k = 0; k < s.steps; ++k) {
+        if (truth.status[k] == "ok") {
+          EXPECT_EQ(log.status[k], "ok") << "successive linearization, step " << k;
+        }
+      }
+      EXPECT_LT(test::scaled_difference(truth.X, log.X), 1e-5);
+      std::printf("van de vusse successive-linearization/qp: %d/%d steps solved (IPOPT %d)\n", solved(log), s.steps,
+                  solved(truth));
+      continue;
+    }
+    for (const SqpVariant& v : kSqpVariants) {
+      ControllerOptions o = base;
+      o.method = method;
+      o.solver = SolverKind::Sqp;
+      o.sqp.hessian = v.hessian;
+      o.sqp.real_time_iteration = v.real_time_iteration;
+      const ClosedLoopLog scaled = run(s.problem, o, s.x0, s.steps);
+      o.scaling.mode = ScalingMode::None;
+      const ClosedLoopLog physical = run(s.problem, o, s.x0, s.steps);
+      const std::string name = std::string(to_string(method)) + "/" + to_string(v.hessian) +
+                               (v.real_time_iteration ? "/rti" : "");
+      for (int k = 0; k < s.steps; ++k) {
+        if (truth.status[k] != "ok") continue;
+        EXPECT_EQ(scaled.status[k], "ok") << name << " (scaled), step " << k;
+        EXPECT_EQ(physical.status[k], "ok") << name << " (physical units), step " << k;
+      }
+      const int it_scaled = std::accumulate(scaled.iterations.begin(), scaled.iterations.end(), 0);
+      const int it_physical = std::accumulate(physical.iterations.begin(), physical.iterations.end(), 0);
+      std::printf("van de vusse %s: SQP iterations %d scaled, %d in physical units\n", name.c_str(), it_scaled,
+                  it_physical);
+      if (!v.real_time_iteration) {
+        EXPECT_LT(test::scaled_difference(truth.X, scaled.X), 1e-5) << name;
+        EXPECT_LE(it_physical, it_scaled) << name;
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace nmpc
