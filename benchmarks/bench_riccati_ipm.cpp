@@ -4,7 +4,11 @@
 //    limits |u_k - u_{k-1}| <= du, written on an input-increment form D u_k with bounds);
 //  - VdP with rate-bound augmentation: nx = 3 (x and the previous input), nu = 1, N = 40;
 //  - a wider CSTR-like size: nx = 5, nu = 4, N = 20, input bounds and nu general rows;
-//  - a horizon sweep N = 10 .. 1000 at nx = 4, nu = 2 with input bounds: time grows linearly in N.
+//  - CSTR as successive linearization builds it with rate bounds: nx = 3 ([dx; u_prev]), nu = 1,
+//    N = 15, input and state bounds and one rate row per stage (issue 11's "CSTR size");
+//  - chain of masses: nx = 18, nu = 3, N = 15, state (wall) and input bounds;
+//  - a horizon sweep N = 10, 30, 100, 300, 1000 at nx = 4, nu = 2 with input bounds: time grows
+//    linearly in N (benchmarks/fit_slope.py fits the log-log slope).
 // Each benchmark solves the same QP from a cold start; setup() is outside the timed loop.
 #include "nmpc/qp/riccati_ipm.hpp"
 
@@ -116,6 +120,105 @@ OcpQp chain_qp(Index N) {
   return make_qp(N, A, B, x0, -0.5, 0.5, false);
 }
 
+// The CSTR QP our successive linearization builds with rate bounds (issue 11's "CSTR size"): the
+// state is [dx (2); u_{k-1} (1)], so nx = 3, nu = 1; input bounds, bounds on the two physical
+// states (k >= 1) and one general row per stage, u_k - u_{k-1} in [-du, du] (D = 1, C = [0 0 -1]).
+OcpQp cstr_rate_qp() {
+  const Index N = 15, nx = 3, nu = 1;
+  OcpQpDims d = OcpQpDims::uniform(N, nx, nu);
+  for (Index k = 0; k <= N; ++k) {
+    d.nbu[k] = k < N ? nu : 0;
+    d.nbx[k] = k > 0 ? 2 : 0;
+    d.ng[k] = k < N ? 1 : 0;
+  }
+  OcpQp qp(d);
+  Matrix A(3, 3), B(3, 1);
+  A << 0.85, -0.02, 0.0, 0.30, 0.95, 0.0, 0.0, 0.0, 0.0;
+  B << 0.08, -0.20, 1.0;  // the last state carries u_k to the next stage
+  for (Index k = 0; k <= N; ++k) {
+    qp.Q[k].setZero();
+    qp.Q[k].topLeftCorner(2, 2) = 2.0 * Matrix::Identity(2, 2);
+    if (k == N) qp.Q[k] *= 10.0;
+    qp.q[k].head(2) << -0.2, 0.1;
+    if (k > 0) {
+      qp.idxbx[k] = {0, 1};
+      qp.lbx[k] << -0.9, -1.2;
+      qp.ubx[k] << 0.9, 1.2;
+    }
+    if (k < N) {
+      qp.A[k] = A;
+      qp.B[k] = B;
+      qp.R[k] = 0.2 * Matrix::Identity(1, 1);
+      qp.lbu[k].setConstant(-1.0);
+      qp.ubu[k].setConstant(1.0);
+      qp.C[k] << 0.0, 0.0, -1.0;
+      qp.D[k] << 1.0;
+      qp.lg[k].setConstant(-0.25);
+      qp.ug[k].setConstant(0.25);
+    }
+  }
+  qp.x0.resize(3);
+  qp.x0 << -0.8, 1.5, 0.0;
+  qp.validate();
+  return qp;
+}
+
+// Issue 11's chain-of-masses size (acados' chain with 3 moving masses): nx = 18 (positions and
+// velocities of 3 masses in 3-D), nu = 3 (the free end's velocity), N = 15, a wall bound on the
+// y position of every mass (state bounds, active on the first stages) and input bounds. The
+// dynamics are the Euler step (Ts = 0.05) of the chain linearized at rest: springs between
+// neighbours, light damping.
+OcpQp chain18_qp() {
+  const Index N = 15, M = 3, nx = 6 * M, nu = 3;
+  const double ts = 0.05, k_spring = 40.0, c_damp = 0.5;
+  Matrix Ac = Matrix::Zero(nx, nx), Bc = Matrix::Zero(nx, nu);
+  for (Index m = 0; m < M; ++m) {
+    for (Index a = 0; a < 3; ++a) {
+      const Index p = 3 * m + a, v = 3 * M + 3 * m + a;
+      Ac(p, v) = 1.0;
+      Ac(v, p) = -2.0 * k_spring;
+      if (m > 0) Ac(v, 3 * (m - 1) + a) = k_spring;
+      if (m + 1 < M) Ac(v, 3 * (m + 1) + a) = k_spring;
+      Ac(v, v) = -c_damp;
+    }
+  }
+  for (Index a = 0; a < 3; ++a) Bc(3 * M + 3 * (M - 1) + a, a) = k_spring;  // the end drags the last mass
+  const Matrix A = Matrix::Identity(nx, nx) + ts * Ac;
+  const Matrix B = ts * Bc;
+  OcpQpDims d = OcpQpDims::uniform(N, nx, nu);
+  for (Index k = 0; k <= N; ++k) {
+    d.nbu[k] = k < N ? nu : 0;
+    d.nbx[k] = k > 0 ? M : 0;
+  }
+  OcpQp qp(d);
+  for (Index k = 0; k <= N; ++k) {
+    qp.Q[k].setIdentity();
+    qp.Q[k].bottomRightCorner(3 * M, 3 * M) *= 0.1;
+    if (k == N) qp.Q[k] *= 10.0;
+    for (Index m = 0; m < M; ++m) qp.q[k][3 * m + 1] = 1.0;  // pulls the masses towards the wall
+    if (k > 0) {
+      for (Index m = 0; m < M; ++m) {
+        qp.idxbx[k][m] = 3 * m + 1;
+        qp.lbx[k][m] = -0.1;
+      }
+    }
+    if (k < N) {
+      qp.A[k] = A;
+      qp.B[k] = B;
+      qp.R[k] = 0.1 * Matrix::Identity(nu, nu);
+      qp.lbu[k].setConstant(-1.0);
+      qp.ubu[k].setConstant(1.0);
+    }
+  }
+  qp.x0 = Vector::Zero(nx);
+  for (Index m = 0; m < M; ++m) {
+    qp.x0[3 * m] = 0.2 * static_cast<double>(m + 1);
+    qp.x0[3 * M + 3 * m + 1] = -0.3;  // moving towards the wall
+  }
+  qp.validate();
+  return qp;
+}
+
 void run(benchmark::State& state, const OcpQp& qp) {
   nmpc::RiccatiIpm ipm;
   ipm.setup(qp.dims);
@@ -137,6 +240,8 @@ void BM_VdpSize(benchmark::State& state) { run(state, vdp_qp()); }
 void BM_CstrSize(benchmark::State& state) { run(state, cstr_qp()); }
 void BM_VdpRateSize(benchmark::State& state) { run(state, vdp_rate_qp()); }
 void BM_CstrWideSize(benchmark::State& state) { run(state, cstr_wide_qp()); }
+void BM_CstrRateSize(benchmark::State& state) { run(state, cstr_rate_qp()); }
+void BM_Chain18Size(benchmark::State& state) { run(state, chain18_qp()); }
 void BM_HorizonSweep(benchmark::State& state) {
   const OcpQp qp = chain_qp(state.range(0));
   run(state, qp);
@@ -147,13 +252,13 @@ BENCHMARK(BM_VdpSize)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_CstrSize)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_VdpRateSize)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_CstrWideSize)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CstrRateSize)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Chain18Size)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_HorizonSweep)
     ->Arg(10)
-    ->Arg(20)
-    ->Arg(50)
+    ->Arg(30)
     ->Arg(100)
-    ->Arg(200)
-    ->Arg(500)
+    ->Arg(300)
     ->Arg(1000)
     ->Unit(benchmark::kMicrosecond)
     ->Complexity(benchmark::oN);
