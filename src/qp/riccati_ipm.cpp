@@ -3,15 +3,27 @@
 #include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <array>
+#include <chrono>
 #include <cmath>
+#include <utility>
 
 // Notation of docs/formulation.md, "The OCP QP". Per stage k the inequality rows are ordered
 // [box rows on u (nbu); box rows on x (nbx); general rows (ng)] = ni rows, g(z) their values, and
 // each row has a lower side (index i) and an upper side (index ni + i):
 //   lower:  g_i(z) - lb_i - t_i = 0,       upper:  ub_i - g_i(z) - t_{ni+i} = 0,      t, lam >= 0.
 // An infinite side has mask 0: its lam is 0, its t is 1, its residuals are 0, and it adds nothing.
+//
+// One iteration is four sweeps over the stages and a few loops over horizon-long arrays:
+//  1. backward: residuals of the stage, its condensed Hessian and partial Cholesky, and the
+//     predictor's vector recursion (residuals fused with the factorization);
+//  2. forward: the predictor step;                 flat: its step length, sigma, corrector rhs;
+//  3. backward: the corrector's vector recursion;
+//  4. forward: the corrector step;                 flat: step length, centrality, update.
+// Iterative refinement (two more sweeps) runs only after a regularized factorization; the
+// certificates only when their cheap tests pass or the primal residual stalls.
+// Stage kernels are templates on (nx, nu, nx_next): the small sizes have compile-time sizes
+// (kind_of, dispatch) and unroll completely, every other size takes the general (-1) kernel.
 
 namespace nmpc {
 
@@ -22,14 +34,53 @@ constexpr std::size_t kStallWindow = 4;  // iterations over which the primal res
 
 namespace sd = detail::small;
 
-double inf_norm(const Vector& v) { return sd::amax(v.size(), v.data()); }
+template <int NX, int NU, int NX1>
+struct Sz {
+  static constexpr int nx = NX, nu = NU, nx1 = NX1;
+};
+
+// The specialized sizes: (nx, nu, nx_next) of an inner stage with nx in {2, 3, 4}, nu in {1, 2}
+// and the same nx at the next stage, and the terminal stage (nu = 0, no next stage).
+int kind_of(Index nx, Index nu, Index nx1) {
+  if (nx < 2 || nx > 4) return 0;
+  if (nu == 0 && nx1 == 0) return 6 + static_cast<int>(nx) - 1;  // 7, 8, 9
+  if (nx1 != nx || nu < 1 || nu > 2) return 0;
+  return static_cast<int>(2 * (nx - 2) + nu);  // 1 .. 6
+}
+
+template <class F>
+inline void dispatch(int kind, F&& f) {
+  switch (kind) {
+    case 1: f(Sz<2, 1, 2>{}); return;
+    case 2: f(Sz<2, 2, 2>{}); return;
+    case 3: f(Sz<3, 1, 3>{}); return;
+    case 4: f(Sz<3, 2, 3>{}); return;
+    case 5: f(Sz<4, 1, 4>{}); return;
+    case 6: f(Sz<4, 2, 4>{}); return;
+    case 7: f(Sz<2, 0, 0>{}); return;
+    case 8: f(Sz<3, 0, 0>{}); return;
+    case 9: f(Sz<4, 0, 0>{}); return;
+    default: f(Sz<-1, -1, -1>{}); return;
+  }
+}
+
+// The stage's sizes, compile-time when the kernel is specialized.
+template <class S>
+struct StageSizes {
+  Index nx, nu, nx1, nz;
+  explicit StageSizes(const detail::RiccatiStage& s)
+      : nx(S::nx >= 0 ? S::nx : s.nx),
+        nu(S::nu >= 0 ? S::nu : s.nu),
+        nx1(S::nx1 >= 0 ? S::nx1 : s.nx1),
+        nz((S::nx >= 0 ? S::nx : s.nx) + (S::nu >= 0 ? S::nu : s.nu)) {}
+};
 
 // Partial Cholesky (first nc columns, sd::potrf_lower) of the symmetric n x n matrix whose lower
 // triangle is m (leading dimension ldm), into work (ldw), with the smallest shift of the first nc
 // diagonal entries from the sequence 0, (reg0, 10 reg0, ... <= reg_max) times max(1, max |m_ii|,
 // i < nc) that makes it succeed. Returns false if none does.
-bool regularized_potrf(Index n, Index nc, const double* m, Index ldm, double* work, Index ldw,
-                       double reg0, double reg_max, double& reg_used) {
+inline bool regularized_potrf(Index n, Index nc, const double* m, Index ldm, double* work, Index ldw,
+                              double reg0, double reg_max, double& reg_used) {
   auto load = [&]() {
     for (Index j = 0; j < n; ++j) std::copy(m + j * ldm + j, m + j * ldm + n, work + j * ldw + j);
   };
@@ -53,16 +104,299 @@ bool regularized_potrf(Index n, Index nc, const double* m, Index ldm, double* wo
   return false;
 }
 
-// Views into a stage's factor F (column-major nz x nz, leading dimension nz), z = [u; x]:
-// L (nu x nu lower), Lk = St' L^{-T} (nx x nu) and P (nx x nx, full after mirror_lower).
-const double* fac_L(const detail::RiccatiStage& s) { return s.F.data(); }
-const double* fac_Lk(const detail::RiccatiStage& s) { return s.F.data() + s.nu; }
-Index fac_P_offset(const detail::RiccatiStage& s) {
-  return s.nx > 0 ? s.nu * s.nz + s.nu : 0;  // no offset past an empty block
+// P (nx x nx, full after mirror_lower) in a stage's factor F (leading dimension nz).
+inline const double* fac_P(const detail::RiccatiStage& s) {
+  return s.F + (s.nx > 0 ? s.nu * s.nz + s.nu : 0);  // no offset past an empty block
 }
-const double* fac_P(const detail::RiccatiStage& s) { return s.F.data() + fac_P_offset(s); }
+
+// max that keeps a NaN (non-finite iterates must be seen).
+inline double nanmax(double a, double b) { return (b > a || b != b) ? b : a; }
+
+Index round4(Index n) { return (n + 3) / 4 * 4; }
 
 }  // namespace
+
+// The size-specialized stage kernels. Sizes come from StageSizes<S>; everything else from the
+// stage and the solver's arrays.
+struct RiccatiIpmKernels {
+  using Stage = detail::RiccatiStage;
+
+  // out = g(z): the box rows pick components of z, the general rows are [D C] z.
+  template <class S>
+  static void gz(const Stage& s, const double* z, double* out) {
+    const StageSizes<S> n(s);
+    NMPC_UNROLL
+    for (Index i = 0; i < s.nb; ++i) out[i] = z[s.idxb[i]];
+    if (s.ng > 0) {
+      double* g = out + s.nb;
+      std::fill(g, g + s.ng, 0.0);
+      sd::gemv_n(s.ng, n.nz, 1.0, s.DC, s.ng, z, g);
+    }
+  }
+
+  // out_z += G' y for y of size ni.
+  template <class S>
+  static void add_gt(const Stage& s, const double* y, double* out_z) {
+    const StageSizes<S> n(s);
+    NMPC_UNROLL
+    for (Index i = 0; i < s.nb; ++i) out_z[s.idxb[i]] += y[i];
+    if (s.ng > 0) sd::gemv_t(s.ng, n.nz, 1.0, s.DC, s.ng, y + s.nb, out_z);
+  }
+
+  // Residuals of stage k at the current iterate (stationarity, dynamics, slack) and their norms.
+  template <class S>
+  static void residuals(RiccatiIpm& q, Index k, double& stat, double& eq, double& ineq,
+                        double& comp, double& gap) {
+    const Stage& s = q.st_[static_cast<std::size_t>(k)];
+    const StageSizes<S> n(s);
+    const Index N = q.dims_.N, ni = s.ni;
+    const double* z = q.z_ + s.oz;
+    const double* hv = q.hv_ + s.oz;
+    double* rz = q.res_z_ + s.oz;
+    const double* lam = q.lam_ + s.oi;
+    const double* t = q.t_ + s.oi;
+    const double* mask = q.mask_ + s.oi;
+    const double* d = q.d_ + s.oi;
+    double* rt = q.res_t_ + s.oi;
+    double* g = q.gz_ + s.og;
+    double* v = q.v_ + s.og;
+    // Stationarity (formulation.md): H z + [r; q] + [B'pi_k; A'pi_k - pi_{k-1}] - G'(lam_l - lam_u).
+    NMPC_UNROLL
+    for (Index i = 0; i < n.nz; ++i) rz[i] = 0.0;
+    sd::gemv_n(n.nz, n.nz, 1.0, s.H, n.nz, z, rz);
+    NMPC_UNROLL
+    for (Index i = 0; i < n.nz; ++i) rz[i] += hv[i];
+    if (k < N) {
+      const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
+      const double* pi = q.pi_ + s.op;
+      double* rp = q.res_pi_ + s.op;
+      const double* bb = q.b_ + s.op;
+      const double* x1 = q.z_ + n1.oz + n1.nu;
+      sd::gemv_t(n.nx1, n.nz, 1.0, s.BA, n.nx1, pi, rz);
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx1; ++i) rp[i] = 0.0;
+      sd::gemv_n(n.nx1, n.nz, 1.0, s.BA, n.nx1, z, rp);
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx1; ++i) rp[i] = rp[i] + bb[i] - x1[i];
+      eq = nanmax(eq, sd::amax(n.nx1, rp));
+    }
+    if (k > 0) {
+      const double* pm = q.pi_ + q.st_[static_cast<std::size_t>(k - 1)].op;
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx; ++i) rz[n.nu + i] -= pm[i];
+    }
+    for (Index i = 0; i < ni; ++i) v[i] = lam[ni + i] - lam[i];
+    add_gt<S>(s, v, rz);
+    gz<S>(s, z, g);
+    for (Index i = 0; i < ni; ++i) {
+      rt[i] = mask[i] * (g[i] - d[i] - t[i]);
+      rt[ni + i] = mask[ni + i] * (d[ni + i] - g[i] - t[ni + i]);
+    }
+    if (!(k == 0 && q.dims_.x0_fixed)) stat = nanmax(stat, sd::amax(n.nx, rz + n.nu));
+    stat = nanmax(stat, sd::amax(n.nu, rz));
+    ineq = nanmax(ineq, sd::amax(2 * ni, rt));
+    double* tinv = q.tinv_ + s.oi;
+    for (Index i = 0; i < 2 * ni; ++i) {
+      const double pair = lam[i] * t[i];
+      if (pair > comp || pair != pair) comp = pair;  // a NaN stays (non-finite iterate)
+      gap += pair;
+      tinv[i] = 1.0 / t[i];  // t is fixed for the iteration: one division per side
+    }
+  }
+
+  // Condensed Hessians and the matrix part of the backward Riccati recursion (formulation.md):
+  //   Ru = Rt + B'P B,  Sk = St + B'P A,  P = Qt + A'P A - Sk' Ru^{-1} Sk,  P_N = Qt_N.
+  // On z = [u; x] this is one partial Cholesky of M = [Rt St'; St Qt] + [B A]' P_next [B A]: its
+  // first nu columns are [L; Sk' L^{-T}] (Ru = L L') and its trailing block becomes P.
+  template <class S>
+  static bool factor(RiccatiIpm& q, Index k, double& reg_used) {
+    const Stage& s = q.st_[static_cast<std::size_t>(k)];
+    const StageSizes<S> n(s);
+    const Index N = q.dims_.N, ni = s.ni, nz = n.nz, ng = s.ng;
+    const double* lam = q.lam_ + s.oi;
+    const double* tinv = q.tinv_ + s.oi;
+    double* w = q.w_ + s.og;
+    for (Index i = 0; i < ni; ++i) w[i] = lam[i] * tinv[i] + lam[ni + i] * tinv[ni + i];
+    double* M = s.M;
+    NMPC_UNROLL
+    for (Index j = 0; j < nz; ++j) {
+      NMPC_UNROLL
+      for (Index i = j; i < nz; ++i) M[i + j * nz] = s.H0[i + j * nz];
+    }
+    NMPC_UNROLL
+    for (Index i = 0; i < s.nb; ++i) M[s.idxb[i] * (nz + 1)] += w[i];
+    if (ng > 0) {
+      for (Index j = 0; j < nz; ++j) {
+        for (Index r = 0; r < ng; ++r) s.GW[r + j * ng] = w[s.nb + r] * s.DC[r + j * ng];
+      }
+      sd::gemm_tn_lower(nz, ng, s.DC, ng, s.GW, ng, M, nz);
+    }
+    if (k < N) {
+      const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
+      const Index nx1 = n.nx1;
+      NMPC_UNROLL
+      for (Index i = 0; i < nx1 * nz; ++i) s.PBA[i] = 0.0;
+      sd::gemm_nn(nx1, nz, nx1, fac_P(n1), n1.nz, s.BA, nx1, s.PBA, nx1);
+      sd::gemm_tn_lower(nz, nx1, s.BA, nx1, s.PBA, nx1, M, nz);
+    }
+    const double reg0 = q.options_.regularization, reg_max = q.options_.max_regularization;
+    // The first attempt inline (at compile-time sizes); the regularized retries out of line.
+    double* F = s.F;
+    NMPC_UNROLL
+    for (Index j = 0; j < nz; ++j) {
+      NMPC_UNROLL
+      for (Index i = j; i < nz; ++i) F[i + j * nz] = M[i + j * nz];
+    }
+    if (!sd::potrf_lower(nz, n.nu, F, nz) &&
+        !regularized_potrf(nz, n.nu, M, nz, F, nz, reg0, reg_max, reg_used)) {
+      return false;
+    }
+    double* P = s.F + (n.nx > 0 ? n.nu * nz + n.nu : 0);
+    sd::mirror_lower(n.nx, P, nz);
+    if (k == 0 && !q.dims_.x0_fixed && n.nx > 0) {
+      if (!regularized_potrf(n.nx, n.nx, P, nz, s.P0, n.nx, reg0, reg_max, reg_used)) return false;
+    }
+    return true;
+  }
+
+  // Vector part of the recursion at stage k: lp = [rt; qt] + [B A]' (P_next bb + p_next), then
+  // lsu = L^{-1} (...), p -= Sk' lsu. The right-hand side is (res_z, res_pi, res_t, res_c), or
+  // for `correction` the Newton-system residual (rho_z, rho_pi, 0, 0) of the last step.
+  template <class S>
+  static void vector(RiccatiIpm& q, Index k, bool correction) {
+    const Stage& s = q.st_[static_cast<std::size_t>(k)];
+    const StageSizes<S> n(s);
+    const Index N = q.dims_.N, ni = s.ni, nz = n.nz;
+    double* lp = q.lp_ + s.oz;
+    if (correction) {
+      const double* rho = q.rho_z_ + s.oz;
+      NMPC_UNROLL
+      for (Index i = 0; i < nz; ++i) lp[i] = rho[i];
+    } else {
+      const double* lam = q.lam_ + s.oi;
+      const double* tinv = q.tinv_ + s.oi;
+      const double* rt = q.res_t_ + s.oi;
+      const double* rc = q.res_c_ + s.oi;
+      const double* rz = q.res_z_ + s.oz;
+      double* v = q.v_ + s.og;
+      // v = (rc_l + lam_l r_tl) / t_l - (rc_u + lam_u r_tu) / t_u; absent sides give 0.
+      for (Index i = 0; i < ni; ++i) {
+        v[i] = (rc[i] + lam[i] * rt[i]) * tinv[i] - (rc[ni + i] + lam[ni + i] * rt[ni + i]) * tinv[ni + i];
+      }
+      NMPC_UNROLL
+      for (Index i = 0; i < nz; ++i) lp[i] = rz[i];
+      add_gt<S>(s, v, lp);
+    }
+    if (k < N) {
+      const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
+      const double* bb = (correction ? q.rho_pi_ : q.res_pi_) + s.op;
+      double* pbp = q.pbp_ + s.op;
+      const double* p1 = q.lp_ + n1.oz + n1.nu;
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx1; ++i) pbp[i] = p1[i];
+      sd::gemv_n(n.nx1, n.nx1, 1.0, fac_P(n1), n1.nz, bb, pbp);
+      sd::gemv_t(n.nx1, nz, 1.0, s.BA, n.nx1, pbp, lp);
+    }
+    if (n.nu > 0) {
+      sd::trsv_ln(n.nu, s.F, nz, lp);
+      sd::gemv_n(n.nx, n.nu, -1.0, s.F + n.nu, nz, lp, lp + n.nu);
+    }
+  }
+
+  // Forward substitution at stage k (dx_k known): du_k, dx_{k+1}, dpi_k, then the slack and
+  // multiplier steps (formulation.md, "Newton step").
+  template <class S>
+  static void forward(RiccatiIpm& q, Index k, bool correction, bool need_dpi) {
+    const Stage& s = q.st_[static_cast<std::size_t>(k)];
+    const StageSizes<S> n(s);
+    const Index N = q.dims_.N, ni = s.ni, nz = n.nz;
+    double* dz = q.dz_ + s.oz;
+    const double* lp = q.lp_ + s.oz;
+    if (n.nu > 0) {
+      // du = -L^{-T} (L^{-1} Sk dx + L^{-1} su)
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nu; ++i) dz[i] = lp[i];
+      sd::gemv_t(n.nx, n.nu, 1.0, s.F + n.nu, nz, dz + n.nu, dz);
+      sd::trsv_lt(n.nu, s.F, nz, dz);
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nu; ++i) dz[i] = -dz[i];
+    }
+    if (k < N) {
+      const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
+      double* dx1 = q.dz_ + n1.oz + n1.nu;
+      const double* bb = (correction ? q.rho_pi_ : q.res_pi_) + s.op;
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx1; ++i) dx1[i] = bb[i];
+      sd::gemv_n(n.nx1, nz, 1.0, s.BA, n.nx1, dz, dx1);
+      if (need_dpi) {
+        double* dpi = q.dpi_ + s.op;
+        const double* p1 = q.lp_ + n1.oz + n1.nu;
+        NMPC_UNROLL
+        for (Index i = 0; i < n.nx1; ++i) dpi[i] = p1[i];
+        sd::gemv_n(n.nx1, n.nx1, 1.0, fac_P(n1), n1.nz, dx1, dpi);
+      }
+    }
+    double* dg = q.dgz_ + s.og;
+    gz<S>(s, dz, dg);
+    const double* mask = q.mask_ + s.oi;
+    const double* lam = q.lam_ + s.oi;
+    const double* tinv = q.tinv_ + s.oi;
+    double* dt = q.dt_ + s.oi;
+    double* dlam = q.dlam_ + s.oi;
+    if (correction) {
+      for (Index i = 0; i < ni; ++i) {
+        dt[i] = mask[i] * dg[i];
+        dt[ni + i] = -mask[ni + i] * dg[i];
+      }
+      for (Index i = 0; i < 2 * ni; ++i) dlam[i] = -(lam[i] * dt[i]) * tinv[i];
+    } else {
+      const double* rt = q.res_t_ + s.oi;
+      const double* rc = q.res_c_ + s.oi;
+      for (Index i = 0; i < ni; ++i) {
+        dt[i] = mask[i] * (dg[i] + rt[i]);
+        dt[ni + i] = mask[ni + i] * (rt[ni + i] - dg[i]);
+      }
+      for (Index i = 0; i < 2 * ni; ++i) dlam[i] = -(rc[i] + lam[i] * dt[i]) * tinv[i];
+    }
+  }
+
+  // The residual of the full (uncondensed) Newton system at stage k for the current step.
+  template <class S>
+  static void refine_residual(RiccatiIpm& q, Index k) {
+    const Stage& s = q.st_[static_cast<std::size_t>(k)];
+    const StageSizes<S> n(s);
+    const Index N = q.dims_.N, ni = s.ni, nz = n.nz;
+    double* rho = q.rho_z_ + s.oz;
+    const double* rz = q.res_z_ + s.oz;
+    const double* dz = q.dz_ + s.oz;
+    NMPC_UNROLL
+    for (Index i = 0; i < nz; ++i) rho[i] = rz[i];
+    sd::gemv_n(nz, nz, 1.0, s.H, nz, dz, rho);
+    if (k < N) {
+      const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
+      sd::gemv_t(n.nx1, nz, 1.0, s.BA, n.nx1, q.dpi_ + s.op, rho);
+      double* rp = q.rho_pi_ + s.op;
+      const double* rpi = q.res_pi_ + s.op;
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx1; ++i) rp[i] = rpi[i];
+      sd::gemv_n(n.nx1, nz, 1.0, s.BA, n.nx1, dz, rp);
+      const double* dx1 = q.dz_ + n1.oz + n1.nu;
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx1; ++i) rp[i] -= dx1[i];
+    }
+    if (k > 0) {
+      const double* dpm = q.dpi_ + q.st_[static_cast<std::size_t>(k - 1)].op;
+      NMPC_UNROLL
+      for (Index i = 0; i < n.nx; ++i) rho[n.nu + i] -= dpm[i];
+    }
+    const double* dlam = q.dlam_ + s.oi;
+    double* v = q.v_ + s.og;
+    for (Index i = 0; i < ni; ++i) v[i] = dlam[ni + i] - dlam[i];
+    add_gt<S>(s, v, rho);
+  }
+};
+
+using K = RiccatiIpmKernels;
 
 std::string RiccatiIpmOptions::validate() const {
   auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
@@ -90,6 +424,7 @@ std::string RiccatiIpmOptions::validate() const {
     return "RiccatiIpmOptions: unboundedness_tolerance must be in (0, 1e-2)";
   }
   if (extra_refinement_steps < 0) return "RiccatiIpmOptions: extra_refinement_steps must be >= 0";
+  if (!(refine_weight_ratio >= 0.0)) return "RiccatiIpmOptions: refine_weight_ratio must be >= 0";
   if (!(divergence_limit > 1.0)) return "RiccatiIpmOptions: divergence_limit must be > 1";
   return {};
 }
@@ -99,12 +434,13 @@ RiccatiIpm::RiccatiIpm(const RiccatiIpmOptions& options) : options_(options) {
   if (!msg.empty()) throw SetupError(msg);
 }
 
+
 void RiccatiIpm::setup(const OcpQpDims& dims) {
   dims.validate();
   dims_ = dims;
   const auto n = static_cast<std::size_t>(dims.N + 1);
-  st_.clear();
-  st_.resize(n);
+  st_.assign(n, detail::RiccatiStage{});
+  Index oz = 0, op = 0, oi = 0, og = 0, om = 0, oidx = 0;
   for (std::size_t k = 0; k < n; ++k) {
     detail::RiccatiStage& s = st_[k];
     s.nx = dims.nx[k];
@@ -116,25 +452,67 @@ void RiccatiIpm::setup(const OcpQpDims& dims) {
     s.ng = dims.ng[k];
     s.ni = s.nb + s.ng;
     s.nz = s.nu + s.nx;
-    const Index nx = s.nx, nx1 = s.nx1, ni = s.ni, ng = s.ng, nz = s.nz;
-    for (Vector* v : {&s.z, &s.res_z, &s.dz, &s.lp, &s.rho_z, &s.sdz, &s.sz, &s.hz}) {
-      v->setZero(nz);
-    }
-    for (Vector* v : {&s.pi, &s.res_pi, &s.dpi, &s.Pbp, &s.rho_pi, &s.sdpi}) v->setZero(nx1);
-    for (Vector* v : {&s.lam, &s.t, &s.mask, &s.d, &s.res_t, &s.res_c, &s.dlam, &s.dt,
-                      &s.dlam_aff, &s.dt_aff, &s.sdlam, &s.sdt}) {
-      v->setZero(2 * ni);
-    }
-    for (Vector* v : {&s.gz, &s.dgz, &s.w, &s.v}) v->setZero(ni);
-    for (Matrix* m : {&s.H, &s.H0, &s.M, &s.F}) m->setZero(nz, nz);
-    s.BA.setZero(nx1, nz);
-    s.PBA.setZero(nx1, nz);
-    s.DC.setZero(ng, nz);
-    s.GW.setZero(ng, nz);
-    const Index np0 = k == 0 && !dims.x0_fixed ? nx : 0;
-    s.P0.setZero(np0, np0);
+    s.kind = kind_of(s.nx, s.nu, s.nx1);
+    s.oz = oz;
+    s.op = op;
+    s.oi = oi;
+    s.og = og;
+    s.om = om;
+    oz += s.nz;
+    op += s.nx1;
+    oi += 2 * s.ni;
+    og += s.ni;
+    const Index nz2 = round4(s.nz * s.nz), nbz = round4(s.nx1 * s.nz), ngz = round4(s.ng * s.nz);
+    const Index np0 = k == 0 && !dims.x0_fixed ? round4(s.nx * s.nx) : 0;
+    om += 4 * nz2 + 2 * nbz + 2 * ngz + np0;  // H H0 M F | BA PBA | DC GW | P0
+    oidx += s.nb;
   }
+  nz_all_ = oz;
+  np_all_ = op;
+  ni_all_ = oi;
+  ng_all_ = og;
+  // Arrays first (9 primal, 7 dynamics, 11 sides, 4 rows), then the stages' matrices.
+  const Index arrays = 9 * round4(oz) + 7 * round4(op) + 11 * round4(oi) + 4 * round4(og);
+  for (std::size_t k = 0; k < n; ++k) st_[k].om += arrays;
+  mem_.setZero(std::max<Index>(1, arrays + om));
+  idx_.assign(static_cast<std::size_t>(std::max<Index>(1, oidx)), 0);
+  bound_ = nullptr;
+  bind();
   is_setup_ = true;
+}
+
+// Points the arrays and the stages' views into mem_ (after setup, and after the solver was copied).
+void RiccatiIpm::bind() {
+  double* p = mem_.data();
+  auto take = [&p](Index len) {
+    double* r = p;
+    p += round4(len);
+    return r;
+  };
+  for (double** a : {&z_, &dz_, &sdz_, &hv_, &res_z_, &lp_, &rho_z_, &sz_, &hz_}) *a = take(nz_all_);
+  for (double** a : {&pi_, &dpi_, &sdpi_, &b_, &res_pi_, &pbp_, &rho_pi_}) *a = take(np_all_);
+  for (double** a : {&lam_, &t_, &tinv_, &dlam_, &dt_, &sdlam_, &sdt_, &mask_, &d_, &res_t_, &res_c_}) {
+    *a = take(ni_all_);
+  }
+  for (double** a : {&gz_, &dgz_, &w_, &v_}) *a = take(ng_all_);
+  Index oidx = 0;
+  for (std::size_t k = 0; k < st_.size(); ++k) {
+    detail::RiccatiStage& s = st_[k];
+    double* m = mem_.data() + s.om;
+    const Index nz2 = round4(s.nz * s.nz), nbz = round4(s.nx1 * s.nz), ngz = round4(s.ng * s.nz);
+    s.H = m;
+    s.H0 = m + nz2;
+    s.M = m + 2 * nz2;
+    s.F = m + 3 * nz2;
+    s.BA = m + 4 * nz2;
+    s.PBA = s.BA + nbz;
+    s.DC = s.PBA + nbz;
+    s.GW = s.DC + ngz;
+    s.P0 = s.GW + ngz;
+    s.idxb = idx_.data() + oidx;
+    oidx += s.nb;
+  }
+  bound_ = mem_.data();
 }
 
 bool RiccatiIpm::same_dims(const OcpQpDims& d) const {
@@ -157,94 +535,102 @@ RiccatiIpmResult RiccatiIpm::solve_warm(const OcpQp& qp, OcpQpSolution& solution
 void RiccatiIpm::load_data(const OcpQp& qp) {
   n_active_ = 0;
   cost_scale_ = 1.0;
+  auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
+  auto amax_v = [](const Vector& v) { return sd::amax(v.size(), v.data()); };
   for (Index k = 0; k <= dims_.N; ++k) {
-    cost_scale_ = std::max({cost_scale_, inf_norm(qp.q[k]), inf_norm(qp.r[k]),
-                            qp.Q[k].size() > 0 ? qp.Q[k].cwiseAbs().maxCoeff() : 0.0,
-                            qp.R[k].size() > 0 ? qp.R[k].cwiseAbs().maxCoeff() : 0.0,
-                            qp.S[k].size() > 0 ? qp.S[k].cwiseAbs().maxCoeff() : 0.0});
+    cost_scale_ = std::max({cost_scale_, amax_v(qp.q[k]), amax_v(qp.r[k]), amax_m(qp.Q[k]),
+                            amax_m(qp.R[k]), amax_m(qp.S[k])});
   }
   for (Index k = 0; k <= dims_.N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni, nu = s.nu, nx = s.nx;
+    detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
+    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz;
+    double* mask = mask_ + s.oi;
+    double* d = d_ + s.oi;
     auto set_row = [&](Index i, double lb, double ub, bool use) {
       const bool has_l = use && std::isfinite(lb);
       const bool has_u = use && std::isfinite(ub);
-      s.mask[i] = has_l ? 1.0 : 0.0;
-      s.d[i] = has_l ? lb : 0.0;
-      s.mask[ni + i] = has_u ? 1.0 : 0.0;
-      s.d[ni + i] = has_u ? ub : 0.0;
+      mask[i] = has_l ? 1.0 : 0.0;
+      d[i] = has_l ? lb : 0.0;
+      mask[ni + i] = has_u ? 1.0 : 0.0;
+      d[ni + i] = has_u ? ub : 0.0;
       n_active_ += (has_l ? 1 : 0) + (has_u ? 1 : 0);
     };
-    for (Index i = 0; i < s.nbu; ++i) set_row(i, qp.lbu[k][i], qp.ubu[k][i], true);
+    const auto ku = static_cast<std::size_t>(k);
+    for (Index i = 0; i < s.nbu; ++i) {
+      set_row(i, qp.lbu[ku][i], qp.ubu[ku][i], true);
+      s.idxb[i] = qp.idxbu[ku][static_cast<std::size_t>(i)];
+    }
     // With x_0 fixed, bounds on x_0 are constants and are dropped (see ocp_qp.hpp).
     const bool use_x = !(k == 0 && dims_.x0_fixed);
-    for (Index i = 0; i < s.nbx; ++i) set_row(s.nbu + i, qp.lbx[k][i], qp.ubx[k][i], use_x);
-    for (Index i = 0; i < s.ng; ++i) set_row(s.nb + i, qp.lg[k][i], qp.ug[k][i], true);
+    for (Index i = 0; i < s.nbx; ++i) {
+      set_row(s.nbu + i, qp.lbx[ku][i], qp.ubx[ku][i], use_x);
+      s.idxb[s.nbu + i] = nu + qp.idxbx[ku][static_cast<std::size_t>(i)];
+    }
+    for (Index i = 0; i < s.ng; ++i) set_row(s.nb + i, qp.lg[ku][i], qp.ug[ku][i], true);
 
-    s.H.topLeftCorner(nu, nu) = qp.R[k];
-    s.H.topRightCorner(nu, nx) = qp.S[k];
-    s.H.bottomLeftCorner(nx, nu) = qp.S[k].transpose();
-    s.H.bottomRightCorner(nx, nx) = qp.Q[k];
+    const Matrix& Q = qp.Q[ku];
+    const Matrix& R = qp.R[ku];
+    const Matrix& Sm = qp.S[ku];
+    double* H = s.H;
+    double* H0 = s.H0;
+    for (Index j = 0; j < nu; ++j) {
+      for (Index i = 0; i < nu; ++i) H[i + j * nz] = R(i, j);
+      for (Index i = 0; i < nx; ++i) H[nu + i + j * nz] = Sm(j, i);
+    }
+    for (Index j = 0; j < nx; ++j) {
+      for (Index i = 0; i < nu; ++i) H[i + (nu + j) * nz] = Sm(i, j);
+      for (Index i = 0; i < nx; ++i) H[nu + i + (nu + j) * nz] = Q(i, j);  // the data as given
+    }
     // The factorization reads lower triangles only; Q enters as (Q + Q')/2, as it did when P was
     // symmetrized after the recursion (R: its lower triangle, as Eigen::LLT read it).
-    for (Index j = 0; j < nx; ++j) {
-      for (Index i = j; i < nx; ++i) {
-        s.H(nu + i, nu + j) = 0.5 * (qp.Q[k](i, j) + qp.Q[k](j, i));
-      }
+    for (Index j = 0; j < nz; ++j) {
+      for (Index i = j; i < nz; ++i) H0[i + j * nz] = H[i + j * nz];
     }
-    s.H0.triangularView<Eigen::Lower>() = s.H;
-    s.H.bottomRightCorner(nx, nx) = qp.Q[k];  // the residuals use the data as given
+    for (Index j = 0; j < nx; ++j) {
+      for (Index i = j; i < nx; ++i) H0[nu + i + (nu + j) * nz] = 0.5 * (Q(i, j) + Q(j, i));
+    }
+    double* hv = hv_ + s.oz;
+    for (Index i = 0; i < nu; ++i) hv[i] = qp.r[ku][i];
+    for (Index i = 0; i < nx; ++i) hv[nu + i] = qp.q[ku][i];
     if (k < dims_.N) {
-      s.BA.leftCols(nu) = qp.B[k];
-      s.BA.rightCols(nx) = qp.A[k];
+      const Index nx1 = s.nx1;
+      for (Index j = 0; j < nu; ++j)
+        for (Index i = 0; i < nx1; ++i) s.BA[i + j * nx1] = qp.B[ku](i, j);
+      for (Index j = 0; j < nx; ++j)
+        for (Index i = 0; i < nx1; ++i) s.BA[i + (nu + j) * nx1] = qp.A[ku](i, j);
+      for (Index i = 0; i < nx1; ++i) b_[s.op + i] = qp.b[ku][i];
     }
     if (s.ng > 0) {
-      s.DC.leftCols(nu) = qp.D[k];
-      s.DC.rightCols(nx) = qp.C[k];
+      const Index ng = s.ng;
+      for (Index j = 0; j < nu; ++j)
+        for (Index i = 0; i < ng; ++i) s.DC[i + j * ng] = qp.D[ku](i, j);
+      for (Index j = 0; j < nx; ++j)
+        for (Index i = 0; i < ng; ++i) s.DC[i + (nu + j) * ng] = qp.C[ku](i, j);
     }
   }
-}
-
-// out = g(z): the box rows pick components of z, the general rows are [D C] z.
-void RiccatiIpm::compute_gz(const OcpQp& qp, Index k, const Vector& z, Vector& out) const {
-  const detail::RiccatiStage& s = st_[k];
-  for (Index i = 0; i < s.nbu; ++i) out[i] = z[qp.idxbu[k][i]];
-  for (Index i = 0; i < s.nbx; ++i) out[s.nbu + i] = z[s.nu + qp.idxbx[k][i]];
-  if (s.ng > 0) {
-    double* g = out.data() + s.nb;
-    std::fill(g, g + s.ng, 0.0);
-    sd::gemv_n(s.ng, s.nz, 1.0, s.DC.data(), s.ng, z.data(), g);
-  }
-}
-
-// out_z += G' y for y of size ni.
-void RiccatiIpm::add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_z) const {
-  const detail::RiccatiStage& s = st_[k];
-  for (Index i = 0; i < s.nbu; ++i) out_z[qp.idxbu[k][i]] += y[i];
-  for (Index i = 0; i < s.nbx; ++i) out_z[s.nu + qp.idxbx[k][i]] += y[s.nbu + i];
-  if (s.ng > 0) sd::gemv_t(s.ng, s.nz, 1.0, s.DC.data(), s.ng, y.data() + s.nb, out_z.data());
 }
 
 void RiccatiIpm::init_cold(const OcpQp& qp) {
   // The initial multipliers scale with the cost: with Hessian entries of 1e6 the optimal
   // multipliers are of that size too, and starting them at 1 costs dozens of short steps.
   const double mu0 = options_.mu0 * cost_scale_;
-  for (Index k = 0; k <= dims_.N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    s.z.setZero();
-    s.pi.setZero();
-  }
-  if (dims_.x0_fixed) st_[0].xs(st_[0].z) = qp.x0;
-  for (Index k = 0; k <= dims_.N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    compute_gz(qp, k, s.z, s.gz);
+  std::fill(z_, z_ + nz_all_, 0.0);
+  std::fill(pi_, pi_ + np_all_, 0.0);
+  if (dims_.x0_fixed) std::copy(qp.x0.data(), qp.x0.data() + st_[0].nx, z_ + st_[0].nu);
+  for (const detail::RiccatiStage& s : st_) {
+    double* g = gz_ + s.og;
+    dispatch(s.kind, [&](auto sz) { K::gz<decltype(sz)>(s, z_ + s.oz, g); });
     const Index ni = s.ni;
+    const double* mask = mask_ + s.oi;
+    const double* d = d_ + s.oi;
+    double* t = t_ + s.oi;
+    double* lam = lam_ + s.oi;
     for (Index i = 0; i < ni; ++i) {
-      const double sl = s.gz[i] - s.d[i], su = s.d[ni + i] - s.gz[i];
-      s.t[i] = s.mask[i] > 0.0 ? std::max(sl, options_.initial_slack) : 1.0;
-      s.t[ni + i] = s.mask[ni + i] > 0.0 ? std::max(su, options_.initial_slack) : 1.0;
+      const double sl = g[i] - d[i], su = d[ni + i] - g[i];
+      t[i] = mask[i] > 0.0 ? std::max(sl, options_.initial_slack) : 1.0;
+      t[ni + i] = mask[ni + i] > 0.0 ? std::max(su, options_.initial_slack) : 1.0;
     }
-    s.lam = s.mask.cwiseProduct((mu0 / s.t.array()).matrix());
+    for (Index i = 0; i < 2 * ni; ++i) lam[i] = mask[i] * (mu0 / t[i]);
   }
 }
 
@@ -253,240 +639,126 @@ void RiccatiIpm::init_warm(const OcpQp& qp, const OcpQpSolution& g) {
   const double push = options_.warm_start_push;
   const double push_lam = options_.warm_start_multiplier_push;
   for (Index k = 0; k <= dims_.N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    s.xs(s.z) = g.x[k];
-    s.us(s.z) = g.u[k];
-    if (k < dims_.N) s.pi = g.pi[k];
+    const detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
+    const auto ku = static_cast<std::size_t>(k);
+    std::copy(g.u[ku].data(), g.u[ku].data() + s.nu, z_ + s.oz);
+    std::copy(g.x[ku].data(), g.x[ku].data() + s.nx, z_ + s.oz + s.nu);
+    if (k < dims_.N) std::copy(g.pi[ku].data(), g.pi[ku].data() + s.nx1, pi_ + s.op);
   }
-  if (dims_.x0_fixed) st_[0].xs(st_[0].z) = qp.x0;
+  if (dims_.x0_fixed) std::copy(qp.x0.data(), qp.x0.data() + st_[0].nx, z_ + st_[0].nu);
   for (Index k = 0; k <= dims_.N; ++k) {
-    detail::RiccatiStage& s = st_[k];
+    const detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
+    const auto ku = static_cast<std::size_t>(k);
     const Index ni = s.ni, nbu = s.nbu, nb = s.nb;
-    s.lam.segment(0, nbu) = g.lam_lbu[k];
-    s.lam.segment(nbu, s.nbx) = g.lam_lbx[k];
-    s.lam.segment(nb, s.ng) = g.lam_lg[k];
-    s.lam.segment(ni, nbu) = g.lam_ubu[k];
-    s.lam.segment(ni + nbu, s.nbx) = g.lam_ubx[k];
-    s.lam.segment(ni + nb, s.ng) = g.lam_ug[k];
-    compute_gz(qp, k, s.z, s.gz);
+    double* lam = lam_ + s.oi;
+    double* t = t_ + s.oi;
+    const double* mask = mask_ + s.oi;
+    const double* d = d_ + s.oi;
+    auto put = [](const Vector& src, double* dst) { std::copy(src.data(), src.data() + src.size(), dst); };
+    put(g.lam_lbu[ku], lam);
+    put(g.lam_lbx[ku], lam + nbu);
+    put(g.lam_lg[ku], lam + nb);
+    put(g.lam_ubu[ku], lam + ni);
+    put(g.lam_ubx[ku], lam + ni + nbu);
+    put(g.lam_ug[ku], lam + ni + nb);
+    double* gg = gz_ + s.og;
+    dispatch(s.kind, [&](auto sz) { K::gz<decltype(sz)>(s, z_ + s.oz, gg); });
     // The guess is pushed into the interior: an IPM cannot start on the boundary (t = 0 or
     // lam = 0 would freeze that side), and a guess with a large complementarity gap is not warm.
     for (Index i = 0; i < ni; ++i) {
-      const double sl = s.gz[i] - s.d[i], su = s.d[ni + i] - s.gz[i];
-      const bool al = s.mask[i] > 0.0, au = s.mask[ni + i] > 0.0;
-      s.t[i] = al ? std::max(sl, push) : 1.0;
-      s.t[ni + i] = au ? std::max(su, push) : 1.0;
-      s.lam[i] = al && std::isfinite(s.lam[i]) ? std::max(s.lam[i], push_lam) : (al ? push_lam : 0.0);
-      s.lam[ni + i] =
-          au && std::isfinite(s.lam[ni + i]) ? std::max(s.lam[ni + i], push_lam) : (au ? push_lam : 0.0);
+      const double sl = gg[i] - d[i], su = d[ni + i] - gg[i];
+      const bool al = mask[i] > 0.0, au = mask[ni + i] > 0.0;
+      t[i] = al ? std::max(sl, push) : 1.0;
+      t[ni + i] = au ? std::max(su, push) : 1.0;
+      lam[i] = al && std::isfinite(lam[i]) ? std::max(lam[i], push_lam) : (al ? push_lam : 0.0);
+      lam[ni + i] =
+          au && std::isfinite(lam[ni + i]) ? std::max(lam[ni + i], push_lam) : (au ? push_lam : 0.0);
     }
   }
 }
 
-void RiccatiIpm::compute_residuals(const OcpQp& qp) {
+// Sweep 1: for k = N .. 0, the residuals of stage k at the current iterate; with `factor` also
+// its factorization, with `predictor` also the predictor's vector recursion (res_c = lam t). The
+// residuals of every stage are computed even when a factorization fails (factor_failed_), so that
+// the convergence test sees them. Returns false when a factorization failed.
+bool RiccatiIpm::backward(bool factor, bool predictor, double& reg_used) {
   const Index N = dims_.N;
   double stat = 0.0, eq = 0.0, ineq = 0.0, comp = 0.0, gap = 0.0;
-  for (Index k = 0; k <= N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
-    // Stationarity (formulation.md): H z + [r; q] + [B'pi_k; A'pi_k - pi_{k-1}] - G'(lam_l - lam_u).
-    s.res_z.setZero();
-    sd::gemv_n(nz, nz, 1.0, s.H.data(), nz, s.z.data(), s.res_z.data());
-    s.us(s.res_z) += qp.r[k];
-    s.xs(s.res_z) += qp.q[k];
-    if (k < N) {
-      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, s.pi.data(), s.res_z.data());
-      s.res_pi.setZero();
-      sd::gemv_n(nx1, nz, 1.0, s.BA.data(), nx1, s.z.data(), s.res_pi.data());
-      s.res_pi += qp.b[k];
-      s.res_pi -= st_[k + 1].xs(st_[k + 1].z);
-      eq = std::max(eq, inf_norm(s.res_pi));
-    }
-    if (k > 0) s.xs(s.res_z) -= st_[k - 1].pi;
-    for (Index i = 0; i < ni; ++i) s.v[i] = s.lam[ni + i] - s.lam[i];
-    add_gt(qp, k, s.v, s.res_z);
-    compute_gz(qp, k, s.z, s.gz);
-    for (Index i = 0; i < ni; ++i) {
-      s.res_t[i] = s.mask[i] * (s.gz[i] - s.d[i] - s.t[i]);
-      s.res_t[ni + i] = s.mask[ni + i] * (s.d[ni + i] - s.gz[i] - s.t[ni + i]);
-    }
-    if (!(k == 0 && dims_.x0_fixed)) stat = std::max(stat, sd::amax(nx, s.res_z.data() + nu));
-    stat = std::max(stat, sd::amax(nu, s.res_z.data()));
-    ineq = std::max(ineq, inf_norm(s.res_t));
-    for (Index i = 0; i < 2 * ni; ++i) {
-      const double pair = s.lam[i] * s.t[i];
-      if (pair > comp || pair != pair) comp = pair;  // a NaN stays (non-finite iterate)
-      gap += pair;
-    }
+  factor_failed_ = false;
+  for (Index k = N; k >= 0; --k) {
+    const detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
+    dispatch(s.kind, [&](auto sz) {
+      using S = decltype(sz);
+      K::residuals<S>(*this, k, stat, eq, ineq, comp, gap);
+      if (!factor || factor_failed_) return;
+      if (!K::factor<S>(*this, k, reg_used)) {
+        factor_failed_ = true;
+        return;
+      }
+      if (predictor) {
+        const double* lam = lam_ + s.oi;
+        const double* t = t_ + s.oi;
+        double* rc = res_c_ + s.oi;
+        for (Index i = 0; i < 2 * s.ni; ++i) rc[i] = lam[i] * t[i];
+        K::vector<S>(*this, k, false);
+      }
+    });
   }
   res_stat_ = stat;
   res_eq_ = eq;
   res_ineq_ = ineq;
   res_comp_ = comp;
+  gap_ = gap;
   mu_ = n_active_ > 0 ? gap / static_cast<double>(n_active_) : 0.0;
+  return !factor_failed_;
 }
 
-// Condensed Hessians and the matrix part of the backward Riccati recursion (formulation.md):
-//   Ru = Rt + B'P B,  Sk = St + B'P A,  P = Qt + A'P A - Sk' Ru^{-1} Sk,  P_N = Qt_N.
-// On z = [u; x] this is one partial Cholesky of M = [Rt St'; St Qt] + [B A]' P_next [B A]: its
-// first nu columns are [L; Sk' L^{-T}] (Ru = L L') and its trailing block becomes P.
-bool RiccatiIpm::factorize(const OcpQp& qp, double& reg_used) {
-  const Index N = dims_.N;
-  const double reg0 = options_.regularization, reg_max = options_.max_regularization;
-  for (Index k = N; k >= 0; --k) {
-    detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1, ng = s.ng;
-    for (Index i = 0; i < ni; ++i) s.w[i] = s.lam[i] / s.t[i] + s.lam[ni + i] / s.t[ni + i];
-    s.M = s.H0;
-    for (Index i = 0; i < s.nbu; ++i) {
-      const Index j = qp.idxbu[k][i];
-      s.M(j, j) += s.w[i];
-    }
-    for (Index i = 0; i < s.nbx; ++i) {
-      const Index j = nu + qp.idxbx[k][i];
-      s.M(j, j) += s.w[s.nbu + i];
-    }
-    if (ng > 0) {
-      for (Index j = 0; j < nz; ++j) {
-        for (Index r = 0; r < ng; ++r) s.GW(r, j) = s.w[s.nb + r] * s.DC(r, j);
-      }
-      sd::gemm_tn_lower(nz, ng, s.DC.data(), ng, s.GW.data(), ng, s.M.data(), nz);
-    }
-    if (k < N) {
-      const detail::RiccatiStage& n1 = st_[k + 1];
-      s.PBA.setZero();
-      sd::gemm_nn(nx1, nz, nx1, fac_P(n1), n1.nz, s.BA.data(), nx1, s.PBA.data(), nx1);
-      sd::gemm_tn_lower(nz, nx1, s.BA.data(), nx1, s.PBA.data(), nx1, s.M.data(), nz);
-    }
-    if (!regularized_potrf(nz, nu, s.M.data(), nz, s.F.data(), nz, reg0, reg_max, reg_used)) {
-      return false;
-    }
-    double* P = s.F.data() + fac_P_offset(s);
-    sd::mirror_lower(nx, P, nz);
-    if (k == 0 && !dims_.x0_fixed && nx > 0) {
-      if (!regularized_potrf(nx, nx, P, nz, s.P0.data(), nx, reg0, reg_max, reg_used)) return false;
-    }
+void RiccatiIpm::backward_vector(bool correction) {
+  for (Index k = dims_.N; k >= 0; --k) {
+    dispatch(st_[static_cast<std::size_t>(k)].kind,
+             [&](auto sz) { K::vector<decltype(sz)>(*this, k, correction); });
   }
-  return true;
 }
 
-// Vector part of the recursion and the forward substitution; then the slack and multiplier steps
-// (formulation.md, "Newton step"). The right-hand side is (res_z, res_pi, res_t, res_c), or for
-// `correction` the Newton-system residual (rho_z, rho_pi, 0, 0) of the last step. `need_dpi`
-// false skips dpi (the predictor's dpi is never used).
-void RiccatiIpm::solve_newton(const OcpQp& qp, bool correction, bool need_dpi) {
-  const Index N = dims_.N;
-  for (Index k = N; k >= 0; --k) {
-    detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
-    // lp = [rt; qt] + [B A]' (P_next bb + p_next), then lsu = L^{-1} (...), p -= Sk' lsu.
-    if (correction) {
-      s.lp = s.rho_z;
-    } else {
-      // v = (rc_l + lam_l r_tl) / t_l - (rc_u + lam_u r_tu) / t_u; absent sides give 0.
-      for (Index i = 0; i < ni; ++i) {
-        s.v[i] = (s.res_c[i] + s.lam[i] * s.res_t[i]) / s.t[i] -
-                 (s.res_c[ni + i] + s.lam[ni + i] * s.res_t[ni + i]) / s.t[ni + i];
-      }
-      s.lp = s.res_z;
-      add_gt(qp, k, s.v, s.lp);
-    }
-    if (k < N) {
-      const detail::RiccatiStage& n1 = st_[k + 1];
-      const Vector& bb = correction ? s.rho_pi : s.res_pi;
-      s.Pbp = n1.xs(n1.lp);
-      sd::gemv_n(nx1, nx1, 1.0, fac_P(n1), n1.nz, bb.data(), s.Pbp.data());
-      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, s.Pbp.data(), s.lp.data());
-    }
-    if (nu > 0) {
-      sd::trsv_ln(nu, fac_L(s), nz, s.lp.data());
-      sd::gemv_n(nx, nu, -1.0, fac_Lk(s), nz, s.lp.data(), s.lp.data() + nu);
-    }
-  }
-  detail::RiccatiStage& s0 = st_[0];
+void RiccatiIpm::forward(bool correction, bool need_dpi) {
+  const detail::RiccatiStage& s0 = st_[0];
+  double* dx0 = dz_ + s0.oz + s0.nu;
   if (dims_.x0_fixed || s0.nx == 0) {
-    s0.xs(s0.dz).setZero();
+    std::fill(dx0, dx0 + s0.nx, 0.0);
   } else {
-    double* dx0 = s0.dz.data() + s0.nu;
-    for (Index i = 0; i < s0.nx; ++i) dx0[i] = -s0.lp[s0.nu + i];
-    sd::trsv_ln(s0.nx, s0.P0.data(), s0.nx, dx0);
-    sd::trsv_lt(s0.nx, s0.P0.data(), s0.nx, dx0);
+    const double* p0 = lp_ + s0.oz + s0.nu;
+    for (Index i = 0; i < s0.nx; ++i) dx0[i] = -p0[i];
+    sd::trsv_ln(s0.nx, s0.P0, s0.nx, dx0);
+    sd::trsv_lt(s0.nx, s0.P0, s0.nx, dx0);
   }
-  for (Index k = 0; k <= N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
-    if (nu > 0) {
-      // du = -L^{-T} (L^{-1} Sk dx + L^{-1} su)
-      double* du = s.dz.data();
-      std::copy(s.lp.data(), s.lp.data() + nu, du);
-      sd::gemv_t(nx, nu, 1.0, fac_Lk(s), nz, du + nu, du);
-      sd::trsv_lt(nu, fac_L(s), nz, du);
-      for (Index i = 0; i < nu; ++i) du[i] = -du[i];
-    }
-    if (k < N) {
-      detail::RiccatiStage& n1 = st_[k + 1];
-      auto dx1 = n1.xs(n1.dz);
-      dx1 = correction ? s.rho_pi : s.res_pi;
-      sd::gemv_n(nx1, nz, 1.0, s.BA.data(), nx1, s.dz.data(), dx1.data());
-      if (need_dpi) {
-        s.dpi = n1.xs(n1.lp);
-        sd::gemv_n(nx1, nx1, 1.0, fac_P(n1), n1.nz, dx1.data(), s.dpi.data());
-      }
-    }
-    compute_gz(qp, k, s.dz, s.dgz);
-    if (correction) {
-      for (Index i = 0; i < ni; ++i) {
-        s.dt[i] = s.mask[i] * s.dgz[i];
-        s.dt[ni + i] = -s.mask[ni + i] * s.dgz[i];
-      }
-      for (Index i = 0; i < 2 * ni; ++i) s.dlam[i] = -(s.lam[i] * s.dt[i]) / s.t[i];
-    } else {
-      for (Index i = 0; i < ni; ++i) {
-        s.dt[i] = s.mask[i] * (s.dgz[i] + s.res_t[i]);
-        s.dt[ni + i] = s.mask[ni + i] * (s.res_t[ni + i] - s.dgz[i]);
-      }
-      for (Index i = 0; i < 2 * ni; ++i) s.dlam[i] = -(s.res_c[i] + s.lam[i] * s.dt[i]) / s.t[i];
-    }
+  for (Index k = 0; k <= dims_.N; ++k) {
+    dispatch(st_[static_cast<std::size_t>(k)].kind,
+             [&](auto sz) { K::forward<decltype(sz)>(*this, k, correction, need_dpi); });
   }
 }
 
 // One step of iterative refinement on the full (uncondensed) Newton system. Condensing puts
 // W = lam / t, which reaches 1e12 and more near the solution, into the stage Hessians; the
-// condensed solve then leaves an error of about eps * W * |dz| in the stationarity block, which
-// stalls the stationarity residual around 1e-8. The residual rho of the full system is computed
-// from the unscaled data and solved for with the same factorization.
-void RiccatiIpm::refine(const OcpQp& qp) {
-  const Index N = dims_.N;
-  for (Index k = 0; k <= N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    const Index ni = s.ni, nz = s.nz, nx1 = s.nx1;
-    s.rho_z = s.res_z;
-    sd::gemv_n(nz, nz, 1.0, s.H.data(), nz, s.dz.data(), s.rho_z.data());
-    if (k < N) {
-      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, s.dpi.data(), s.rho_z.data());
-      s.rho_pi = s.res_pi;
-      sd::gemv_n(nx1, nz, 1.0, s.BA.data(), nx1, s.dz.data(), s.rho_pi.data());
-      s.rho_pi -= st_[k + 1].xs(st_[k + 1].dz);
-    }
-    if (k > 0) s.xs(s.rho_z) -= st_[k - 1].dpi;
-    for (Index i = 0; i < ni; ++i) s.v[i] = s.dlam[ni + i] - s.dlam[i];
-    add_gt(qp, k, s.v, s.rho_z);
+// condensed solve then leaves an error of about eps * W * |dz| in the stationarity block. The
+// residual rho of the full system is computed from the unscaled data and solved for with the
+// same factorization.
+void RiccatiIpm::refine() {
+  for (Index k = 0; k <= dims_.N; ++k) {
+    dispatch(st_[static_cast<std::size_t>(k)].kind,
+             [&](auto sz) { K::refine_residual<decltype(sz)>(*this, k); });
   }
-  // Keep the first solution (the correction solve overwrites every entry of the step): swapping
-  // the buffers is free, copying them is not.
-  for (detail::RiccatiStage& s : st_) {
-    s.sdz.swap(s.dz);
-    s.sdpi.swap(s.dpi);
-    s.sdlam.swap(s.dlam);
-    s.sdt.swap(s.dt);
-  }
-  solve_newton(qp, true, true);
-  for (Index k = 0; k <= N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    s.dz += s.sdz;
-    s.dpi += s.sdpi;
-    s.dlam += s.sdlam;
-    s.dt += s.sdt;
+  // Keep the first solution (the correction solve overwrites every entry of the step).
+  std::swap(dz_, sdz_);
+  std::swap(dpi_, sdpi_);
+  std::swap(dlam_, sdlam_);
+  std::swap(dt_, sdt_);
+  backward_vector(true);
+  forward(true, true);
+  for (Index i = 0; i < nz_all_; ++i) dz_[i] += sdz_[i];
+  for (Index i = 0; i < np_all_; ++i) dpi_[i] += sdpi_[i];
+  for (Index i = 0; i < ni_all_; ++i) {
+    dlam_[i] += sdlam_[i];
+    dt_[i] += sdt_[i];
   }
 }
 
@@ -499,13 +771,11 @@ double RiccatiIpm::centred_step(double alpha) const {
   const double m = static_cast<double>(n_active_);
   for (int trial = 0; trial < 40; ++trial) {
     double gap = 0.0, min_pair = kBig;
-    for (const detail::RiccatiStage& s : st_) {
-      for (Index i = 0; i < 2 * s.ni; ++i) {
-        if (s.mask[i] == 0.0) continue;
-        const double pair = (s.lam[i] + alpha * s.dlam[i]) * (s.t[i] + alpha * s.dt[i]);
-        gap += pair;
-        min_pair = std::min(min_pair, pair);
-      }
+    for (Index i = 0; i < ni_all_; ++i) {
+      const double pair = (lam_[i] + alpha * dlam_[i]) * (t_[i] + alpha * dt_[i]);
+      const bool on = mask_[i] != 0.0;
+      gap += on ? pair : 0.0;
+      min_pair = std::min(min_pair, on ? pair : kBig);
     }
     if (min_pair >= gamma * gap / m) return alpha;
     alpha *= 0.8;
@@ -515,14 +785,12 @@ double RiccatiIpm::centred_step(double alpha) const {
 
 double RiccatiIpm::max_step() const {
   double alpha = kBig;
-  for (const detail::RiccatiStage& s : st_) {
-    for (Index i = 0; i < 2 * s.ni; ++i) {
-      // Selects instead of branches: the signs of the step are unpredictable.
-      const double at = s.dt[i] < 0.0 ? -s.t[i] / s.dt[i] : kBig;
-      const double al = s.dlam[i] < 0.0 ? -s.lam[i] / s.dlam[i] : kBig;
-      alpha = std::min(alpha, at);
-      alpha = std::min(alpha, al);
-    }
+  for (Index i = 0; i < ni_all_; ++i) {
+    // Selects instead of branches: the signs of the step are unpredictable.
+    const double at = dt_[i] < 0.0 ? -t_[i] / dt_[i] : kBig;
+    const double al = dlam_[i] < 0.0 ? -lam_[i] / dlam_[i] : kBig;
+    alpha = std::min(alpha, at);
+    alpha = std::min(alpha, al);
   }
   return alpha;
 }
@@ -532,49 +800,55 @@ double RiccatiIpm::max_step() const {
 // into the constants), no z satisfies the constraints (formulation.md, "Certificates"). The value
 // for a feasible zf is at most ||zf||_1 ||s||_inf, so it must beat that with the current iterate
 // standing in for zf.
-bool RiccatiIpm::infeasibility_certificate(const OcpQp& qp, bool use_step) {
+bool RiccatiIpm::infeasibility_certificate(bool use_step) {
   const Index N = dims_.N;
-  double ny = 0.0, neg = 0.0;
-  for (const detail::RiccatiStage& s : st_) {
-    const Vector& pi = use_step ? s.dpi : s.pi;
-    const Vector& lam = use_step ? s.dlam : s.lam;
-    ny = std::max({ny, inf_norm(pi), inf_norm(lam)});
-    for (Index i = 0; i < 2 * s.ni; ++i) neg = std::max(neg, -lam[i]);
-  }
+  const double* PI = use_step ? dpi_ : pi_;
+  const double* LAM = use_step ? dlam_ : lam_;
+  double ny = nanmax(sd::amax(np_all_, PI), sd::amax(ni_all_, LAM));
+  double neg = 0.0;
+  for (Index i = 0; i < ni_all_; ++i) neg = std::max(neg, -LAM[i]);
   if (!(ny > 0.0) || !std::isfinite(ny)) return false;
   double sn = 0.0, value = 0.0, z1 = 0.0;
   for (Index k = 0; k <= N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    const Vector& pi = use_step ? s.dpi : s.pi;
-    const Vector& lam = use_step ? s.dlam : s.lam;
+    const detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
+    const double* pi = PI + s.op;
+    const double* lam = LAM + s.oi;
+    const double* z = z_ + s.oz;
+    const double* d = d_ + s.oi;
     const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz, nx1 = s.nx1;
     const bool fixed0 = (k == 0 && dims_.x0_fixed);
-    s.sz.setZero();  // [su; sx] = E'pi - G'(lam_l - lam_u) on the stage's variables
+    double* ss = sz_ + s.oz;  // [su; sx] = E'pi - G'(lam_l - lam_u) on the stage's variables
+    std::fill(ss, ss + nz, 0.0);
     if (k < N) {
-      sd::gemv_t(nx1, nz, 1.0, s.BA.data(), nx1, pi.data(), s.sz.data());
-      value += pi.dot(qp.b[k]);
+      sd::gemv_t(nx1, nz, 1.0, s.BA, nx1, pi, ss);
+      for (Index i = 0; i < nx1; ++i) value += pi[i] * b_[s.op + i];
       if (fixed0) {
-        s.Pbp.setZero();  // the constant A_0 x0
-        sd::gemv_n(nx1, nx, 1.0, s.BA.data() + nu * nx1, nx1, s.z.data() + nu, s.Pbp.data());
-        value += pi.dot(s.Pbp);
+        double* ax0 = pbp_ + s.op;  // the constant A_0 x0
+        std::fill(ax0, ax0 + nx1, 0.0);
+        sd::gemv_n(nx1, nx, 1.0, s.BA + nu * nx1, nx1, z + nu, ax0);
+        for (Index i = 0; i < nx1; ++i) value += pi[i] * ax0[i];
       }
     }
-    if (k > 0) s.xs(s.sz) -= use_step ? st_[k - 1].dpi : st_[k - 1].pi;
-    s.v = lam.tail(ni) - lam.head(ni);
-    add_gt(qp, k, s.v, s.sz);
-    for (Index i = 0; i < ni; ++i) value += lam[i] * s.d[i] - lam[ni + i] * s.d[ni + i];
+    if (k > 0) {
+      const double* pm = PI + st_[static_cast<std::size_t>(k - 1)].op;
+      for (Index i = 0; i < nx; ++i) ss[nu + i] -= pm[i];
+    }
+    double* v = v_ + s.og;
+    for (Index i = 0; i < ni; ++i) v[i] = lam[ni + i] - lam[i];
+    dispatch(s.kind, [&](auto szt) { K::add_gt<decltype(szt)>(s, v, ss); });
+    for (Index i = 0; i < ni; ++i) value += lam[i] * d[i] - lam[ni + i] * d[ni + i];
     if (fixed0 && s.ng > 0) {
       // g = C x0 + D u: the bounds on D u are lb - C x0 and ub - C x0.
-      double* cx0 = s.dgz.data() + s.nb;
+      double* cx0 = dgz_ + s.og + s.nb;
       std::fill(cx0, cx0 + s.ng, 0.0);
-      sd::gemv_n(s.ng, nx, 1.0, s.DC.data() + nu * s.ng, s.ng, s.z.data() + nu, cx0);
-      value += s.v.segment(s.nb, s.ng).dot(s.dgz.segment(s.nb, s.ng));
+      sd::gemv_n(s.ng, nx, 1.0, s.DC + nu * s.ng, s.ng, z + nu, cx0);
+      for (Index i = 0; i < s.ng; ++i) value += v[s.nb + i] * cx0[i];
     } else if (!fixed0) {
-      z1 += s.xs(s.z).lpNorm<1>();
+      for (Index i = 0; i < nx; ++i) z1 += std::abs(z[nu + i]);
     }
-    if (!fixed0) sn = std::max(sn, sd::amax(nx, s.sz.data() + nu));
-    sn = std::max(sn, sd::amax(nu, s.sz.data()));
-    z1 += s.us(s.z).lpNorm<1>();
+    if (!fixed0) sn = nanmax(sn, sd::amax(nx, ss + nu));
+    sn = nanmax(sn, sd::amax(nu, ss));
+    for (Index i = 0; i < nu; ++i) z1 += std::abs(z[i]);
   }
   sn /= ny;
   value /= ny;
@@ -585,65 +859,68 @@ bool RiccatiIpm::infeasibility_certificate(const OcpQp& qp, bool use_step) {
 
 // A recession direction d (the Newton step, normalized) with H d = 0, E d = 0, G d >= 0 on the
 // finite lower sides and <= 0 on the finite upper sides, and a negative slope [q; r]'d makes the
-// cost unbounded below (formulation.md, "Certificates"). The cheap tests run first: on most
-// iterations the slope or E d already rules the certificate out and H d is never formed.
-bool RiccatiIpm::unboundedness_certificate(const OcpQp& qp) {
-  const Index N = dims_.N;
-  double nd = 0.0;
-  for (const detail::RiccatiStage& s : st_) nd = std::max(nd, inf_norm(s.dz));
+// cost unbounded below (formulation.md, "Certificates"). The cheap tests (loops over the whole
+// horizon's arrays) run first: on most iterations the slope or E d already rules the certificate
+// out and H d is never formed.
+bool RiccatiIpm::unboundedness_certificate() {
+  const double nd = sd::amax(nz_all_, dz_);
   if (!(nd > 0.0) || !std::isfinite(nd)) return false;
-  double en = 0.0, rec = 0.0, slope = 0.0;
-  for (Index k = 0; k <= N; ++k) {
-    const detail::RiccatiStage& s = st_[k];
-    slope += qp.q[k].dot(s.xs(s.dz)) + qp.r[k].dot(s.us(s.dz));
-    // E dz = -res_pi by construction of the forward substitution.
-    if (k < N) en = std::max(en, inf_norm(s.res_pi));
-  }
+  double slope = 0.0;
+  for (Index i = 0; i < nz_all_; ++i) slope += hv_[i] * dz_[i];
+  // E dz = -res_pi by construction of the forward substitution: its norm is res_eq_.
   const double tol = options_.unboundedness_tolerance;
-  if (!(en / nd <= tol && slope / nd < -std::sqrt(tol))) return false;
-  double hn = 0.0;
-  for (Index k = 0; k <= N; ++k) {
-    detail::RiccatiStage& s = st_[k];
+  if (!(res_eq_ / nd <= tol && slope / nd < -std::sqrt(tol))) return false;
+  double hn = 0.0, rec = 0.0;
+  for (Index k = 0; k <= dims_.N; ++k) {
+    const detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
     const Index ni = s.ni;
-    compute_gz(qp, k, s.dz, s.dgz);  // G dz of the refined step (refine() leaves it stale)
+    const double* dz = dz_ + s.oz;
+    double* dg = dgz_ + s.og;
+    const double* mask = mask_ + s.oi;
+    dispatch(s.kind, [&](auto szt) { K::gz<decltype(szt)>(s, dz, dg); });  // G dz of the refined step
     for (Index i = 0; i < ni; ++i) {
-      if (s.mask[i] > 0.0) rec = std::max(rec, -s.dgz[i]);
-      if (s.mask[ni + i] > 0.0) rec = std::max(rec, s.dgz[i]);
+      if (mask[i] > 0.0) rec = std::max(rec, -dg[i]);
+      if (mask[ni + i] > 0.0) rec = std::max(rec, dg[i]);
     }
-    s.hz.setZero();
-    sd::gemv_n(s.nz, s.nz, 1.0, s.H.data(), s.nz, s.dz.data(), s.hz.data());
-    if (!(k == 0 && dims_.x0_fixed)) hn = std::max(hn, sd::amax(s.nx, s.hz.data() + s.nu));
-    hn = std::max(hn, sd::amax(s.nu, s.hz.data()));
+    double* hz = hz_ + s.oz;
+    std::fill(hz, hz + s.nz, 0.0);
+    sd::gemv_n(s.nz, s.nz, 1.0, s.H, s.nz, dz, hz);
+    if (!(k == 0 && dims_.x0_fixed)) hn = nanmax(hn, sd::amax(s.nx, hz + s.nu));
+    hn = nanmax(hn, sd::amax(s.nu, hz));
   }
   return hn / nd <= tol && rec / nd <= tol;
 }
 
 // The cost at the current iterate, with the preallocated scratch (OcpQp::objective allocates).
-double RiccatiIpm::objective_value(const OcpQp& qp) {
+double RiccatiIpm::objective_value() {
   double f = 0.0;
-  for (Index k = 0; k <= dims_.N; ++k) {
-    detail::RiccatiStage& s = st_[k];
-    s.hz.setZero();
-    sd::gemv_n(s.nz, s.nz, 0.5, s.H.data(), s.nz, s.z.data(), s.hz.data());
-    f += s.z.dot(s.hz) + qp.q[k].dot(s.xs(s.z)) + qp.r[k].dot(s.us(s.z));
+  for (const detail::RiccatiStage& s : st_) {
+    const double* z = z_ + s.oz;
+    double* hz = hz_ + s.oz;
+    std::fill(hz, hz + s.nz, 0.0);
+    sd::gemv_n(s.nz, s.nz, 0.5, s.H, s.nz, z, hz);
+    for (Index i = 0; i < s.nz; ++i) f += z[i] * hz[i] + hv_[s.oz + i] * z[i];
   }
   return f;
 }
 
-void RiccatiIpm::store(const OcpQp& qp, OcpQpSolution& sol) const {
-  (void)qp;
+void RiccatiIpm::store(OcpQpSolution& sol) const {
   for (Index k = 0; k <= dims_.N; ++k) {
-    const detail::RiccatiStage& s = st_[k];
+    const detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
+    const auto ku = static_cast<std::size_t>(k);
     const Index ni = s.ni, nbu = s.nbu, nb = s.nb;
-    sol.x[k] = s.xs(s.z);
-    sol.u[k] = s.us(s.z);
-    if (k < dims_.N) sol.pi[k] = s.pi;
-    sol.lam_lbu[k] = s.lam.segment(0, nbu);
-    sol.lam_lbx[k] = s.lam.segment(nbu, s.nbx);
-    sol.lam_lg[k] = s.lam.segment(nb, s.ng);
-    sol.lam_ubu[k] = s.lam.segment(ni, nbu);
-    sol.lam_ubx[k] = s.lam.segment(ni + nbu, s.nbx);
-    sol.lam_ug[k] = s.lam.segment(ni + nb, s.ng);
+    const double* z = z_ + s.oz;
+    const double* lam = lam_ + s.oi;
+    auto get = [](const double* src, Vector& dst) { std::copy(src, src + dst.size(), dst.data()); };
+    get(z + s.nu, sol.x[ku]);
+    get(z, sol.u[ku]);
+    if (k < dims_.N) get(pi_ + s.op, sol.pi[ku]);
+    get(lam, sol.lam_lbu[ku]);
+    get(lam + nbu, sol.lam_lbx[ku]);
+    get(lam + nb, sol.lam_lg[ku]);
+    get(lam + ni, sol.lam_ubu[ku]);
+    get(lam + ni + nbu, sol.lam_ubx[ku]);
+    get(lam + ni + nb, sol.lam_ug[ku]);
   }
 }
 
@@ -655,7 +932,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     res.message = "dims differ from setup";
     return res;
   }
-  const Index N = dims_.N;
+  if (bound_ != mem_.data()) bind();  // the solver was copied
   load_data(qp);
   if (warm) {
     init_warm(qp, solution);
@@ -671,8 +948,8 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     res.res_equality = res_eq_;
     res.res_inequality = res_ineq_;
     res.res_complementarity = res_comp_;
-    store(qp, solution);
-    res.objective = objective_value(qp);
+    store(solution);
+    res.objective = objective_value();
     return res;
   };
   // Primal residual of the last iterations: a Farkas certificate is only trusted while the primal
@@ -686,7 +963,11 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     return now > std::max(o.tol_equality, o.tol_inequality) && now > 0.1 * primal_hist.front();
   };
   for (int it = 0;; ++it) {
-    compute_residuals(qp);
+    // Sweep 1: residuals, factorization and the predictor's recursion. On the last iteration the
+    // factorization is not needed; computing it with the residuals still saves a sweep on all
+    // the others.
+    double reg_now = 0.0;
+    const bool factored = backward(true, true, reg_now);
     res.iterations = it;
     std::rotate(primal_hist.begin(), primal_hist.begin() + 1, primal_hist.end());
     primal_hist.back() = std::max(res_eq_, res_ineq_);
@@ -699,70 +980,74 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
         res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity) {
       return finish(SolveStatus::Solved, "solved");
     }
-    if (stalled() && infeasibility_certificate(qp, false)) {
+    if (stalled() && infeasibility_certificate(false)) {
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
     if (it >= o.max_iterations) return finish(SolveStatus::MaxIterations, "iteration limit");
     if (std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
       return finish(SolveStatus::TimeLimit, "time budget exhausted");
-    double reg_now = 0.0;
-    if (!factorize(qp, reg_now)) {
+    if (!factored) {
       return finish(SolveStatus::NumericalFailure, "Riccati factor indefinite after regularization");
     }
     res.max_regularization = std::max(res.max_regularization, reg_now);
-    // Predictor (affine scaling): target lam_i t_i = 0.
-    double sigma = 0.0;
     if (n_active_ > 0) {
-      for (detail::RiccatiStage& s : st_) s.res_c = s.lam.cwiseProduct(s.t);
-      solve_newton(qp, false, false);
+      // Predictor (affine scaling, target lam_i t_i = 0): its recursion ran in sweep 1.
+      forward(false, false);
       const double a_aff = std::min(1.0, max_step());
       double gap_aff = 0.0;
-      for (detail::RiccatiStage& s : st_) {
-        for (Index i = 0; i < 2 * s.ni; ++i) {
-          gap_aff += (s.lam[i] + a_aff * s.dlam[i]) * (s.t[i] + a_aff * s.dt[i]);
-        }
-        s.dlam_aff.swap(s.dlam);  // the corrector solve overwrites dlam and dt
-        s.dt_aff.swap(s.dt);
+      for (Index i = 0; i < ni_all_; ++i) {
+        gap_aff += (lam_[i] + a_aff * dlam_[i]) * (t_[i] + a_aff * dt_[i]);
       }
       const double mu_aff = gap_aff / m;
-      sigma = mu_ > 0.0 ? std::clamp(std::pow(mu_aff / mu_, 3.0), 0.0, 1.0) : 0.0;
+      const double sigma = mu_ > 0.0 ? std::clamp(std::pow(mu_aff / mu_, 3.0), 0.0, 1.0) : 0.0;
       // Corrector: centring sigma mu plus Mehrotra's second-order term dlam_aff .* dt_aff. The
       // target never goes below a tenth of the complementarity tolerance: aiming lower buys nothing
       // and drives slacks to 1e-17, where W = lam / t swamps the Riccati factors in rounding.
       const double target = std::max(sigma * mu_, 0.1 * o.tol_complementarity);
-      for (detail::RiccatiStage& s : st_) {
-        s.res_c = s.mask.cwiseProduct(
-            ((s.lam.cwiseProduct(s.t) + s.dlam_aff.cwiseProduct(s.dt_aff)).array() - target)
-                .matrix());
+      for (Index i = 0; i < ni_all_; ++i) {
+        res_c_[i] = mask_[i] * ((lam_[i] * t_[i] + dlam_[i] * dt_[i]) - target);
       }
+      backward_vector(false);
     } else {
-      for (detail::RiccatiStage& s : st_) s.res_c.setZero();
+      // No inequalities: res_c = lam t = 0, and sweep 1's recursion is already the Newton step's.
+      std::fill(res_c_, res_c_ + ni_all_, 0.0);
     }
-    solve_newton(qp, false, true);
-    // A regularized factorization is only an approximation of the Newton matrix: refine more.
-    const int refinements = reg_now > 0.0 ? 1 + o.extra_refinement_steps : 1;
-    for (int r = 0; r < refinements; ++r) refine(qp);
-    if (stalled() && infeasibility_certificate(qp, true)) {
+    forward(false, true);
+    // A regularized factorization is only an approximation of the Newton matrix: refine it.
+    // Otherwise refine when the condensed barrier weights are large enough for the condensed
+    // solve to lose digits (W * eps beyond 1e-6 of the Hessian's scale), the case the refinement
+    // was written for.
+    int refinements = 0;
+    if (reg_now > 0.0) {
+      refinements = 1 + o.extra_refinement_steps;
+    } else if (o.refine_weight_ratio > 0.0) {
+      const double wmax = sd::amax(ng_all_, w_);
+      if (!(wmax <= o.refine_weight_ratio * cost_scale_)) refinements = 1;
+    } else {
+      refinements = 1;
+    }
+    for (int r = 0; r < refinements; ++r) refine();
+    if (stalled() && infeasibility_certificate(true)) {
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
-    if (unboundedness_certificate(qp)) {
+    if (unboundedness_certificate()) {
       return finish(SolveStatus::Unbounded, "dual infeasible (unbounded direction)");
     }
     double alpha = std::min(1.0, o.step_fraction * max_step());
     if (n_active_ > 0) alpha = centred_step(alpha);
-    double zmax = 0.0;
-    for (Index k = 0; k <= N; ++k) {
-      detail::RiccatiStage& s = st_[k];
-      s.z += alpha * s.dz;
-      s.pi += alpha * s.dpi;
-      s.lam += alpha * s.dlam;
-      s.t += alpha * s.dt;
-      zmax = std::max({zmax, inf_norm(s.z), inf_norm(s.pi), inf_norm(s.lam)});
+    for (Index i = 0; i < nz_all_; ++i) z_[i] += alpha * dz_[i];
+    for (Index i = 0; i < np_all_; ++i) pi_[i] += alpha * dpi_[i];
+    for (Index i = 0; i < ni_all_; ++i) {
+      lam_[i] += alpha * dlam_[i];
+      t_[i] += alpha * dt_[i];
     }
+    const double zmax =
+        nanmax(nanmax(sd::amax(nz_all_, z_), sd::amax(np_all_, pi_)), sd::amax(ni_all_, lam_));
     if (!(zmax <= o.divergence_limit)) {
       res.iterations = it + 1;
-      compute_residuals(qp);
-      if (stalled() && infeasibility_certificate(qp, false)) {
+      double unused = 0.0;
+      backward(false, false, unused);  // residuals only
+      if (stalled() && infeasibility_certificate(false)) {
         return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
       }
       return finish(SolveStatus::NumericalFailure, "iterates diverge without a certificate");

@@ -70,6 +70,10 @@ struct RiccatiIpmOptions {
   /// violation at most this, the slope below -sqrt(this).
   double unboundedness_tolerance = 1e-9;
   int extra_refinement_steps = 4;    ///< iterative refinements added when a factor was regularized
+  /// Without regularization, one step of iterative refinement runs only when the largest barrier
+  /// weight lam/t exceeds this times the cost's scale (the condensed solve then loses digits);
+  /// 0 refines every iteration (the behaviour before this option).
+  double refine_weight_ratio = 1e8;
   double divergence_limit = 1e20;    ///< |iterate| beyond this without a certificate: failure
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
@@ -89,40 +93,28 @@ struct RiccatiIpmResult {
 };
 
 namespace detail {
-/// One stage's preallocated workspace (private to the solver; in the header so that RiccatiIpm
-/// can hold them by value).
+/// One stage's sizes and views (private to the solver; in the header so that RiccatiIpm can hold
+/// them by value). Everything lives in RiccatiIpm's one aligned block of memory: the stage's
+/// matrices contiguously per stage, its vectors in horizon-long arrays (so that the step length,
+/// centrality and update loops run over the whole horizon at once); `o*` are offsets into those
+/// arrays, the pointers are bound by setup() (and re-bound after a copy of the solver).
 struct RiccatiStage {
   Index nx = 0, nu = 0, nx1 = 0, nbx = 0, nbu = 0, nb = 0, ng = 0, ni = 0;
-  Index nz = 0;  // nu + nx: the stage's primal vectors are stacked as z = [u; x]
-  // Iterate: primal z = [u; x], dynamics multiplier, and per inequality side [lower (ni); upper (ni)].
-  Vector z, pi, lam, t;
-  // Problem-side data of the inequalities: mask (1 active, 0 absent side) and bound d.
-  Vector mask, d;
-  // Residuals (res_z = [res_u; res_x]: stationarity).
-  Vector res_z, res_pi, res_t, res_c;
-  // Step.
-  Vector dz, dpi, dlam, dt, dlam_aff, dt_aff;
-  // g(z), g(dz), barrier weight W = lam_l/t_l + lam_u/t_u and its right-hand side v.
-  Vector gz, dgz, w, v;
+  Index nz = 0;   // nu + nx: the stage's primal vectors are stacked as z = [u; x]
+  int kind = 0;   // which size-specialized kernel serves the stage (0: the general one)
+  Index oz = 0;   // offset into the primal arrays (nz entries)
+  Index op = 0;   // offset into the dynamics arrays (nx1 entries)
+  Index oi = 0;   // offset into the inequality-side arrays (2 ni: [lower ni; upper ni])
+  Index og = 0;   // offset into the inequality-row arrays (ni)
+  Index om = 0;   // offset of the stage's matrices in the block
   // Stage data on z, contiguous (per solve): H = [R S; S' Q], H0 its lower triangle with Q
   // symmetrized, BA = [B A] (nx1 x nz), DC = [D C] (ng x nz).
-  Matrix H, H0, BA, DC;
+  double *H = nullptr, *H0 = nullptr, *BA = nullptr, *DC = nullptr;
   // Riccati factorization: M = [Rt St'; St Qt] + [B A]' P_next [B A] (lower), its partial
   // Cholesky F = [L; St' L^{-T}] with P in the trailing block (mirrored to full), scratch
   // PBA = P_next [B A] and GW = diag(w_g) [D C], and P0 = chol(P_0) (stage 0, free x_0 only).
-  Matrix M, F, PBA, GW, P0;
-  // Vector recursion: lp = [L^{-1} (rt + B' Pbp); p], Pbp = P_next b + p_next.
-  Vector lp, Pbp;
-  // Iterative refinement: residual of the Newton system and the saved first solution.
-  Vector rho_z, rho_pi, sdz, sdpi, sdlam, sdt;
-  // Scratch for the certificates.
-  Vector sz, hz;
-
-  // The u and x parts of a vector on z = [u; x].
-  auto us(Vector& a) const { return a.head(nu); }
-  auto us(const Vector& a) const { return a.head(nu); }
-  auto xs(Vector& a) const { return a.segment(nu, nx); }
-  auto xs(const Vector& a) const { return a.segment(nu, nx); }
+  double *M = nullptr, *F = nullptr, *PBA = nullptr, *GW = nullptr, *P0 = nullptr;
+  Index* idxb = nullptr;  // nb: box row i bounds z[idxb[i]] ([idxbu; nu + idxbx])
 };
 }  // namespace detail
 
@@ -150,32 +142,50 @@ class RiccatiIpm {
   void set_time_limit(double seconds) { options_.max_time_s = seconds; }
 
  private:
+  friend struct RiccatiIpmKernels;
   RiccatiIpmResult run(const OcpQp& qp, OcpQpSolution& solution, bool warm);
   bool same_dims(const OcpQpDims& d) const;
+  void bind();
   void load_data(const OcpQp& qp);
   void init_cold(const OcpQp& qp);
   void init_warm(const OcpQp& qp, const OcpQpSolution& guess);
-  void compute_gz(const OcpQp& qp, Index k, const Vector& z, Vector& out) const;
-  void add_gt(const OcpQp& qp, Index k, const Vector& y, Vector& out_z) const;
-  void compute_residuals(const OcpQp& qp);
-  bool factorize(const OcpQp& qp, double& reg_used);
-  void solve_newton(const OcpQp& qp, bool correction, bool need_dpi);
-  void refine(const OcpQp& qp);
+  bool backward(bool factor, bool predictor, double& reg_used);
+  void backward_vector(bool correction);
+  void forward(bool correction, bool need_dpi);
+  void refine();
   double max_step() const;
   double centred_step(double alpha) const;
-  bool infeasibility_certificate(const OcpQp& qp, bool use_step);
-  bool unboundedness_certificate(const OcpQp& qp);
-  double objective_value(const OcpQp& qp);
-  void store(const OcpQp& qp, OcpQpSolution& solution) const;
+  bool infeasibility_certificate(bool use_step);
+  bool unboundedness_certificate();
+  double objective_value();
+  void store(OcpQpSolution& solution) const;
 
   RiccatiIpmOptions options_;
   OcpQpDims dims_;
   bool is_setup_ = false;
   std::vector<detail::RiccatiStage> st_;
+  Vector mem_;                  // the one block: every array and matrix below points into it
+  const double* bound_ = nullptr;  // mem_.data() when the pointers were bound
+  std::vector<Index> idx_;      // the stages' idxb
+  Index nz_all_ = 0, np_all_ = 0, ni_all_ = 0, ng_all_ = 0;  // array lengths over the horizon
+  // Horizon-long arrays (stage k at its offsets). Primal (nz): iterate, step, saved step, [r; q],
+  // stationarity residual, Riccati vector lp = [L^{-1}(rt + B'Pbp); p], refinement residual,
+  // scratch. Dynamics (nx1): multiplier, step, saved step, b, residual, P_next b + p_next,
+  // refinement residual. Sides (2 ni): lam, t, steps, saved steps, mask (1 finite, 0 absent side),
+  // bound d (0 on absent sides), residuals res_t, res_c, and 1 / t. Rows (ni): g(z), g(dz), W, rhs v.
+  double *z_ = nullptr, *dz_ = nullptr, *sdz_ = nullptr, *hv_ = nullptr, *res_z_ = nullptr,
+         *lp_ = nullptr, *rho_z_ = nullptr, *sz_ = nullptr, *hz_ = nullptr;
+  double *pi_ = nullptr, *dpi_ = nullptr, *sdpi_ = nullptr, *b_ = nullptr, *res_pi_ = nullptr,
+         *pbp_ = nullptr, *rho_pi_ = nullptr;
+  double *lam_ = nullptr, *t_ = nullptr, *tinv_ = nullptr, *dlam_ = nullptr, *dt_ = nullptr, *sdlam_ = nullptr,
+         *sdt_ = nullptr, *mask_ = nullptr, *d_ = nullptr, *res_t_ = nullptr, *res_c_ = nullptr;
+  double *gz_ = nullptr, *dgz_ = nullptr, *w_ = nullptr, *v_ = nullptr;
   Index n_active_ = 0;  // number of finite inequality sides
   double cost_scale_ = 1.0;  // max(1, largest |entry| of Q, S, R, q, r)
   double mu_ = 0.0;
   double res_stat_ = 0.0, res_eq_ = 0.0, res_ineq_ = 0.0, res_comp_ = 0.0;
+  double gap_ = 0.0;  // sum lam t at the last residual evaluation
+  bool factor_failed_ = false;
 };
 
 }  // namespace nmpc

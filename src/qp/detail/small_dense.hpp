@@ -4,6 +4,10 @@
 // blocked GEMV/GEMM kernels, whose setup costs more than the arithmetic. These plain loops inline
 // into the caller; they allocate nothing and do not check sizes (the caller's dims are trusted).
 // Column-major throughout: A(i, j) = A[i + j * lda].
+//
+// RiccatiIpm calls them with compile-time sizes for the small stage sizes (its size-specialized
+// kernels): the loops then have constant trip counts, and NMPC_UNROLL lets GCC unroll them
+// completely at -O2 (which, without the pragma, only unrolls when the code does not grow).
 #pragma once
 
 #include "nmpc/core/types.hpp"
@@ -11,14 +15,22 @@
 #include <cmath>
 #include <limits>
 
+#if defined(__GNUC__) && !defined(__clang__)
+#define NMPC_UNROLL _Pragma("GCC unroll 8")
+#else
+#define NMPC_UNROLL
+#endif
+
 namespace nmpc::detail::small {
 
 /// y += alpha A x, A m x n. Row by row, each y_i + alpha (sum_j a_ij x_j) accumulated in a
 /// register: at these sizes a column sweep (axpy) would chain every update through memory.
 inline void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                    double* y) {
+  NMPC_UNROLL
   for (Index i = 0; i < m; ++i) {
     double s = 0.0;
+    NMPC_UNROLL
     for (Index j = 0; j < n; ++j) s += A[i + j * lda] * x[j];
     y[i] += alpha * s;
   }
@@ -27,9 +39,11 @@ inline void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, c
 /// y += alpha A' x, A m x n (y has n entries).
 inline void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                    double* y) {
+  NMPC_UNROLL
   for (Index j = 0; j < n; ++j) {
     const double* a = A + j * lda;
     double s = 0.0;
+    NMPC_UNROLL
     for (Index i = 0; i < m; ++i) s += a[i] * x[i];
     y[j] += alpha * s;
   }
@@ -38,17 +52,21 @@ inline void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, c
 /// C += A B, A m x k, B k x n, C m x n.
 inline void gemm_nn(Index m, Index n, Index k, const double* A, Index lda, const double* B,
                     Index ldb, double* C, Index ldc) {
+  NMPC_UNROLL
   for (Index j = 0; j < n; ++j) gemv_n(m, k, 1.0, A, lda, B + j * ldb, C + j * ldc);
 }
 
 /// Lower triangle of C += A' B, A k x n, B k x n, C n x n (entries i >= j only).
 inline void gemm_tn_lower(Index n, Index k, const double* A, Index lda, const double* B,
                           Index ldb, double* C, Index ldc) {
+  NMPC_UNROLL
   for (Index j = 0; j < n; ++j) {
     const double* b = B + j * ldb;
+    NMPC_UNROLL
     for (Index i = j; i < n; ++i) {
       const double* a = A + i * lda;
       double s = 0.0;
+      NMPC_UNROLL
       for (Index l = 0; l < k; ++l) s += a[l] * b[l];
       C[i + j * ldc] += s;
     }
@@ -60,25 +78,32 @@ inline void gemm_tn_lower(Index n, Index k, const double* A, Index lda, const do
 /// L and S L^{-T}), and the trailing lower triangle becomes the Schur complement
 /// Q - S R^{-1} S'. nc = n is a full Cholesky. Returns false at the first pivot that is not
 /// positive (like Eigen::LLT, a NaN pivot passes). Left-looking, in Eigen::LLT's operation order.
-inline bool potrf_lower(Index n, Index nc, double* A, Index lda) {
+[[gnu::always_inline]] inline bool potrf_lower(Index n, Index nc, double* A, Index lda) {
+  NMPC_UNROLL
   for (Index k = 0; k < nc; ++k) {
     double* ak = A + k * lda;
     double x = 0.0;
+    NMPC_UNROLL
     for (Index l = 0; l < k; ++l) x += A[k + l * lda] * A[k + l * lda];
     x = ak[k] - x;
     if (x <= 0.0) return false;
     x = std::sqrt(x);
     ak[k] = x;
+    NMPC_UNROLL
     for (Index i = k + 1; i < n; ++i) {
       double s = 0.0;
+      NMPC_UNROLL
       for (Index l = 0; l < k; ++l) s += A[i + l * lda] * A[k + l * lda];
       ak[i] = (ak[i] - s) / x;
     }
   }
   // Schur complement update of the trailing block by the computed columns.
+  NMPC_UNROLL
   for (Index j = nc; j < n; ++j) {
+    NMPC_UNROLL
     for (Index i = j; i < n; ++i) {
       double s = 0.0;
+      NMPC_UNROLL
       for (Index l = 0; l < nc; ++l) s += A[i + l * lda] * A[j + l * lda];
       A[i + j * lda] -= s;
     }
@@ -88,25 +113,31 @@ inline bool potrf_lower(Index n, Index nc, double* A, Index lda) {
 
 /// Copies the strict lower triangle of the n x n block A onto its upper triangle.
 inline void mirror_lower(Index n, double* A, Index lda) {
+  NMPC_UNROLL
   for (Index j = 0; j < n; ++j) {
+    NMPC_UNROLL
     for (Index i = j + 1; i < n; ++i) A[j + i * lda] = A[i + j * lda];
   }
 }
 
 /// x = L^{-1} x, L n x n lower triangular.
 inline void trsv_ln(Index n, const double* L, Index ldl, double* x) {
+  NMPC_UNROLL
   for (Index j = 0; j < n; ++j) {
     const double* lj = L + j * ldl;
     const double xj = x[j] /= lj[j];
+    NMPC_UNROLL
     for (Index i = j + 1; i < n; ++i) x[i] -= lj[i] * xj;
   }
 }
 
 /// x = L^{-T} x, L n x n lower triangular.
 inline void trsv_lt(Index n, const double* L, Index ldl, double* x) {
+  NMPC_UNROLL
   for (Index i = n - 1; i >= 0; --i) {
     const double* li = L + i * ldl;
     double s = x[i];
+    NMPC_UNROLL
     for (Index l = i + 1; l < n; ++l) s -= li[l] * x[l];
     x[i] = s / li[i];
   }
@@ -116,6 +147,7 @@ inline void trsv_lt(Index n, const double* L, Index ldl, double* x) {
 inline double amax(Index n, const double* x) {
   double m = 0.0;
   bool nan = false;
+  NMPC_UNROLL
   for (Index i = 0; i < n; ++i) {  // branch-free body: maxsd and a flag
     const double a = std::abs(x[i]);
     m = a > m ? a : m;

@@ -84,7 +84,7 @@ TEST(RiccatiIpm, UnconstrainedLqMatchesDenseKkt) {
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     OcpQpSolution sol;
     const RiccatiIpmResult res = solve_cold(qp, sol);
-    ASSERT_EQ(res.status, SolveStatus::Solved);
+    ASSERT_EQ(res.status, SolveStatus::Solved) << res.message << " it " << res.iterations << " stat " << res.res_stationarity << " eq " << res.res_equality;
     EXPECT_LE(res.iterations, 1);
     // Dense KKT: variables [x_0 u_0 ... x_N u_N], multipliers of dynamics (and of x_0 = x0).
     const OcpQpDims& d = qp.dims;
