@@ -15,6 +15,7 @@
 #include <benchmark/benchmark.h>
 
 #include <cmath>
+#include <cstdlib>
 
 namespace {
 
@@ -220,7 +221,9 @@ OcpQp chain18_qp() {
 }
 
 void run(benchmark::State& state, const OcpQp& qp) {
-  nmpc::RiccatiIpm ipm;
+  nmpc::RiccatiIpmOptions o;
+  if (const char* r = std::getenv("NMPC_BENCH_REFINE_RATIO")) o.refine_weight_ratio = std::atof(r);
+  nmpc::RiccatiIpm ipm(o);
   ipm.setup(qp.dims);
   nmpc::OcpQpSolution sol(qp.dims);
   int iterations = 0;

@@ -31,6 +31,9 @@ namespace {
 
 constexpr double kBig = 1e300;
 constexpr std::size_t kStallWindow = 4;  // iterations over which the primal residual must stall
+// From this next-stage state size on, the general kernel's Riccati products go to Eigen's
+// blocked kernels (below it, the plain loops of small_dense.hpp are faster).
+constexpr Index kEigenBlock = 8;
 
 namespace sd = detail::small;
 
@@ -234,10 +237,22 @@ struct RiccatiIpmKernels {
     if (k < N) {
       const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
       const Index nx1 = n.nx1;
-      NMPC_UNROLL
-      for (Index i = 0; i < nx1 * nz; ++i) s.PBA[i] = 0.0;
-      sd::gemm_nn(nx1, nz, nx1, fac_P(n1), n1.nz, s.BA, nx1, s.PBA, nx1);
-      sd::gemm_tn_lower(nz, nx1, s.BA, nx1, s.PBA, nx1, M, nz);
+      if (S::nx < 0 && nx1 >= kEigenBlock) {
+        // Past the small sizes: Eigen's blocked, vectorized products in place (no temporaries:
+        // noalias, and a triangular destination for the symmetric update).
+        using Stride = Eigen::OuterStride<>;
+        const Eigen::Map<const Matrix, 0, Stride> P(fac_P(n1), nx1, nx1, Stride(n1.nz));
+        const Eigen::Map<const Matrix> BA(s.BA, nx1, nz);
+        Eigen::Map<Matrix> PBA(s.PBA, nx1, nz);
+        Eigen::Map<Matrix> Mm(M, nz, nz);
+        PBA.noalias() = P * BA;
+        Mm.triangularView<Eigen::Lower>() += BA.transpose() * PBA;
+      } else {
+        NMPC_UNROLL
+        for (Index i = 0; i < nx1 * nz; ++i) s.PBA[i] = 0.0;
+        sd::gemm_nn(nx1, nz, nx1, fac_P(n1), n1.nz, s.BA, nx1, s.PBA, nx1);
+        sd::gemm_tn_lower(nz, nx1, s.BA, nx1, s.PBA, nx1, M, nz);
+      }
     }
     const double reg0 = q.options_.regularization, reg_max = q.options_.max_regularization;
     // The first attempt inline (at compile-time sizes); the regularized retries out of line.
@@ -521,6 +536,20 @@ bool RiccatiIpm::same_dims(const OcpQpDims& d) const {
          d.x0_fixed == dims_.x0_fixed;
 }
 
+void RiccatiIpm::shift(const OcpQpDims& dims, OcpQpSolution& sol) {
+  (void)dims;  // the sizes are the solution's own; a stage pair whose sizes differ is skipped
+  // (so u[N-1] keeps its value when u[N] is empty: the last real input is repeated).
+  auto shift_one = [](std::vector<Vector>& v) {
+    for (std::size_t k = 0; k + 1 < v.size(); ++k) {
+      if (v[k].size() == v[k + 1].size()) v[k] = v[k + 1];  // equal sizes: no allocation
+    }
+  };
+  for (std::vector<Vector>* v : {&sol.x, &sol.u, &sol.pi, &sol.lam_lbx, &sol.lam_ubx, &sol.lam_lbu,
+                                 &sol.lam_ubu, &sol.lam_lg, &sol.lam_ug}) {
+    shift_one(*v);
+  }
+}
+
 RiccatiIpmResult RiccatiIpm::solve(const OcpQp& qp, OcpQpSolution& solution) {
   return run(qp, solution, false);
 }
@@ -783,14 +812,13 @@ double RiccatiIpm::centred_step(double alpha) const {
   return alpha;
 }
 
-double RiccatiIpm::max_step() const {
-  double alpha = kBig;
+// min(cap, the largest alpha keeping t + alpha dt >= 0 and lam + alpha dlam >= 0). A side is
+// divided only when it cuts the current alpha (a few times per call, not twice per side).
+double RiccatiIpm::max_step(double cap) const {
+  double alpha = cap;
   for (Index i = 0; i < ni_all_; ++i) {
-    // Selects instead of branches: the signs of the step are unpredictable.
-    const double at = dt_[i] < 0.0 ? -t_[i] / dt_[i] : kBig;
-    const double al = dlam_[i] < 0.0 ? -lam_[i] / dlam_[i] : kBig;
-    alpha = std::min(alpha, at);
-    alpha = std::min(alpha, al);
+    if (t_[i] + alpha * dt_[i] < 0.0) alpha = std::min(alpha, -t_[i] / dt_[i]);
+    if (lam_[i] + alpha * dlam_[i] < 0.0) alpha = std::min(alpha, -lam_[i] / dlam_[i]);
   }
   return alpha;
 }
@@ -956,8 +984,12 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
   // residual stalls (it cannot reach zero on an infeasible problem, and it falls by orders of
   // magnitude within a few iterations on a feasible one). This guards against rounding-made
   // "certificates" on badly scaled feasible problems.
-  std::array<double, kStallWindow> primal_hist{};
+  std::array<double, kStallWindow> primal_hist{}, dual_hist{};
   primal_hist.fill(kBig);
+  dual_hist.fill(kBig);
+  auto dual_stalled = [&]() {
+    return res_stat_ > o.tol_stationarity * cost_scale_ && res_stat_ > 0.1 * dual_hist.front();
+  };
   auto stalled = [&]() {
     const double now = std::max(res_eq_, res_ineq_);
     return now > std::max(o.tol_equality, o.tol_inequality) && now > 0.1 * primal_hist.front();
@@ -971,6 +1003,8 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     res.iterations = it;
     std::rotate(primal_hist.begin(), primal_hist.begin() + 1, primal_hist.end());
     primal_hist.back() = std::max(res_eq_, res_ineq_);
+    std::rotate(dual_hist.begin(), dual_hist.begin() + 1, dual_hist.end());
+    dual_hist.back() = res_stat_;
     if (!(std::isfinite(res_stat_) && std::isfinite(res_eq_) && std::isfinite(res_ineq_) &&
           std::isfinite(res_comp_))) {
       return finish(SolveStatus::NumericalFailure, "non-finite iterate");
@@ -993,13 +1027,14 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     if (n_active_ > 0) {
       // Predictor (affine scaling, target lam_i t_i = 0): its recursion ran in sweep 1.
       forward(false, false);
-      const double a_aff = std::min(1.0, max_step());
+      const double a_aff = max_step(1.0);
       double gap_aff = 0.0;
       for (Index i = 0; i < ni_all_; ++i) {
         gap_aff += (lam_[i] + a_aff * dlam_[i]) * (t_[i] + a_aff * dt_[i]);
       }
       const double mu_aff = gap_aff / m;
-      const double sigma = mu_ > 0.0 ? std::clamp(std::pow(mu_aff / mu_, 3.0), 0.0, 1.0) : 0.0;
+      const double ratio = mu_aff / mu_;
+      const double sigma = mu_ > 0.0 ? std::clamp(ratio * ratio * ratio, 0.0, 1.0) : 0.0;
       // Corrector: centring sigma mu plus Mehrotra's second-order term dlam_aff .* dt_aff. The
       // target never goes below a tenth of the complementarity tolerance: aiming lower buys nothing
       // and drives slacks to 1e-17, where W = lam / t swamps the Riccati factors in rounding.
@@ -1030,10 +1065,13 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     if (stalled() && infeasibility_certificate(true)) {
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
-    if (unboundedness_certificate()) {
+    // The recession test only when the Newton matrix needed a shift (a direction of zero
+    // curvature) or stationarity stalls: on a bounded problem neither lasts.
+    if ((reg_now > 0.0 || dual_stalled()) && unboundedness_certificate()) {
       return finish(SolveStatus::Unbounded, "dual infeasible (unbounded direction)");
     }
-    double alpha = std::min(1.0, o.step_fraction * max_step());
+    double alpha = o.step_fraction * max_step(1.0 / o.step_fraction);
+    alpha = std::min(1.0, alpha);
     if (n_active_ > 0) alpha = centred_step(alpha);
     for (Index i = 0; i < nz_all_; ++i) z_[i] += alpha * dz_[i];
     for (Index i = 0; i < np_all_; ++i) pi_[i] += alpha * dpi_[i];

@@ -4,7 +4,12 @@
 // returned primal-dual point (checked by the independent kkt_errors, not by the solver's own
 // residuals); and agree with IPOPT's solution to 1e-6 relative to the solution's scale in x, u
 // and in the multipliers. The families differ in size, stage-varying dims, x0 fixed / free,
-// general constraints and a terminal input.
+// general constraints and a terminal input; two are semidefinite (a zero eigenvalue in every
+// stage Hessian) and badly scaled (variables, rows and cost scaled by factors in 0.1 .. 10).
+//
+// Counts: by default 2,634 instances (about 35 s here); with NMPC_QP_CROSSCHECK_FULL=1 in the
+// environment 10,000 (the same seeds, more instances per family; the first instances are the
+// default run's), about two minutes here. Every instance must pass in both.
 #include "nmpc/nlp/ipopt_solver.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
@@ -14,6 +19,7 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -54,6 +60,12 @@ RiccatiIpmOptions tight_options() {
   return o;
 }
 
+RiccatiIpmOptions badly_scaled_options() {
+  RiccatiIpmOptions o = tight_options();
+  o.tol_complementarity = 1e-10;
+  return o;
+}
+
 // Number of inequality sides with a multiplier above 1e-6: the optimum is on those bounds.
 int active_count(const OcpQpSolution& s) {
   int n = 0;
@@ -66,7 +78,8 @@ int active_count(const OcpQpSolution& s) {
 // gtest's ASSERT_* return from the function: hence the report is an output parameter.
 void run_family(const char* name, unsigned seed, int count,
                 const std::function<RandomQpSpec(std::mt19937&, int)>& make_spec,
-                FamilyReport& rep) {
+                FamilyReport& rep, double scale_spread = 0.0,
+                const RiccatiIpmOptions& options = tight_options(), double agree = 1e-6) {
   std::mt19937 rng(seed);
   rep = FamilyReport{};
   const std::unique_ptr<IpoptSolver> oracle = make_exact_ipopt();
@@ -74,9 +87,10 @@ void run_family(const char* name, unsigned seed, int count,
   long it_sum = 0;
   for (int n = 0; n < count; ++n) {
     const RandomQpSpec spec = make_spec(rng, n);
-    const OcpQp qp = test::random_feasible_qp(rng, spec);
+    const OcpQp base = test::random_feasible_qp(rng, spec);
+    const OcpQp qp = scale_spread > 0.0 ? test::badly_scaled(rng, base, scale_spread) : base;
     SCOPED_TRACE(std::string(name) + " instance " + std::to_string(n));
-    RiccatiIpm ipm(tight_options());
+    RiccatiIpm ipm(options);
     ipm.setup(qp.dims);
     OcpQpSolution sol(qp.dims);
     const RiccatiIpmResult res = ipm.solve(qp, sol);
@@ -99,9 +113,9 @@ void run_family(const char* name, unsigned seed, int count,
     const double dp = test::primal_difference(sol, ref_sol) / test::primal_scale(ref_sol);
     const double dd = test::dual_difference(sol, ref_sol) / mult;
     const test::KktErrors er = test::kkt_errors(qp, ref_sol);
-    EXPECT_LE(dp, 1e-6) << "ipopt kkt: stat " << er.stationarity << " dyn " << er.dynamics << " primal " << er.primal << " dual " << er.dual << " comp " << er.complementarity << " | ours " << e.max();
-    EXPECT_LE(dd, 1e-6);
-    EXPECT_NEAR(res.objective, ref.objective, 1e-6 * std::max(1.0, std::abs(ref.objective)));
+    EXPECT_LE(dp, agree) << "ipopt kkt: stat " << er.stationarity << " dyn " << er.dynamics << " primal " << er.primal << " dual " << er.dual << " comp " << er.complementarity << " | ours " << e.max();
+    EXPECT_LE(dd, agree);
+    EXPECT_NEAR(res.objective, ref.objective, agree * std::max(1.0, std::abs(ref.objective)));
 
     rep.instances += 1;
     rep.with_active += active_count(sol) > 0 ? 1 : 0;
@@ -118,6 +132,12 @@ void run_family(const char* name, unsigned seed, int count,
               rep.max_kkt, rep.mean_iterations, rep.max_iterations);
 }
 
+// The instance count of a family: `normal` in ctest, `full` with NMPC_QP_CROSSCHECK_FULL=1.
+int count(int normal, int full) {
+  const char* e = std::getenv("NMPC_QP_CROSSCHECK_FULL");
+  return e != nullptr && std::string(e) == "1" ? full : normal;
+}
+
 // The families must exercise the inequality machinery: most optima have active constraints.
 void expect_mostly_active(const FamilyReport& rep) {
   EXPECT_GT(rep.instances, 0);
@@ -126,7 +146,7 @@ void expect_mostly_active(const FamilyReport& rep) {
 
 TEST(QpVsIpopt, SmallUniformDims) {
   FamilyReport rep;
-  run_family("small", 101, 1200, [](std::mt19937& rng, int n) {
+  run_family("small", 101, count(1200, 5000), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 20);
     s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
@@ -140,7 +160,7 @@ TEST(QpVsIpopt, SmallUniformDims) {
 
 TEST(QpVsIpopt, StageVaryingDims) {
   FamilyReport rep;
-  run_family("stage-varying", 202, 600, [](std::mt19937& rng, int n) {
+  run_family("stage-varying", 202, count(600, 1500), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 2, 30);
     s.nx_min = test::uniform_index(rng, 1, 4);
@@ -156,7 +176,7 @@ TEST(QpVsIpopt, StageVaryingDims) {
 
 TEST(QpVsIpopt, TerminalInputAndOneSidedBounds) {
   FamilyReport rep;
-  run_family("terminal-u", 303, 60, [](std::mt19937& rng, int n) {
+  run_family("terminal-u", 303, count(60, 300), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 15);
     s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
@@ -172,7 +192,7 @@ TEST(QpVsIpopt, TerminalInputAndOneSidedBounds) {
 
 TEST(QpVsIpopt, MediumSizes) {
   FamilyReport rep;
-  run_family("medium", 404, 150, [](std::mt19937& rng, int n) {
+  run_family("medium", 404, count(150, 300), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 20, 60);
     s.nx_min = s.nx_max = test::uniform_index(rng, 4, 10);
@@ -186,7 +206,7 @@ TEST(QpVsIpopt, MediumSizes) {
 
 TEST(QpVsIpopt, LargeSizes) {
   FamilyReport rep;
-  run_family("large", 505, 24, [](std::mt19937& rng, int n) {
+  run_family("large", 505, count(24, 50), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 50, 100);
     s.nx_min = s.nx_max = test::uniform_index(rng, 10, 20);
@@ -195,6 +215,51 @@ TEST(QpVsIpopt, LargeSizes) {
     s.x0_fixed = n % 2 == 0;
     return s;
   }, rep);
+  expect_mostly_active(rep);
+}
+
+// A zero eigenvalue in every stage Hessian (hess_min = 0); every variable boxed on both sides,
+// so that the optimum exists (and, for generic data, is unique).
+TEST(QpVsIpopt, SemidefiniteHessians) {
+  FamilyReport rep;
+  run_family("semidefinite", 606, count(300, 1500), [](std::mt19937& rng, int n) {
+    RandomQpSpec s;
+    s.N = test::uniform_index(rng, 1, 20);
+    s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
+    s.nu_min = s.nu_max = test::uniform_index(rng, 1, 3);
+    s.ng_max = test::uniform_index(rng, 0, 2);
+    s.hess_min = 0.0;
+    s.hess_max = 10.0;
+    s.box_fraction = 1.0;
+    s.one_sided = 0.0;
+    s.x0_fixed = n % 2 == 0;
+    return s;
+  }, rep);
+  expect_mostly_active(rep);
+}
+
+// Variables, general rows and the cost scaled by factors log-uniform in [0.1, 10], on Hessians
+// whose eigenvalues spread over 1e-2 .. 1e2. The complementarity tolerance is 1e-10 instead of
+// the other families' 1e-12: aiming at 1e-12 drives slacks to where W = lam / t swamps the
+// Riccati factors of these problems (2 in 1,350 then fail near the solution with an indefinite
+// factor). (At factors in [1e-2, 1e2] about 1 in 100 instances fails at the tight tolerances,
+// and 1 in 1,350 takes the iteration cap at the default ones, as before the kernels changed:
+// the IPM's robustness on badly scaled data, left to its own issue; ocp_qp.hpp asks for such
+// problems to be scaled first.)
+TEST(QpVsIpopt, BadlyScaled) {
+  FamilyReport rep;
+  run_family("badly-scaled", 707, count(300, 1350), [](std::mt19937& rng, int n) {
+    RandomQpSpec s;
+    s.N = test::uniform_index(rng, 1, 20);
+    s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
+    s.nu_min = s.nu_max = test::uniform_index(rng, 1, 3);
+    s.ng_max = test::uniform_index(rng, 0, 2);
+    s.hess_min = 1e-2;
+    s.hess_max = 1e2;
+    s.log_spread = true;
+    s.x0_fixed = n % 2 == 0;
+    return s;
+  }, rep, 10.0, badly_scaled_options());
   expect_mostly_active(rep);
 }
 

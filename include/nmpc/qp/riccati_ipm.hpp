@@ -13,6 +13,7 @@
 //     RiccatiIpmResult res = ipm.solve(qp, sol); // allocates nothing
 //     ... next MPC step: shift sol, change qp's data ...
 //     res = ipm.solve_warm(qp, sol);             // sol is the initial guess and the answer
+//     (or RiccatiIpm::shift(qp.dims, sol) first: the previous plan moved one stage forward)
 //
 // Outcomes: Solved (all four KKT residuals below their tolerances), MaxIterations, Infeasible
 // (the dual iterate is a Farkas certificate: E'pi - G'(lam_l - lam_u) ~ 0 with a positive value),
@@ -135,6 +136,12 @@ class RiccatiIpm {
   /// x[0] of the guess is replaced by qp.x0.
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
 
+  /// Shifts `solution` (sized for `dims`) one stage towards the start of the horizon, the warm
+  /// start of the next MPC step (a receding horizon): stage k takes stage k+1's x, u, pi and
+  /// multipliers wherever their sizes agree, and the last stage of each keeps its own value (it
+  /// is duplicated). Then solve_warm(). Allocates nothing.
+  static void shift(const OcpQpDims& dims, OcpQpSolution& solution);
+
   const RiccatiIpmOptions& options() const { return options_; }
   const OcpQpDims& dims() const { return dims_; }
   /// Sets options().max_time_s for the next solves (an SQP hands each QP what is left of its
@@ -153,7 +160,7 @@ class RiccatiIpm {
   void backward_vector(bool correction);
   void forward(bool correction, bool need_dpi);
   void refine();
-  double max_step() const;
+  double max_step(double cap) const;
   double centred_step(double alpha) const;
   bool infeasibility_certificate(bool use_step);
   bool unboundedness_certificate();

@@ -159,6 +159,58 @@ inline OcpQp random_feasible_qp(std::mt19937& rng, const RandomQpSpec& sp,
   return qp;
 }
 
+/// The same QP in scaled variables x = diag(sx_k) xs, u = diag(su_k) us, with scale factors
+/// log-uniform in [1/spread, spread] per component and stage, every general row multiplied by a
+/// factor from the same range and the cost by one: a badly scaled twin with the same optimum (up
+/// to the scaling) for a solver without its own scaling.
+inline OcpQp badly_scaled(std::mt19937& rng, const OcpQp& qp, double spread) {
+  OcpQp s = qp;
+  const OcpQpDims& d = qp.dims;
+  auto factor = [&]() { return std::exp(uniform(rng, -std::log(spread), std::log(spread))); };
+  std::vector<Vector> sx(d.N + 1), su(d.N + 1);
+  for (Index k = 0; k <= d.N; ++k) {
+    sx[k].resize(d.nx[k]);
+    su[k].resize(d.nu[k]);
+    for (Index i = 0; i < d.nx[k]; ++i) sx[k][i] = factor();
+    for (Index i = 0; i < d.nu[k]; ++i) su[k][i] = factor();
+  }
+  const double cost = factor();
+  for (Index k = 0; k <= d.N; ++k) {
+    const auto Sx = sx[k].asDiagonal();
+    const auto Su = su[k].asDiagonal();
+    s.Q[k] = cost * (Sx * qp.Q[k] * Sx);
+    s.R[k] = cost * (Su * qp.R[k] * Su);
+    s.S[k] = cost * (Su * qp.S[k] * Sx);
+    s.q[k] = cost * (Sx * qp.q[k]);
+    s.r[k] = cost * (Su * qp.r[k]);
+    if (k < d.N) {
+      const Vector inv = sx[k + 1].cwiseInverse();
+      s.A[k] = inv.asDiagonal() * qp.A[k] * Sx;
+      s.B[k] = inv.asDiagonal() * qp.B[k] * Su;
+      s.b[k] = inv.asDiagonal() * qp.b[k];
+    }
+    for (Index i = 0; i < d.nbx[k]; ++i) {
+      const double f = sx[k][qp.idxbx[k][i]];
+      s.lbx[k][i] = qp.lbx[k][i] / f;
+      s.ubx[k][i] = qp.ubx[k][i] / f;
+    }
+    for (Index i = 0; i < d.nbu[k]; ++i) {
+      const double f = su[k][qp.idxbu[k][i]];
+      s.lbu[k][i] = qp.lbu[k][i] / f;
+      s.ubu[k][i] = qp.ubu[k][i] / f;
+    }
+    for (Index i = 0; i < d.ng[k]; ++i) {
+      const double f = factor();
+      s.C[k].row(i) = f * (qp.C[k].row(i) * Sx);
+      s.D[k].row(i) = f * (qp.D[k].row(i) * Su);
+      s.lg[k][i] = f * qp.lg[k][i];
+      s.ug[k][i] = f * qp.ug[k][i];
+    }
+  }
+  s.x0 = qp.x0.cwiseQuotient(sx[0]);
+  return s;
+}
+
 /// KKT residuals of a primal-dual point, computed independently of any solver.
 struct KktErrors {
   double stationarity = 0;    ///< max |grad_z L| over the free variables

@@ -84,7 +84,7 @@ TEST(RiccatiIpm, UnconstrainedLqMatchesDenseKkt) {
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     OcpQpSolution sol;
     const RiccatiIpmResult res = solve_cold(qp, sol);
-    ASSERT_EQ(res.status, SolveStatus::Solved) << res.message << " it " << res.iterations << " stat " << res.res_stationarity << " eq " << res.res_equality;
+    ASSERT_EQ(res.status, SolveStatus::Solved) << res.message;
     EXPECT_LE(res.iterations, 1);
     // Dense KKT: variables [x_0 u_0 ... x_N u_N], multipliers of dynamics (and of x_0 = x0).
     const OcpQpDims& d = qp.dims;
@@ -419,6 +419,123 @@ TEST(RiccatiIpm, WarmStartReducesIterationsOnPerturbedProblems) {
   EXPECT_LT(warm, cold);
 }
 
+// Receding horizon: a sequence of MPC steps on one LTI problem, x0 of each step the previous
+// plan's x_1 slightly disturbed. Warm starts from the previous plan shifted by one stage
+// (RiccatiIpm::shift) against the unshifted plan and cold starts: all reach the same answer, and
+// both warm starts save iterations over cold ones. (Here the unshifted plan is the better guess:
+// these random problems pull the end of the horizon away from the steady state, and the shift
+// moves that end effect one stage early. The counts are printed for the record.)
+TEST(RiccatiIpm, ShiftedWarmStartOnARecedingHorizon) {
+  std::mt19937 rng(91);
+  long cold = 0, warm = 0, shifted = 0;
+  int steps = 0;
+  for (int n = 0; n < 20; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 8, 30);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 4);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 2);
+    sp.ng_max = 0;
+    sp.x0_fixed = true;
+    OcpQp qp = test::random_feasible_qp(rng, sp);
+    // Time-invariant data (stage 0's), so that a shifted plan is a plan of the same problem.
+    for (Index k = 1; k <= qp.dims.N; ++k) {
+      if (k < qp.dims.N) {
+        qp.A[k] = qp.A[0];
+        qp.B[k] = qp.B[0];
+        qp.b[k] = qp.b[0];
+        qp.R[k] = qp.R[0];
+        qp.S[k] = qp.S[0];
+        qp.r[k] = qp.r[0];
+      }
+      qp.Q[k] = qp.Q[0];
+      qp.q[k] = qp.q[0];
+    }
+    // Loose bounds (on a unit box around the origin, plus the stage-0 data's) keep every step feasible.
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      for (Index i = 0; i < qp.dims.nbu[k]; ++i) {
+        qp.lbu[k][i] = -1.0;
+        qp.ubu[k][i] = 1.0;
+      }
+      for (Index i = 0; i < qp.dims.nbx[k]; ++i) {
+        qp.lbx[k][i] = -kInf;
+        qp.ubx[k][i] = kInf;
+      }
+    }
+    qp.x0 = test::random_vector(rng, qp.dims.nx[0], 1.0);
+    RiccatiIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution plan(qp.dims), plain(qp.dims), cold_sol(qp.dims);
+    if (ipm.solve(qp, plan).status != SolveStatus::Solved) continue;
+    plain = plan;
+    for (int step = 0; step < 10; ++step) {
+      qp.x0 = plan.x[1] + test::random_vector(rng, qp.dims.nx[0], 1e-3);
+      OcpQpSolution next = plan;
+      RiccatiIpm::shift(qp.dims, next);
+      const RiccatiIpmResult rc = ipm.solve(qp, cold_sol);
+      const RiccatiIpmResult rw = ipm.solve_warm(qp, plain);
+      const RiccatiIpmResult rs = ipm.solve_warm(qp, next);
+      ASSERT_EQ(rc.status, SolveStatus::Solved);
+      ASSERT_EQ(rw.status, SolveStatus::Solved);
+      ASSERT_EQ(rs.status, SolveStatus::Solved);
+      EXPECT_LE(test::primal_difference(cold_sol, next), 1e-5 * test::primal_scale(cold_sol));
+      EXPECT_LE(test::primal_difference(cold_sol, plain), 1e-5 * test::primal_scale(cold_sol));
+      cold += rc.iterations;
+      warm += rw.iterations;
+      shifted += rs.iterations;
+      ++steps;
+      plan = next;
+    }
+  }
+  std::printf("[ shift   ] mean iterations cold %.2f warm %.2f shifted warm %.2f over %d steps\n",
+              static_cast<double>(cold) / steps, static_cast<double>(warm) / steps,
+              static_cast<double>(shifted) / steps, steps);
+  EXPECT_GT(steps, 100);
+  EXPECT_LT(shifted, cold);
+  EXPECT_LT(warm, cold);
+}
+
+// shift() moves stage k+1 into stage k and keeps the last stage.
+TEST(RiccatiIpm, ShiftMovesStagesForward) {
+  OcpQpDims d = OcpQpDims::uniform(3, 2, 1);
+  d.nbu = {1, 1, 1, 0};
+  OcpQpSolution s(d);
+  for (Index k = 0; k <= 3; ++k) {
+    s.x[k].setConstant(static_cast<double>(k));
+    s.u[k].setConstant(10.0 + static_cast<double>(k));
+    s.lam_lbu[k].setConstant(20.0 + static_cast<double>(k));
+    if (k < 3) s.pi[k].setConstant(30.0 + static_cast<double>(k));
+  }
+  RiccatiIpm::shift(d, s);
+  EXPECT_EQ(s.x[0][0], 1.0);
+  EXPECT_EQ(s.x[2][1], 3.0);
+  EXPECT_EQ(s.x[3][0], 3.0);
+  EXPECT_EQ(s.u[0][0], 11.0);
+  EXPECT_EQ(s.u[2][0], 12.0);  // u[3] is empty: the last input is repeated
+  EXPECT_EQ(s.lam_lbu[1][0], 22.0);
+  EXPECT_EQ(s.lam_lbu[2][0], 22.0);
+  EXPECT_EQ(s.pi[0][0], 31.0);
+  EXPECT_EQ(s.pi[2][0], 32.0);
+}
+
+// A copy of a set-up solver works on its own memory (the views are re-bound).
+TEST(RiccatiIpm, CopiedSolverGivesTheSameAnswer) {
+  std::mt19937 rng(93);
+  RandomQpSpec sp;
+  sp.N = 12;
+  sp.nx_min = sp.nx_max = 3;
+  sp.ng_max = 1;
+  const OcpQp qp = test::random_feasible_qp(rng, sp);
+  RiccatiIpm a;
+  a.setup(qp.dims);
+  OcpQpSolution sa(qp.dims), sb(qp.dims);
+  ASSERT_EQ(a.solve(qp, sa).status, SolveStatus::Solved);
+  RiccatiIpm b = a;
+  ASSERT_EQ(b.solve(qp, sb).status, SolveStatus::Solved);
+  EXPECT_EQ(test::primal_difference(sa, sb), 0.0);
+  ASSERT_EQ(a.solve(qp, sa).status, SolveStatus::Solved);  // a still has its own memory
+  EXPECT_EQ(test::primal_difference(sa, sb), 0.0);
+}
+
 TEST(NoAllocGuard, CountsAllocations) {
   test::NoAllocGuard guard;
   std::vector<double>* v = new std::vector<double>(1000, 1.0);
@@ -436,15 +553,25 @@ TEST(RiccatiIpm, SolveAfterSetupAllocatesNothing) {
   struct Case {
     Index N, nx, nu, ng;
     bool fixed;
+    bool semidefinite = false;
   };
-  for (const Case c : {Case{10, 2, 1, 0, true}, Case{15, 3, 2, 2, true}, Case{30, 6, 3, 3, false},
-                       Case{40, 20, 8, 6, true}, Case{20, 12, 5, 4, false}}) {
+  // Every kernel: the specialized sizes (nx 2..4, nu 1..2), the general one below and above
+  // kEigenBlock, and semidefinite Hessians (regularized factors: the refinement path).
+  for (const Case c : {Case{10, 2, 1, 0, true}, Case{15, 3, 2, 2, true}, Case{12, 4, 1, 1, true},
+                       Case{12, 3, 1, 1, false, true}, Case{30, 6, 3, 3, false},
+                       Case{40, 20, 8, 6, true}, Case{20, 12, 5, 4, false},
+                       Case{15, 18, 3, 0, true, true}}) {
     RandomQpSpec sp;
     sp.N = c.N;
     sp.nx_min = sp.nx_max = c.nx;
     sp.nu_min = sp.nu_max = c.nu;
     sp.ng_max = c.ng;
     sp.x0_fixed = c.fixed;
+    if (c.semidefinite) {
+      sp.hess_min = 0.0;
+      sp.box_fraction = 1.0;
+      sp.one_sided = 0.0;
+    }
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     RiccatiIpm ipm;
     ipm.setup(qp.dims);
@@ -461,6 +588,16 @@ TEST(RiccatiIpm, SolveAfterSetupAllocatesNothing) {
       rw = ipm.solve_warm(qp, sol);
       warm_allocs = guard.allocations();
     }
+    std::int64_t shift_allocs = 0;
+    {
+      // The solution shifted is a poor guess for the same QP (it may not converge in the
+      // iteration cap, as before the kernels changed): only the allocations are checked.
+      test::NoAllocGuard guard;
+      RiccatiIpm::shift(qp.dims, sol);
+      (void)ipm.solve_warm(qp, sol);
+      shift_allocs = guard.allocations();
+    }
+    EXPECT_EQ(shift_allocs, 0) << "nx = " << c.nx;
     EXPECT_EQ(rc.status, SolveStatus::Solved);
     EXPECT_EQ(rw.status, SolveStatus::Solved);
     EXPECT_EQ(cold_allocs, 0) << "nx = " << c.nx;
