@@ -163,8 +163,9 @@ class SuccessiveLinearizationController final : public MpcController {
     if (!sl_.prepare(x, u_prev, qp_)) {
       out.status = SolveStatus::EvaluationFailed;
     } else if (options_.solver == SolverKind::Qp) {
-      const RiccatiIpmResult r = (options_.qp_warm_start && have_solution_) ? ipm_.solve_warm(qp_, solution_)
-                                                                             : ipm_.solve(qp_, solution_);
+      const bool warm = options_.qp_warm_start && have_solution_;
+      if (warm && options_.qp_warm_start_shift) RiccatiIpm::shift(qp_.dims, solution_);
+      const RiccatiIpmResult r = warm ? ipm_.solve_warm(qp_, solution_) : ipm_.solve(qp_, solution_);
       out.status = r.status;
       out.iterations = r.iterations;
     } else {

@@ -49,6 +49,10 @@ struct ControllerOptions {
   IpoptOptions ipopt;
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
   bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
+  /// Successive linearization with solver `qp`: shift that solution one stage forward
+  /// (RiccatiIpm::shift) before the warm start, so that stage k starts from the previous plan's
+  /// stage k+1. Off by default (measured on vdp / cstr in tests/regression/test_qp_warm_start_shift.cpp).
+  bool qp_warm_start_shift = false;
   SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
 };
 
