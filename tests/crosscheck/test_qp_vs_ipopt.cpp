@@ -7,9 +7,9 @@
 // general constraints and a terminal input; two are semidefinite (a zero eigenvalue in every
 // stage Hessian) and badly scaled (variables, rows and cost scaled by factors in 0.1 .. 10).
 //
-// Counts: by default 2,634 instances (about 35 s here); with NMPC_QP_CROSSCHECK_FULL=1 in the
-// environment 10,000 (the same seeds, more instances per family; the first instances are the
-// default run's), about two minutes here. Every instance must pass in both.
+// Counts: by default 2,634 instances (20 s in one process on the 2-core development machine);
+// with NMPC_QP_CROSSCHECK_FULL=1 in the environment 10,000 (the same seeds, more instances per
+// family; the first instances are the default run's), 64 s there. Every instance must pass in both.
 #include "nmpc/nlp/ipopt_solver.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"

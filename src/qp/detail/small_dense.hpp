@@ -23,10 +23,19 @@
 
 namespace nmpc::detail::small {
 
+/// From this many entries of A on, gemv_n / gemv_t hand the product to Eigen's vectorized GEMV
+/// (the plain loops below are scalar at -O2; at stage sizes of 2..6 they are faster).
+constexpr Index kEigenGemv = 128;
+
 /// y += alpha A x, A m x n. Row by row, each y_i + alpha (sum_j a_ij x_j) accumulated in a
 /// register: at these sizes a column sweep (axpy) would chain every update through memory.
 inline void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                    double* y) {
+  if (m * n >= kEigenGemv) {
+    const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
+    Eigen::Map<Vector>(y, m).noalias() += alpha * (a * Eigen::Map<const Vector>(x, n));
+    return;
+  }
   NMPC_UNROLL
   for (Index i = 0; i < m; ++i) {
     double s = 0.0;
@@ -39,6 +48,11 @@ inline void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, c
 /// y += alpha A' x, A m x n (y has n entries).
 inline void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                    double* y) {
+  if (m * n >= kEigenGemv) {
+    const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
+    Eigen::Map<Vector>(y, n).noalias() += alpha * (a.transpose() * Eigen::Map<const Vector>(x, m));
+    return;
+  }
   NMPC_UNROLL
   for (Index j = 0; j < n; ++j) {
     const double* a = A + j * lda;
