@@ -953,7 +953,8 @@ void RiccatiIpm::store(OcpQpSolution& sol) const {
 }
 
 RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
-  const auto start = std::chrono::steady_clock::now();
+  const auto start = std::isfinite(options_.max_time_s) ? std::chrono::steady_clock::now()
+                                                        : std::chrono::steady_clock::time_point{};
   RiccatiIpmResult res;
   if (!same_dims(qp.dims) || !solution.matches(dims_)) {
     res.status = SolveStatus::Failed;
@@ -1018,7 +1019,8 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
     if (it >= o.max_iterations) return finish(SolveStatus::MaxIterations, "iteration limit");
-    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
+    if (std::isfinite(o.max_time_s) &&  // no clock read without a budget
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
       return finish(SolveStatus::TimeLimit, "time budget exhausted");
     if (!factored) {
       return finish(SolveStatus::NumericalFailure, "Riccati factor indefinite after regularization");
