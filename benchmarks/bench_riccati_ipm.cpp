@@ -10,6 +10,8 @@
 //  - a horizon sweep N = 10, 30, 100, 300, 1000 at nx = 4, nu = 2 with input bounds: time grows
 //    linearly in N (benchmarks/fit_slope.py fits the log-log slope).
 // Each benchmark solves the same QP from a cold start; setup() is outside the timed loop.
+// NMPC_BENCH_REFINE_RATIO in the environment sets RiccatiIpmOptions::refine_weight_ratio.
+// Baseline vs the specialized kernels (medians, us): docs/qp_kernels.md.
 #include "nmpc/qp/riccati_ipm.hpp"
 
 #include <benchmark/benchmark.h>
