@@ -27,13 +27,24 @@ namespace nmpc::detail::small {
 /// (the plain loops below are scalar at -O2; at stage sizes of 2..6 they are faster).
 constexpr Index kEigenGemv = 128;
 
+// The Eigen paths, out of line so that the small kernels stay small enough to inline.
+[[gnu::noinline]] inline void gemv_n_eigen(Index m, Index n, double alpha, const double* A,
+                                           Index lda, const double* x, double* y) {
+  const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
+  Eigen::Map<Vector>(y, m).noalias() += alpha * (a * Eigen::Map<const Vector>(x, n));
+}
+[[gnu::noinline]] inline void gemv_t_eigen(Index m, Index n, double alpha, const double* A,
+                                           Index lda, const double* x, double* y) {
+  const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
+  Eigen::Map<Vector>(y, n).noalias() += alpha * (a.transpose() * Eigen::Map<const Vector>(x, m));
+}
+
 /// y += alpha A x, A m x n. Row by row, each y_i + alpha (sum_j a_ij x_j) accumulated in a
 /// register: at these sizes a column sweep (axpy) would chain every update through memory.
-inline void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
-                   double* y) {
+[[gnu::always_inline]] inline void gemv_n(Index m, Index n, double alpha, const double* A,
+                                           Index lda, const double* x, double* y) {
   if (m * n >= kEigenGemv) {
-    const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
-    Eigen::Map<Vector>(y, m).noalias() += alpha * (a * Eigen::Map<const Vector>(x, n));
+    gemv_n_eigen(m, n, alpha, A, lda, x, y);
     return;
   }
   NMPC_UNROLL
@@ -46,11 +57,10 @@ inline void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, c
 }
 
 /// y += alpha A' x, A m x n (y has n entries).
-inline void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
-                   double* y) {
+[[gnu::always_inline]] inline void gemv_t(Index m, Index n, double alpha, const double* A,
+                                           Index lda, const double* x, double* y) {
   if (m * n >= kEigenGemv) {
-    const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
-    Eigen::Map<Vector>(y, n).noalias() += alpha * (a.transpose() * Eigen::Map<const Vector>(x, m));
+    gemv_t_eigen(m, n, alpha, A, lda, x, y);
     return;
   }
   NMPC_UNROLL
