@@ -146,9 +146,9 @@ RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
     eqp_.S[k].topRows(nv) = qp_.S[k];
     eqp_.R[k].setZero();
     eqp_.R[k].topLeftCorner(nv, nv) = qp_.R[k];
-    eqp_.R[k].diagonal().tail(2 * rows).setConstant(2.0 * l2);
+    for (Index j = nv; j < nv + 2 * rows; ++j) eqp_.R[k](j, j) = 2.0 * l2;  // (no diagonal view: R may be empty)
     eqp_.r[k].head(nv) = qp_.r[k];
-    eqp_.r[k].tail(2 * rows).setConstant(rho);
+    for (Index j = nv; j < nv + 2 * rows; ++j) eqp_.r[k][j] = rho;
     const Index nbu = d.nbu[k];
     for (Index i = 0; i < nbu; ++i) {
       eqp_.idxbu[k][i] = qp_.idxbu[k][i];

@@ -52,7 +52,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
                  "bound_relax_factor"}},
       {"sweep", {"samples", "grid", "seed", "x0_min", "x0_max", "pairs", "tolerance", "plant_parameters"}},
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
-      {"qp", {"tolerance", "max_iterations", "warm_start"}},
+      {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start"}},
@@ -358,8 +358,8 @@ std::unique_ptr<Model> read_text_model(const Reader& in, const toml::table& tabl
 // [constraints.path.NAME] or [constraints.terminal.NAME] tables: expr, min and/or max, soft.
 // The expressions are of the model's names (and a text model's definitions), compiled into one
 // stage function per kind.
-NonlinearConstraints read_nonlinear_constraints(const Reader& in, const toml::table& root, const std::string& kind,
-                                                const Model& model, const Scenario& s, const ScenarioLimits& limits) {
+NonlinearConstraints read_nonlinear_constraints(const Reader& in, const std::string& kind, const Model& model,
+                                                const Scenario& s, const ScenarioLimits& limits) {
   NonlinearConstraints c;
   const std::string prefix = "constraints." + kind;
   const toml::node* n = in.node(prefix);
@@ -424,7 +424,6 @@ NonlinearConstraints read_nonlinear_constraints(const Reader& in, const toml::ta
     const toml::node* at = in.node(e.key());
     in.fail(e.key(), what, at != nullptr ? at : n);
   }
-  (void)root;
   JitLoad load;
   try {
     c.function = limits.build_text_function ? limits.build_text_function(graph, load)
@@ -797,8 +796,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   p.soft_l2 = in.real("constraints.soft_l2", false, p.soft_l2);
   if (p.soft_l1 < 0.0) in.fail("constraints.soft_l1", "must be >= 0", in.node("constraints.soft_l1"));
   if (p.soft_l2 < 0.0) in.fail("constraints.soft_l2", "must be >= 0", in.node("constraints.soft_l2"));
-  p.path = read_nonlinear_constraints(in, root, "path", *model, s, limits);
-  p.terminal = read_nonlinear_constraints(in, root, "terminal", *model, s, limits);
+  p.path = read_nonlinear_constraints(in, "path", *model, s, limits);
+  p.terminal = read_nonlinear_constraints(in, "terminal", *model, s, limits);
   p.model = std::shared_ptr<const Model>(std::move(model));
   try {
     p.validate();
@@ -857,6 +856,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   c.successive_linearization.point =
       word("successive_linearization.linearization_point", "same-index", parse_linearization_point);
   c.qp_warm_start = in.boolean("qp.warm_start", false, c.qp_warm_start);
+  c.qp_warm_start_shift = in.boolean("qp.warm_start_shift", false, c.qp_warm_start_shift);
   // [scaling]: x and u given (typical magnitudes), or mode = "auto".
   {
     const bool given = in.has("scaling.x") || in.has("scaling.u");

@@ -89,6 +89,27 @@ TEST(Scenario, SqpGlobalizationAndRegularizationKeysAreRead) {
   }
 }
 
+TEST(Scenario, ElasticScalingAndShiftKeysAreRead) {
+  const Scenario d = parse_scenario(kValid, "mini.toml");
+  EXPECT_TRUE(d.controller.sqp.elastic_mode);
+  EXPECT_EQ(d.controller.scaling.mode, ScalingMode::None);
+  EXPECT_FALSE(d.controller.qp_warm_start_shift);
+  const Scenario s = parse_scenario(kValid + std::string("[sqp]\nelastic_mode = false\nelastic_penalty = 5e3\n"
+                                                         "[qp]\nwarm_start_shift = true\n[scaling]\nmode = \"auto\"\n"),
+                                    "keys.toml");
+  EXPECT_FALSE(s.controller.sqp.elastic_mode);
+  EXPECT_EQ(s.controller.sqp.elastic_penalty, 5e3);
+  EXPECT_TRUE(s.controller.qp_warm_start_shift);
+  EXPECT_EQ(s.controller.scaling.mode, ScalingMode::Automatic);
+  const Scenario g = parse_scenario(kValid + std::string("[scaling]\nx = [2.0, 3.0]\nu = [0.5]\n"), "given.toml");
+  EXPECT_EQ(g.controller.scaling.mode, ScalingMode::Given);
+  EXPECT_EQ(g.controller.scaling.x[1], 3.0);
+  EXPECT_THROW(parse_scenario(kValid + std::string("[scaling]\nx = [2.0, -3.0]\nu = [0.5]\n"), "bad.toml"), ScenarioError);
+  EXPECT_THROW(parse_scenario(kValid + std::string("[scaling]\nmode = \"auto\"\nx = [2.0, 3.0]\n"), "bad.toml"),
+               ScenarioError);
+  EXPECT_THROW(parse_scenario(kValid + std::string("[scaling]\nmode = \"fast\"\n"), "bad.toml"), ScenarioError);
+}
+
 TEST(Scenario, SqpQpSubproblemKeysAreRead) {
   const Scenario d = parse_scenario(kValid, "mini.toml");
   EXPECT_EQ(d.controller.sqp.qp.tol_stationarity, default_sqp_qp_options().tol_stationarity);
