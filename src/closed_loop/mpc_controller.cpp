@@ -125,7 +125,7 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
         ipm_(options.qp) {
     ipm_.setup(sl_.dims());
     if (options_.solver == SolverKind::Ipopt) {
-      sl_.prepare(Vector::Zero(sl_.problem().nx()), sl_.problem().us, qp_);
+      sl_.prepare(sl_.problem().xs, sl_.problem().us, qp_);  // the structure only (a model with sqrt(x) has no derivative at 0)
       nlp_ = std::make_unique<OcpQpNlp>(qp_);
       ipopt_ = std::make_unique<IpoptSolver>(options_.ipopt);
       sl_.reject();

@@ -211,6 +211,12 @@ bool SuccessiveLinearization::fill_nonlinear_rows(int k, int row0, int slack0, O
   auto y = h_.head(c.size());
   auto J = h_J_.topRows(c.size());
   const bool ok = c.function->jacobian(xb_, ub_, y, J);
+  if (!ok) {
+    // Not finite at this point (a square root at zero, say): the rows carry no numbers into the
+    // QP, which prepare() reports as unusable.
+    y.setZero();
+    J.setZero();
+  }
   for (int j = 0; j < nonlinear_slacks(k); ++j) {
     const int col = slack0 + j;
     qp.R[k](col, col) = 2.0 * problem_.soft_l2;
@@ -231,8 +237,8 @@ bool SuccessiveLinearization::fill_nonlinear_rows(int k, int row0, int slack0, O
     if (nr.slack >= 0) qp.D[k](row, slack0 + nr.slack) = nr.sign;
     // At stage 0 a row on x alone acts on data (the measured state): not imposed.
     const bool imposed = k > 0 || path_on_input_[static_cast<std::size_t>(nr.output)];
-    qp.lg[k][row] = imposed && nr.has_lower() ? c.lower[nr.output] - constant : -kInf;
-    qp.ug[k][row] = imposed && nr.has_upper() ? c.upper[nr.output] - constant : kInf;
+    qp.lg[k][row] = ok && imposed && nr.has_lower() ? c.lower[nr.output] - constant : -kInf;
+    qp.ug[k][row] = ok && imposed && nr.has_upper() ? c.upper[nr.output] - constant : kInf;
   }
   return ok;
 }

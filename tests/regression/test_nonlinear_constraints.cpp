@@ -3,10 +3,13 @@
 // and IPOPT, a bound written as a constraint equal to the bound, soft rows, an inconsistent
 // linearization (elastic mode), and infeasible constraints falling back safely.
 #include "support/closed_loop_runs.hpp"
+#include "nmpc/transcribe/successive_linearization.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
+#include <sstream>
 #include <string>
 
 namespace nmpc {
@@ -252,6 +255,37 @@ min = 0.0225
       ASSERT_TRUE(s.problem.path.function->eval(with.X.row(k).transpose(), Vector::Zero(1), y));
       EXPECT_GT(y[0], 0.0225 - 1e-6) << "state " << k;
     }
+  }
+}
+
+TEST(NonlinearConstraints, ARowWithNoDerivativeAtTheOriginDoesNotBreakSuccessiveLinearizationsSetup) {
+  // The quadruple tank with a row on its outflows (square roots of the levels): the QP structure
+  // that successive linearization with IPOPT is set up from was linearized at x = 0, where the
+  // row's Jacobian is infinite, and setup threw "C[0] has a non-finite entry" (found on a scenario
+  // written after the feature). Now it is linearized at the reference, and a row that is not
+  // finite at a point is left out of that step's QP, which is reported unusable.
+  std::ifstream f(std::string(NMPC_SOURCE_DIR) + "/examples/quadruple_tank.toml");
+  std::stringstream text;
+  text << f.rdbuf() << R"(
+[constraints.path.outflow]
+expr = "q1 + q2"
+max = 14.0
+soft = true
+)";
+  Scenario s = parse_scenario(text.str(), "outflow.toml");
+  s.steps = 10;
+  for (const SolverKind solver : {SolverKind::Ipopt, SolverKind::Qp}) {
+    const ClosedLoopLog log = test::run_closed_loop(s, Method::SuccessiveLinearization, solver, InitialGuess::Shift);
+    ASSERT_EQ(log.steps(), 10) << to_string(solver);
+    EXPECT_EQ(log.status[0], "ok") << to_string(solver);
+  }
+  // The row's linearization where it has no derivative (h1 = h2 = 0): no numbers in the QP.
+  SuccessiveLinearization sl(s.problem, {});
+  OcpQp qp(sl.dims());
+  EXPECT_FALSE(sl.prepare(Vector::Zero(4), s.problem.us, qp));
+  for (int k = 0; k <= s.problem.N; ++k) {
+    EXPECT_TRUE(qp.C[k].allFinite()) << "stage " << k;
+    EXPECT_TRUE(qp.D[k].allFinite()) << "stage " << k;
   }
 }
 
