@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 // The SQP solver: options, setup, the iteration (solve) and the KKT test. Its pieces live beside
@@ -77,6 +78,7 @@ std::string SqpOptions::validate() const {
   if (max_soc < 0) return "SqpOptions: max_soc must be >= 0";
   if (!(soc_decrease > 0.0 && soc_decrease < 1.0)) return "SqpOptions: soc_decrease must be in (0, 1)";
   if (!positive(elastic_penalty)) return "SqpOptions: elastic_penalty must be > 0";
+  if (print_level < 0 || print_level > 1) return "SqpOptions: print_level must be 0 or 1";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   return {};
@@ -277,8 +279,8 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
-  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_}) v->setZero(nw_);
-  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_}) v->setZero(ng_);
+  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_}) v->setZero(nw_);
+  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_}) v->setZero(ng_);
   if (options_.elastic_mode) setup_elastic();  // here, so that no solve allocates
 }
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
@@ -300,7 +302,9 @@ bool SqpSolver::evaluate_derivatives(const Vector& w) {
 
 bool SqpSolver::evaluate_hessian(const Vector& w, const Vector& lambda) {
   bool ok = true;
-  if (options_.hessian == SqpHessian::Exact) {
+  if (options_.hessian == SqpHessian::Exact && gauss_newton_fallback_) {
+    ok = nlp_.eval_hessian(w, 1.0, zero_lambda_, hess_values_);
+  } else if (options_.hessian == SqpHessian::Exact) {
     ok = nlp_.eval_hessian(w, 1.0, lambda, hess_values_);
   } else if (!gauss_newton_ready_) {
     // The cost is quadratic: its Hessian is the same at every point.
@@ -368,13 +372,48 @@ double SqpSolver::violation_l1(const Vector& w, const Vector& g) const {
   return v;
 }
 SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
-  SqpResult r;
   if (w.size() != nw_) {
+    SqpResult r;
     r.message = "w does not have num_variables() entries";
     return r;
   }
   if (lambda.size() != ng_) lambda.setZero(ng_);
   if (z.size() != nw_) z.setZero(nw_);
+  const auto start = std::chrono::steady_clock::now();
+  const bool restart = options_.hessian == SqpHessian::Exact && options_.gauss_newton_restart &&
+                       !options_.real_time_iteration;
+  if (restart) {
+    w_start_ = w;
+    lambda_start_ = lambda;
+    z_start_ = z;
+  }
+  gauss_newton_fallback_ = false;
+  SqpResult first = iterate(w, lambda, z, start);
+  // A stall of the exact Hessian far from a solution (a linearization whose multipliers are far
+  // off, eigenvalues clipped to near zero, steps the line search cuts to 1e-3 and below) is not
+  // where the Gauss-Newton Hessian, which needs no multipliers, stalls: solve again with it from
+  // the same guess. Only the failures a different step can change are retried.
+  const bool retry = restart && (first.status == SolveStatus::MaxIterations ||
+                                 first.status == SolveStatus::NumericalFailure ||
+                                 first.status == SolveStatus::Infeasible);
+  if (!retry) return first;
+  w = w_start_;
+  lambda = lambda_start_;
+  z = z_start_;
+  gauss_newton_fallback_ = true;
+  SqpResult second = iterate(w, lambda, z, start);
+  gauss_newton_fallback_ = false;
+  second.iterations += first.iterations;
+  second.qp_iterations += first.qp_iterations;
+  second.elastic_qps += first.elastic_qps;
+  second.initial_violation = first.initial_violation;
+  second.initial_objective = first.initial_objective;
+  second.gauss_newton_restart = true;
+  return second;
+}
+
+SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start) {
+  SqpResult r;
   double f = 0.0;
   if (!evaluate_point(w, f)) {
     r.status = SolveStatus::EvaluationFailed;
@@ -397,13 +436,22 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
   filter_.clear();
   // Watchdog: consecutive refused full steps (negative after a failed watchdog), full steps left.
   int refused = 0, watchdog_left = 0;
-  const auto start = std::chrono::steady_clock::now();
   const double qp_time_cap = options_.qp.max_time_s;
+  int qp_iterations_before = 0;
+  const char* step_kind = "";  // how the last step was taken, for print_level
   for (int it = 0;; ++it) {
     kkt_residuals(w, lambda, z, r);
     r.objective = f;
     r.violation = violation_l1(w, g_);
     r.iterations = it;
+    if (options_.print_level > 0) {
+      if (it == 0 && gauss_newton_fallback_) std::fprintf(stderr, "sqp  restart with the Gauss-Newton Hessian\n");
+      if (it == 0) std::fprintf(stderr, "sqp  it  objective      theta      stationarity complement  | qp_it  alpha     elastic  step\n");
+      std::fprintf(stderr, "sqp %3d  %-13.6e  %-9.3e  %-11.3e  %-10.3e | %5d  %-8.2e  %7d  %s\n", it, f,
+                   r.violation, r.res_stationarity, r.res_complementarity, r.qp_iterations - qp_iterations_before,
+                   r.last_step, r.elastic_qps, step_kind);
+      qp_iterations_before = r.qp_iterations;
+    }
     if (r.res_stationarity <= options_.tol_stationarity && r.res_equality <= options_.tol_equality &&
         r.res_inequality <= options_.tol_inequality && r.res_complementarity <= options_.tol_complementarity) {
       r.status = SolveStatus::Solved;
@@ -435,7 +483,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
     }
     build_qp(w);
     RiccatiIpmResult qr;
-    bool warm = true;
+    bool warm = true, elastic = false;
     if (options_.qp_warm_start && it == 0 && (lambda.any() || z.any())) {
       // A warm-started solve (the controller's shift): the QP multipliers from the guess.
       qp_guess_from(lambda, z);
@@ -467,6 +515,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
         qr = er;
         ++r.elastic_qps;
       }
+      elastic = er.status == SolveStatus::Solved;
     }
     // The watchdog's trial points are not tested: a QP that fails at one (a linearization far
     // off, a certificate made of rounding) sends the solve back to the saved point and its step.
@@ -518,11 +567,13 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
                                      1.0, noise_f, noise_theta, f_type)) {
           watchdog_left = 0;
           refused = 0;
+          step_kind = elastic ? "elastic, watchdog accepted" : "watchdog accepted";
           if (!f_type && filter_.size() < filter_.capacity())
             filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta_wd, f_wd_ - options_.filter_gamma_f * theta_wd});
           taken = true;
         } else if (finite && --watchdog_left > 0) {
           taken = true;  // on trial
+          step_kind = elastic ? "elastic, watchdog trial" : "watchdog trial";
         } else {
           // The watchdog failed: back to the saved point, to backtrack along its step.
           watchdog_left = 0;
@@ -533,10 +584,12 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
       if (!taken) {
         const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
         Search s = filter_search(w, f, watch, alpha, f_trial, r);
+        step_kind = elastic ? "elastic, filter" : "filter";
         if (s == Search::FullStepRefused) {
           // Start the watchdog: save the point and its step, take the full step on trial.
           save_watchdog_point(w, lambda, z, f);
           watchdog_left = options_.watchdog_iterations;
+          step_kind = elastic ? "elastic, watchdog start" : "watchdog start";
           w_trial_ = w + p_;
           alpha = 1.0;
           if (!evaluate_point(w_trial_, f_trial) || !(violation_l1(w_trial_, g_trial_) <= theta_max_)) {
@@ -554,6 +607,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
             line_search_failed(r.elastic_qps > 0, alpha, r);
             return r;
           }
+          step_kind = elastic ? "elastic, filter failed: merit" : "filter failed: merit";
           filter_.clear();
         }
       }

@@ -54,7 +54,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
-               "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "qp"}},
+               "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
+               "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start"}},
   };
   return s;
@@ -902,6 +903,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
   sq.elastic_mode = in.boolean("sqp.elastic_mode", false, sq.elastic_mode);
   sq.elastic_penalty = in.real("sqp.elastic_penalty", false, sq.elastic_penalty);
+  sq.gauss_newton_restart = in.boolean("sqp.gauss_newton_restart", false, sq.gauss_newton_restart);
+  sq.print_level = static_cast<int>(in.integer("sqp.print_level", false, sq.print_level));
   // The SQP's QP subproblems: RiccatiIpm with tolerances below the SQP's (1e-10 by default).
   sq.qp_warm_start = in.boolean("sqp.qp.warm_start", false, sq.qp_warm_start);
   sq.qp.max_iterations = static_cast<int>(in.integer("sqp.qp.max_iterations", false, sq.qp.max_iterations));

@@ -159,7 +159,7 @@ INSTANTIATE_TEST_SUITE_P(NlpMethods, Faults, ::testing::Values(Method::MultipleS
 // closed loop with every method x solver: no crash, no non-finite or inadmissible input, every
 // failure reported and counted. Our solvers see 1000 states each; IPOPT, 100 times slower per
 // step, 500 each (1000 over its two methods). On the states both see, our SQP must solve at least
-// 99.5% of the steps that IPOPT solves with collocation, 98.5% with multiple shooting (below).
+// 99.5% of the steps that IPOPT solves, with either method (below).
 TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
   Scenario s = vdp();
   s.steps = 3;
@@ -226,12 +226,11 @@ TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
     std::printf("Monte Carlo %s: the SQP solves %d of the %d steps IPOPT solves (%.2f%%)\n", to_string(method), both_ok,
                 ipopt_ok, 100.0 * both_ok / std::max(ipopt_ok, 1));
     EXPECT_GT(ipopt_ok, 0);
-    // Issue 14 asks for 99.5%. Collocation has it (1499 of 1499). Multiple shooting does not yet
-    // (1209 of 1226, 98.6%): the misses are far starts (x2 near +-4.5) from the reference guess,
-    // where one RK4 step of Ts = 0.25 is unstable in the fast mode (h lambda near -5); the SQP
-    // stalls at a violation near 2.7 with QP steps that grow while IPOPT converges in 16 to 29
-    // iterations. What holds today is asserted, so that it cannot get worse.
-    const double required = method == Method::Collocation ? 0.995 : 0.985;
+    // Issue 14's bar: 99.5%. Multiple shooting reached 98.6% (1209 of 1226) with the exact Hessian
+    // alone: far starts (x2 near +-4.5), where one RK4 step of Ts = 0.25 is unstable in the fast
+    // mode (h lambda near -5), stalled at a violation near 2.7 with steps cut to 1e-3. The restart
+    // with the Gauss-Newton Hessian (SqpOptions::gauss_newton_restart) solves 12 of those 17.
+    const double required = 0.995;
     EXPECT_GE(both_ok, required * ipopt_ok) << to_string(method);
   }
 }

@@ -37,6 +37,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 
+#include <chrono>
 #include <limits>
 #include <string>
 #include <vector>
@@ -80,6 +81,13 @@ struct SqpOptions {
   double max_time_s = std::numeric_limits<double>::infinity();
 
   SqpHessian hessian = SqpHessian::Exact;
+  /// With the exact Hessian: when a solve ends with MaxIterations, NumericalFailure or Infeasible,
+  /// it is solved again from the same guess with the Gauss-Newton Hessian (the cost's, no
+  /// multipliers), with a second max_iterations and what is left of max_time_s. The exact Hessian can stall far from a solution
+  /// where the Gauss-Newton one does not (and the other way round): on the Monte Carlo VdP states
+  /// with multiple shooting, 17 of the 1226 steps IPOPT solves fail with the exact Hessian alone,
+  /// 59 with Gauss-Newton alone. Not in real-time iteration.
+  bool gauss_newton_restart = true;
   /// Each stage block of the QP Hessian (after the elimination of the collocation states) whose
   /// smallest eigenvalue is below min_eigenvalue is regularized: V D' V' with every eigenvalue
   /// d < min_eigenvalue (negative curvature, or none) replaced by
@@ -157,6 +165,11 @@ struct SqpOptions {
   bool qp_warm_start = true;
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
 
+  /// 0: silent. 1: one line per iteration on stderr (iteration, f, the l1 violation theta, the
+  /// stationarity and complementarity residuals, the QP's interior-point iterations, the step
+  /// length and how the step was taken), as IPOPT's print_level. For diagnosis: printing costs time.
+  int print_level = 0;
+
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;
 };
@@ -183,6 +196,7 @@ struct SqpResult {
   double initial_violation = 0.0, initial_objective = 0.0, violation = 0.0;
   bool qp_failed = false;         ///< the status is a QP subproblem's (its iteration cap, say)
   int elastic_qps = 0;            ///< QPs solved in elastic mode (SqpOptions::elastic_mode)
+  bool gauss_newton_restart = false;  ///< the exact Hessian failed: this is the Gauss-Newton restart's result
 };
 
 class SqpSolver {
@@ -211,6 +225,8 @@ class SqpSolver {
   const OcpQpDims& qp_dims() const { return qp_.dims; }
 
  private:
+  /// One SQP run from (w, lambda, z): solve() without the Gauss-Newton restart.
+  SqpResult iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start);
   bool evaluate_point(const Vector& w, double& f);
   bool evaluate_derivatives(const Vector& w);
   bool evaluate_hessian(const Vector& w, const Vector& lambda);
@@ -243,6 +259,8 @@ class SqpSolver {
   // evaluated once and kept.
   Vector grad_, g_, jac_values_, hess_values_, zero_lambda_;
   bool gauss_newton_ready_ = false;
+  bool gauss_newton_fallback_ = false;  ///< the exact Hessian's restart: the cost's Hessian instead
+  Vector w_start_, lambda_start_, z_start_;  ///< the guess, for the restart
   // Dense per-interval Jacobian blocks [d g_k / d(x_k, c_k, u_k), d g_k / d x_{k+1}] (nd x (ns+nx))
   // and Hessian blocks over (x_k, c_k, u_k) (ns x ns), then x_N's (nx x nx); filled through the
   // offset tables from the sparse values.

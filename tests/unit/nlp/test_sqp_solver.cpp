@@ -4,6 +4,7 @@
 // and controller step, and the failure paths (MaxIterations, EvaluationFailed, Infeasible) with
 // the controller's fallback.
 #include "nmpc/closed_loop/mpc_controller.hpp"
+#include "nmpc/nlp/ipopt_solver.hpp"
 #include "nmpc/nlp/sqp_solver.hpp"
 #include "nmpc/scenario/scenario.hpp"
 #include "support/no_alloc_guard.hpp"
@@ -367,7 +368,8 @@ TEST(SqpSolver, MaxIterationsIsReportedAndTheControllerFallsBack) {
       EXPECT_EQ(step.status, SolveStatus::MaxIterations);
       EXPECT_EQ(step.status_word, qp_cap ? "qp_max_iterations" : "max_iterations");
       EXPECT_TRUE(step.fallback);
-      EXPECT_EQ(step.iterations, qp_cap ? 0 : 1);
+      // With the SQP cap: the exact Hessian's iteration and its Gauss-Newton restart's.
+      EXPECT_EQ(step.iterations, qp_cap ? 0 : 2);
       // No plan yet: the fallback is us clipped to the bounds.
       Vector expected(1);
       fallback_input(s.problem, Vector(), s.problem.us, expected);
@@ -511,6 +513,52 @@ TEST(SqpController, MakeControllerRoutesSqpForBothNlpMethodsOnly) {
   options.method = Method::Collocation;
   options.sqp.backtracking = 0.0;
   EXPECT_THROW(make_controller(s.problem, options), SetupError);
+}
+
+}  // namespace
+}  // namespace nmpc
+
+namespace nmpc {
+namespace {
+
+// A far Monte Carlo start of the VdP (x2 = 4.57, where one RK4 step of Ts = 0.25 amplifies the
+// fast mode 12-fold) from the reference guess: the exact Hessian alone stalls at a violation of
+// 2.7 and reaches max_iterations; its Gauss-Newton restart converges to IPOPT's solution, and
+// allocates nothing.
+TEST(SqpSolver, GaussNewtonRestartSolvesWhereTheExactHessianStalls) {
+  const Scenario s = scenario("vdp.toml");
+  MultipleShooting ms(s.problem, s.controller.multiple_shooting);
+  Vector x0(2);
+  x0 << -0.197231, 4.567488;
+  ms.set_initial_state(x0, s.problem.us);
+  Vector guess;
+  ms.initial_guess(InitialGuess::Reference, nullptr, guess);
+
+  IpoptSolver ipopt;
+  const NlpResult truth = ipopt.solve(ms, guess);
+  ASSERT_EQ(truth.status, SolveStatus::Solved);
+
+  for (const bool restart : {false, true}) {
+    SqpOptions options;
+    options.gauss_newton_restart = restart;
+    SqpSolver sqp(ms, options);
+    Vector w = guess, lambda = Vector::Zero(ms.num_constraints()), z = Vector::Zero(ms.num_variables());
+    test::NoAllocGuard guard;
+    const SqpResult r = sqp.solve(w, lambda, z);
+    const std::int64_t allocations = guard.allocations();
+    if (!restart) {
+      EXPECT_EQ(r.status, SolveStatus::MaxIterations);
+      EXPECT_FALSE(r.gauss_newton_restart);
+      continue;
+    }
+    ASSERT_EQ(r.status, SolveStatus::Solved);
+    EXPECT_TRUE(r.gauss_newton_restart);
+    EXPECT_GT(r.iterations, options.max_iterations);  // both runs are counted
+    EXPECT_LT((w - truth.w).cwiseAbs().maxCoeff(), 1e-6 * std::max(1.0, truth.w.cwiseAbs().maxCoeff()));
+    if (test::counts_malloc()) {
+      EXPECT_EQ(allocations, 0);
+    }
+  }
 }
 
 }  // namespace
