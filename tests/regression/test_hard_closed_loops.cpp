@@ -216,8 +216,9 @@ TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
 
 // The badly scaled reactor: the Van de Vusse CSTR in mol/m3, K and kJ/h
 // (examples/van_de_vusse.toml, automatic scaling on). Every method x solver, both SQP Hessians
-// and real-time iteration, fails no step that IPOPT solves; our SQP in the physical units (no
-// scaling) costs no more iterations than in the scaled ones (the well-scaled twin).
+// and real-time iteration, fails no step that IPOPT solves, with and without the scaling; our SQP
+// in the physical units (no scaling) costs no more iterations than in the scaled ones (the
+// well-scaled twin).
 TEST(HardClosedLoops, BadlyScaledReactorWithAutomaticScaling) {
   const Scenario s = test::load_example("van_de_vusse.toml");
   ASSERT_EQ(s.controller.scaling.mode, ScalingMode::Automatic);
@@ -229,14 +230,21 @@ TEST(HardClosedLoops, BadlyScaledReactorWithAutomaticScaling) {
       base.method = method;
       base.solver = SolverKind::Qp;
       const ClosedLoopLog log = run(s.problem, base, s.x0, s.steps);
+      // In physical units too: our QP solver's cold start lies 1e2..1e3 outside the temperature
+      // bounds there, where its centrality rule once refused every step (72 of 72 failed).
+      ControllerOptions physical_units = base;
+      physical_units.scaling.mode = ScalingMode::None;
+      const ClosedLoopLog physical = run(s.problem, physical_units, s.x0, s.steps);
       for (int k = 0; k < s.steps; ++k) {
         if (truth.status[k] == "ok") {
           EXPECT_EQ(log.status[k], "ok") << "successive linearization, step " << k;
+          EXPECT_EQ(physical.status[k], "ok") << "successive linearization (physical units), step " << k;
         }
       }
       EXPECT_LT(test::scaled_difference(truth.X, log.X), 1e-5);
-      std::printf("van de vusse successive-linearization/qp: %d/%d steps solved (IPOPT %d)\n", solved(log), s.steps,
-                  solved(truth));
+      EXPECT_LT(test::scaled_difference(truth.X, physical.X), 1e-5);
+      std::printf("van de vusse successive-linearization/qp: %d/%d steps solved scaled, %d in physical units (IPOPT %d)\n",
+                  solved(log), s.steps, solved(physical), solved(truth));
       continue;
     }
     for (const SqpVariant& v : kSqpVariants) {
