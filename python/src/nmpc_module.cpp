@@ -268,7 +268,13 @@ class Controller {
     build();
   }
 
-  py::array_t<double> step(py::handle x_obj, py::handle u_prev_obj) {
+  bool prepare() {
+    std::unique_lock<std::mutex> busy = claim("prepare");
+    py::gil_scoped_release release;
+    return controller_->prepare(u_prev_);
+  }
+
+  py::array_t<double> step(py::handle x_obj, py::handle u_prev_obj, bool feedback = false) {
     const Vector x = vector_arg(x_obj, scenario_.problem.nx(), "x", "one per state", false);
     const Vector u_prev = u_prev_obj.is_none()
                               ? u_prev_
@@ -281,7 +287,7 @@ class Controller {
       std::unique_lock<std::mutex> lock(ipopt_mutex(), std::defer_lock);
       if (uses_ipopt(options_.solver)) lock.lock();
       const auto start = std::chrono::steady_clock::now();
-      st = controller_->step(x, u_prev, u);
+      st = feedback ? controller_->feedback(x, u_prev, u) : controller_->step(x, u_prev, u);
       call_time_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     }
     last_ = st;
@@ -663,9 +669,19 @@ before the first step) for the rate bounds; step(x, u_prev=...) overrides it. Th
 during the solve; one controller serves one thread at a time (a concurrent call raises RuntimeError).)doc")
       .def(py::init<const Scenario&, const std::optional<std::string>&, const std::optional<std::string>&>(),
            py::arg("scenario"), py::arg("method") = py::none(), py::arg("solver") = py::none())
-      .def("step", &Controller::step, py::arg("x"), py::arg("u_prev") = py::none(),
+      .def("step", [](Controller& c, py::handle x, py::handle u_prev) { return c.step(x, u_prev, false); },
+           py::arg("x"), py::arg("u_prev") = py::none(),
            "Solves at measured state x (shape (nx,)) and returns the input to apply (shape (nu,)). Never "
            "raises for a failed solve: the input is then the fallback and `status` says why.")
+      .def("prepare", &Controller::prepare,
+           "Real-time iteration's preparation phase ([sqp] real_time_iteration = true): call it right after "
+           "applying the last input, while the plant moves; it linearizes at the shifted plan and builds the "
+           "QP. Returns False when there is nothing to prepare (another solver, no solution yet, a failure): "
+           "feedback() is then a whole step.")
+      .def("feedback", [](Controller& c, py::handle x, py::handle u_prev) { return c.step(x, u_prev, true); },
+           py::arg("x"), py::arg("u_prev") = py::none(),
+           "Real-time iteration's feedback phase: embeds the measured state x in the prepared QP, solves it and "
+           "returns the input (as step(); solve_time_s is this phase's).")
       .def("set_reference", &Controller::set_reference, py::arg("xs"), py::arg("us"),
            "Sets the reference of the next steps per stage: xs of shape (N+1, nx) (stage k's state "
            "reference, x_N's last), us of shape (N, nu); a shape (nx,) / (nu,) is the same at every stage. "

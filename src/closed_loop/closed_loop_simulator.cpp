@@ -1,5 +1,6 @@
 #include "nmpc/closed_loop/closed_loop_simulator.hpp"
 
+#include <chrono>
 #include <random>
 
 namespace nmpc {
@@ -19,6 +20,7 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
   log.X.resize(steps + 1, nx);
   log.U.resize(steps, nu);
   log.solve_time_s.reserve(steps);
+  log.feedback_time_s.reserve(steps);
   log.iterations.reserve(steps);
   log.status.reserve(steps);
 
@@ -46,9 +48,18 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
     }
     log.Xref.row(k) = Xs.row(0);
     log.Uref.row(k) = Us.row(0);
-    const ControlStep s = controller.step(measured, u_prev, u);
+    // Real-time iteration's preparation (a no-op for the other controllers): in a real loop it
+    // runs while the plant moves after u_prev was applied; its time counts to this step's.
+    double prepare_s = 0.0;
+    if (k > 0) {
+      const auto start = std::chrono::steady_clock::now();
+      if (controller.prepare(u_prev))
+        prepare_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    }
+    const ControlStep s = controller.feedback(measured, u_prev, u);
     log.U.row(k) = u.transpose();
-    log.solve_time_s.push_back(s.time_s);
+    log.solve_time_s.push_back(prepare_s + s.time_s);
+    log.feedback_time_s.push_back(s.time_s);
     log.iterations.push_back(s.iterations);
     log.status.push_back(s.status_word);
     applied = u;
@@ -63,6 +74,7 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
       log.Xref.conservativeResize(k + 1, nx);
       log.Uref.conservativeResize(k, nu);
       log.solve_time_s.pop_back();
+      log.feedback_time_s.pop_back();
       log.iterations.pop_back();
       log.status.pop_back();
       break;

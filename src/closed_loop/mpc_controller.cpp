@@ -211,6 +211,17 @@ class ScaledController final : public MpcController {
     u = u_.cwiseProduct(su_);
     return out;
   }
+  bool prepare(ConstVectorRef u_prev) override {
+    u_prev_ = u_prev.cwiseQuotient(su_);
+    return inner_->prepare(u_prev_);
+  }
+  ControlStep feedback(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
+    x_ = x.cwiseQuotient(sx_);
+    u_prev_ = u_prev.cwiseQuotient(su_);
+    const ControlStep out = inner_->feedback(x_, u_prev_, u_);
+    u = u_.cwiseProduct(su_);
+    return out;
+  }
   const char* method_name() const override { return inner_->method_name(); }
   const char* solver_name() const override { return inner_->solver_name(); }
   void prediction(Matrix& X, Matrix& U) const override {

@@ -19,6 +19,7 @@ class SqpController final : public detail::ControllerBase {
     z_prev_.setZero(nlp_->num_variables());
     lambda_.setZero(nlp_->num_constraints());
     lambda_prev_.setZero(nlp_->num_constraints());
+    x_predicted_.setZero(nlp_->nx());
     initialize();
   }
 
@@ -40,6 +41,24 @@ class SqpController final : public detail::ControllerBase {
     // A real-time iteration tracks the last solution; without one, converge first.
     sqp_.set_real_time_iteration(options_.sqp.real_time_iteration && have_solution());
     result_ = sqp_.solve(w_, lambda_, z_);
+    out.status = result_.status;
+    out.iterations = result_.iterations;
+  }
+
+  // Real-time iteration's preparation: the last solution shifted, x_0 at the state it predicts
+  // (its x_1), linearized and the QP built; the measured state only enters at the feedback.
+  bool prepare_next(ConstVectorRef u_prev) override {
+    if (!options_.sqp.real_time_iteration || options_.initial_guess != InitialGuess::Shift) return false;
+    x_predicted_ = nlp_->state(w_prev_, 1);
+    nlp_->set_initial_state(x_predicted_, u_prev);
+    nlp_->initial_guess(InitialGuess::Shift, &w_prev_, w_);
+    sqp_.shift_multipliers(lambda_prev_, z_prev_, lambda_, z_);
+    return sqp_.prepare_feedback(w_, lambda_, z_).status == SolveStatus::Solved;
+  }
+
+  void solve_prepared(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) override {
+    nlp_->set_initial_state(x, u_prev);
+    result_ = sqp_.feedback(w_, lambda_, z_);
     out.status = result_.status;
     out.iterations = result_.iterations;
   }
@@ -79,7 +98,7 @@ class SqpController final : public detail::ControllerBase {
   ControllerOptions options_;
   SqpSolver sqp_;
   SqpResult result_;
-  Vector w_, w_prev_, lambda_, lambda_prev_, z_, z_prev_;
+  Vector w_, w_prev_, lambda_, lambda_prev_, z_, z_prev_, x_predicted_;
 };
 
 }  // namespace

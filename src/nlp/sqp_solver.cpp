@@ -637,6 +637,87 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     }
   }
 }
+SqpResult SqpSolver::prepare_feedback(const Vector& w, const Vector& lambda, const Vector& z) {
+  SqpResult r;
+  prepared_ = false;
+  if (w.size() != nw_ || lambda.size() != ng_ || z.size() != nw_) {
+    r.message = "w, lambda or z does not have the problem's size";
+    return r;
+  }
+  double f = 0.0;
+  if (!evaluate_point(w, f)) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = "the model is not finite at the prepared point";
+    return r;
+  }
+  g_.swap(g_trial_);
+  if (!evaluate_derivatives(w) || !evaluate_hessian(w, lambda)) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = "the derivatives are not finite at the prepared point";
+    return r;
+  }
+  build_qp(w);
+  prepared_warm_ = options_.qp_warm_start && (lambda.any() || z.any());
+  if (prepared_warm_) qp_guess_from(lambda, z);
+  prepared_ = true;
+  r.status = SolveStatus::Solved;
+  r.message = "prepared";
+  r.objective = r.initial_objective = f;
+  r.violation = r.initial_violation = violation_l1(w, g_);
+  return r;
+}
+
+SqpResult SqpSolver::feedback(Vector& w, Vector& lambda, Vector& z) {
+  SqpResult r;
+  if (!prepared_) {
+    r.message = "feedback without a prepared QP (prepare_feedback first)";
+    return r;
+  }
+  prepared_ = false;
+  if (w.size() != nw_ || lambda.size() != ng_ || z.size() != nw_) {
+    r.message = "w, lambda or z does not have the problem's size";
+    return r;
+  }
+  // x_0 is fixed at lb = ub = the measured state: the QP's dx_0 moves the prepared point onto it.
+  qp_.x0.head(nx_) = nlp_.variable_lower().head(nx_) - w.head(nx_);
+  if (std::isfinite(options_.max_time_s)) ipm_.set_time_limit(std::min(options_.max_time_s, options_.qp.max_time_s));
+  RiccatiIpmResult qr = prepared_warm_ ? ipm_.solve_warm(qp_, sol_) : ipm_.solve(qp_, sol_);
+  r.qp_iterations = qr.iterations;
+  if (prepared_warm_ && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
+    qr = ipm_.solve(qp_, sol_);  // as in a solve: a stalled warm start is retried cold
+    r.qp_iterations += qr.iterations;
+  }
+  if (options_.elastic_mode && (qr.status == SolveStatus::Infeasible || qr.status == SolveStatus::MaxIterations)) {
+    const double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
+    const RiccatiIpmResult er = solve_elastic(rho);
+    r.qp_iterations += er.iterations;
+    if (er.status == SolveStatus::Solved) {
+      qr = er;
+      ++r.elastic_qps;
+    }
+  }
+  if (qr.status != SolveStatus::Solved) {
+    r.status = qr.status;
+    r.message = qp_failure_message(qr.status);
+    r.qp_failed = true;
+    return r;
+  }
+  expand_step();
+  w += p_;
+  lambda = lambda_qp_;
+  z = z_qp_;
+  r.iterations = 1;
+  r.last_step = 1.0;
+  if (!w.allFinite()) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = "the real-time iteration's step is not finite";
+    return r;
+  }
+  r.status = SolveStatus::Solved;
+  r.message = "one real-time iteration (feedback)";
+  return r;
+}
+
 void SqpSolver::shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda,
                                   Vector& z) const {
   lambda.resize(ng_);

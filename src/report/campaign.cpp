@@ -181,8 +181,8 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
                       bool verbose) {
   nlohmann::json rows = nlohmann::json::array();
   if (verbose)
-    std::printf("%-6s %-26s %-6s %12s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]", "p95 [ms]",
-              "max [ms]", "vs authors", "u_diff_ipopt");
+    std::printf("%-6s %-26s %-7s %12s %14s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]",
+                "feedback [ms]", "p95 [ms]", "max [ms]", "vs authors", "u_diff_ipopt");
   for (const Scenario& s : scenarios) {
     if (verbose && s.text_model)
       std::printf("%s: text model %s in %.3f s (%s)\n", s.name.c_str(),
@@ -190,21 +190,37 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
                   s.model_load.library.c_str());
     // The IPOPT run of each method is the reference of that method's other solvers.
     std::map<std::string, Matrix> ipopt_inputs;
-    std::vector<std::pair<RunRecord, std::vector<double>>> results;
+    struct Timed {
+      RunRecord record;
+      std::vector<double> step_s, feedback_s;  // every closed loop's steps, whole and feedback phase
+    };
+    std::vector<Timed> results;
     auto pairs = available_pairs();
     std::stable_partition(pairs.begin(), pairs.end(), [](const auto& p) { return p.second == SolverKind::Ipopt; });
-    for (const auto& [method, solver] : pairs) {
-      std::vector<double> times;
-      RunRecord last;
+    auto time_runs = [&](const Scenario& scenario, Method method, SolverKind solver, const char* solver_name) {
+      Timed t;
       for (int r = 0; r < repeats; ++r) {
-        last = run_scenario(s, method, solver, verbose);
-        times.insert(times.end(), last.log.solve_time_s.begin(), last.log.solve_time_s.end());
+        t.record = run_scenario(scenario, method, solver, verbose);
+        t.step_s.insert(t.step_s.end(), t.record.log.solve_time_s.begin(), t.record.log.solve_time_s.end());
+        t.feedback_s.insert(t.feedback_s.end(), t.record.log.feedback_time_s.begin(),
+                            t.record.log.feedback_time_s.end());
       }
-      if (solver == SolverKind::Ipopt) ipopt_inputs[last.method] = last.log.U;
-      results.emplace_back(std::move(last), std::move(times));
-    }
-    for (auto& [r, times] : results) {
+      if (solver_name != nullptr) t.record.solver = solver_name;
+      if (solver == SolverKind::Ipopt) ipopt_inputs[t.record.method] = t.record.log.U;
+      results.push_back(std::move(t));
+    };
+    for (const auto& [method, solver] : pairs) time_runs(s, method, solver, nullptr);
+    // Real-time iteration (solver "sqp-rti"): its step is a preparation (shift, linearize, build
+    // the QP) and a feedback (embed the measured state, solve the QP); both phases are timed.
+    Scenario rti = s;
+    rti.controller.sqp.real_time_iteration = true;
+    rti.controller.initial_guess = InitialGuess::Shift;
+    for (Method method : {Method::MultipleShooting, Method::Collocation}) time_runs(rti, method, SolverKind::Sqp, "sqp-rti");
+    for (const Timed& t : results) {
+      const RunRecord& r = t.record;
+      const std::vector<double>& times = t.step_s;
       const SampleStats st = sample_stats(times);
+      const SampleStats feedback = sample_stats(t.feedback_s);
       nlohmann::json diff;  // null when the method has no IPOPT run to compare with
       if (auto it = ipopt_inputs.find(r.method); it != ipopt_inputs.end()) {
         RunRecord ref;
@@ -215,6 +231,7 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
                       {"method", r.method},
                       {"solver", r.solver},
                       {"median_step_s", st.median},
+                      {"median_feedback_s", feedback.median},
                       {"p95_step_s", st.p95},
                       {"max_step_s", st.max},
                       {"mean_step_s", st.mean},
@@ -226,8 +243,8 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
       const TimeBaseline b = paper_baseline(s.problem.model->info().name, r.method);
       char versus[16] = "-";
       if (b.authors_median_ms > 0) std::snprintf(versus, sizeof versus, "%.1fx", b.authors_median_ms / (1e3 * st.median));
-      std::printf("%-6s %-26s %-6s %12.4f %12.4f %12.4f %10s %14s\n", s.name.c_str(), r.method.c_str(),
-                  r.solver.c_str(), 1e3 * st.median, 1e3 * st.p95, 1e3 * st.max, versus,
+      std::printf("%-6s %-26s %-7s %12.4f %14.4f %12.4f %12.4f %10s %14s\n", s.name.c_str(), r.method.c_str(),
+                  r.solver.c_str(), 1e3 * st.median, 1e3 * feedback.median, 1e3 * st.p95, 1e3 * st.max, versus,
                   diff.is_null() ? "-" : fmt_g(diff.get<double>()).c_str());
     }
   }

@@ -164,3 +164,31 @@ def test_ctrl_c_stops_a_run():
     assert lines[0].startswith("interrupted after"), p.stdout
     assert float(lines[0].split()[2]) < 5.0
     assert lines[1] == "next run: 3"
+
+
+def test_real_time_iteration_in_two_phases_equals_run(tmp_path):
+    """prepare() after applying u, feedback(x) at the measurement: the loop of nmpc.run with
+    [sqp] real_time_iteration, step for step; only the SQP's real-time iteration prepares."""
+    text = (EXAMPLES / "vdp.toml").read_text().replace('initial_guess = "zeros"', 'initial_guess = "shift"')
+    path = tmp_path / "vdp_rti.toml"
+    path.write_text(text + "\n[sqp]\nreal_time_iteration = true\n")
+    sc = nmpc.load_scenario(path)
+    sc.steps = 15
+    res = nmpc.run(sc, method="ms", solver="sqp")
+    ctrl, plant = nmpc.Controller(sc, method="ms", solver="sqp"), nmpc.Plant(sc)
+    x, U, prepared = sc.x0, [], []
+    for k in range(sc.steps):
+        if k > 0:
+            prepared.append(ctrl.prepare())
+        u = ctrl.feedback(x)
+        assert ctrl.status == "ok"
+        U.append(u)
+        x = plant.step(x, u)
+    assert all(prepared)
+    np.testing.assert_allclose(np.array(U), res.u, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(x, res.final_state, rtol=1e-12, atol=1e-12)
+    assert res.iterations.tolist()[1:] == [1] * (sc.steps - 1)
+    # Without real-time iteration there is nothing to prepare; feedback() is a whole step.
+    other = nmpc.Controller(nmpc.load_scenario(EXAMPLES / "vdp.toml"), method="ms", solver="sqp")
+    other.step(sc.x0)
+    assert other.prepare() is False

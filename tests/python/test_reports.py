@@ -8,7 +8,8 @@ import numpy as np
 import nmpc
 from conftest import PAIRS, read_trajectory, run_cli
 
-BENCH_KEYS = {"scenario", "method", "solver", "median_step_s", "p95_step_s", "max_step_s", "steps",
+RTI_PAIRS = [("multiple-shooting", "sqp-rti"), ("collocation", "sqp-rti")]
+BENCH_KEYS = {"scenario", "method", "solver", "median_step_s", "median_feedback_s", "p95_step_s", "max_step_s", "steps",
               "u_diff_vs_ipopt"}
 
 
@@ -48,16 +49,19 @@ def test_bench_rows(tmp_path, vdp_path):
     sc = nmpc.load_scenario(vdp_path)
     rows = nmpc.bench([sc], out=tmp_path, repeat=2, steps=5)
     assert rows == json.loads((tmp_path / "bench.json").read_text())
-    assert len(rows) == len(PAIRS)
-    assert {(r["method"], r["solver"]) for r in rows} == set(PAIRS)
+    assert len(rows) == len(PAIRS) + len(RTI_PAIRS)
+    assert {(r["method"], r["solver"]) for r in rows} == set(PAIRS) | set(RTI_PAIRS)
     for r in rows:
         assert BENCH_KEYS <= set(r)
         assert r["scenario"] == "vdp" and r["steps"] == 10
         assert 0 < r["median_step_s"] <= r["p95_step_s"] <= r["max_step_s"]
+        assert 0 < r["median_feedback_s"] <= r["median_step_s"]
         if r["solver"] == "ipopt":
             assert r["u_diff_vs_ipopt"] == 0
+        elif r["solver"] == "sqp-rti":
+            assert r["u_diff_vs_ipopt"] < 1e-2  # tracks the solution, does not converge
         else:
             assert r["u_diff_vs_ipopt"] < 1e-4
     # The default: the paper's two scenarios.
     rows = nmpc.bench(out=tmp_path / "both", repeat=1, steps=2)
-    assert {r["scenario"] for r in rows} == {"vdp", "cstr"} and len(rows) == 2 * len(PAIRS)
+    assert {r["scenario"] for r in rows} == {"vdp", "cstr"} and len(rows) == 2 * (len(PAIRS) + len(RTI_PAIRS))

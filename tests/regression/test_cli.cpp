@@ -185,17 +185,24 @@ TEST(Cli, BenchWritesEveryMethodAndSolverWithTheSpecifiedFields) {
     EXPECT_GT(r.at("median_step_s").get<double>(), 0.0);
     EXPECT_LE(r.at("median_step_s").get<double>(), r.at("p95_step_s").get<double>());
     EXPECT_LE(r.at("p95_step_s").get<double>(), r.at("max_step_s").get<double>());
+    EXPECT_GT(r.at("median_feedback_s").get<double>(), 0.0);
+    EXPECT_LE(r.at("median_feedback_s").get<double>(), r.at("median_step_s").get<double>());
     if (r.at("solver") == "ipopt") {
       EXPECT_EQ(r.at("u_diff_vs_ipopt").get<double>(), 0.0);
+    } else if (r.at("solver") == "sqp-rti") {
+      // Real-time iteration tracks the solution instead of converging (SqpRealTimeIteration tests).
+      EXPECT_LT(r.at("u_diff_vs_ipopt").get<double>(), 1e-2) << r.dump();
     } else {
       // Our solvers solve the same problems as IPOPT: the inputs agree to its tolerance.
       EXPECT_LT(r.at("u_diff_vs_ipopt").get<double>(), 1e-5) << r.dump();
+      EXPECT_EQ(r.at("median_feedback_s").get<double>(), r.at("median_step_s").get<double>());  // one phase
     }
     seen.insert(r.at("scenario").get<std::string>() + "/" + r.at("method").get<std::string>() + "/" +
                 r.at("solver").get<std::string>());
   }
   for (const char* key : {"vdp/multiple-shooting/ipopt", "vdp/collocation/ipopt", "vdp/successive-linearization/qp",
-                          "cstr/successive-linearization/ipopt"})
+                          "cstr/successive-linearization/ipopt", "vdp/multiple-shooting/sqp-rti",
+                          "cstr/collocation/sqp-rti"})
     EXPECT_TRUE(seen.count(key)) << key;
   fs::remove_all(out);
 }

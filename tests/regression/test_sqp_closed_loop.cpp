@@ -10,6 +10,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 namespace nmpc {
 namespace {
 
@@ -78,20 +80,22 @@ TEST(CstrSqp, ReachesTheSetpointWithinEveryBoundAndAgreesWithIpopt) {
   }
 }
 
-// Real-time iteration: one QP step per MPC step after a converged first step. It tracks the
+// Real-time iteration: one QP step per MPC step after a converged first step, in the closed loop's
+// two phases (prepare after the input is applied, feedback at the measurement). It tracks the
 // converged closed loop (same method, Hessian and shift guess) instead of reproducing it; with
-// the exact Hessian a step is a Newton step and tracks closer than a Gauss-Newton one. Measured
-// here (largest scaled input difference, ms / dc): VdP exact 7.2e-4 / 7.2e-4; CSTR exact
-// 5.4e-7 / 6.1e-9, Gauss-Newton (its scenario's choice) 5.1e-5 / 4.7e-7. The bounds leave a margin
-// of about 3x.
+// the exact Hessian a step is a Newton step and tracks closer than a Gauss-Newton one. The
+// preparation linearizes at the predicted state, the feedback embeds the measured one. Measured
+// here (largest scaled input difference, ms / dc): VdP exact 7.1e-4 / 7.1e-4; CSTR exact
+// 1.5e-6 / 6.1e-9, Gauss-Newton (its scenario's choice) 1.2e-4 / 4.7e-7 (one-phase steps, which
+// linearized at the measured state: CSTR 5.4e-7 and 5.1e-5 with ms). Issue 11 asks for 1e-3.
 TEST(SqpRealTimeIteration, TracksTheConvergedClosedLoop) {
   struct Case {
     const char* file;
     SqpHessian hessian;
     double agree;
   };
-  for (const Case& c : {Case{"vdp.toml", SqpHessian::Exact, 2e-3}, Case{"cstr.toml", SqpHessian::Exact, 2e-6},
-                        Case{"cstr.toml", SqpHessian::GaussNewton, 2e-4}}) {
+  for (const Case& c : {Case{"vdp.toml", SqpHessian::Exact, 2e-3}, Case{"cstr.toml", SqpHessian::Exact, 5e-6},
+                        Case{"cstr.toml", SqpHessian::GaussNewton, 4e-4}}) {
     Scenario converged_scenario = scenario(c.file);
     converged_scenario.controller.sqp.hessian = c.hessian;
     Scenario rti = converged_scenario;
@@ -104,8 +108,11 @@ TEST(SqpRealTimeIteration, TracksTheConvergedClosedLoop) {
       for (const auto& st : log.status) EXPECT_EQ(st, "ok");
       EXPECT_GT(log.iterations[0], 1) << "the first step converges";
       for (int k = 1; k < log.steps(); ++k) EXPECT_EQ(log.iterations[k], 1) << "step " << k;
-      EXPECT_LT(test::scaled_difference(converged.U, log.U), c.agree);
-      EXPECT_LT(test::scaled_difference(converged.X, log.X), c.agree);
+      const double du = test::scaled_difference(converged.U, log.U), dx = test::scaled_difference(converged.X, log.X);
+      std::printf("real-time iteration (prepare + feedback) %s %s %s: input %.2e, state %.2e from the converged loop\n",
+                  c.file, to_string(m), to_string(c.hessian), du, dx);
+      EXPECT_LT(du, c.agree);
+      EXPECT_LT(dx, c.agree);
       EXPECT_LT(compute_metrics(rti.problem, log).max_constraint_violation, test::kBoundViolation);
     }
   }

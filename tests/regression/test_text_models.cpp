@@ -280,7 +280,7 @@ TEST(TextModelPaths, BenchRunsAnyScenarioFilesNamedByTheirNames) {
   ASSERT_EQ(o.exit_code, 0) << o.err;
   std::ifstream f(out / "bench.json");
   const auto rows = nlohmann::json::parse(f);
-  ASSERT_EQ(rows.size(), 12u);
+  ASSERT_EQ(rows.size(), 16u);  // 6 method x solver rows and 2 real-time iteration rows per scenario
   int text_rows = 0;
   for (const auto& r : rows) {
     EXPECT_TRUE(r["scenario"] == "vdp" || r["scenario"] == "vdp-text") << r;
@@ -289,7 +289,7 @@ TEST(TextModelPaths, BenchRunsAnyScenarioFilesNamedByTheirNames) {
       EXPECT_TRUE(r["text_model"].get<bool>());
     }
   }
-  EXPECT_EQ(text_rows, 6);
+  EXPECT_EQ(text_rows, 8);
   fs::remove_all(out);
 }
 

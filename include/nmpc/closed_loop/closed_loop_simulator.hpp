@@ -26,7 +26,10 @@ struct ClosedLoopLog {
   Matrix U;                         ///< steps x nu, the input applied during each step
   Matrix Xref;                      ///< (steps + 1) x nx, the state reference at each step's time k Ts
   Matrix Uref;                      ///< steps x nu, the input reference at each step's time
-  std::vector<double> solve_time_s; ///< wall time of each controller step
+  std::vector<double> solve_time_s; ///< wall time of each controller step (real-time iteration: both phases)
+  /// The feedback phase's part of it (MpcController::feedback: from the measured state to the
+  /// input); the whole step for controllers without a preparation phase.
+  std::vector<double> feedback_time_s;
   std::vector<int> iterations;
   std::vector<std::string> status;  ///< "ok" or the failure's word
   std::string termination;          ///< empty when every step ran, else why the run ended early
@@ -47,7 +50,8 @@ struct PlantDisturbance {
 };
 
 /// Runs `steps` closed-loop steps from x0 with u_{-1} = the input reference at t = 0 (problem.us
-/// unless the reference moves). Before step k (t = k Ts) a moving reference (problem.reference)
+/// unless the reference moves). Each step is controller.prepare(u_prev) (from the second step on;
+/// the real-time iteration's preparation) and controller.feedback(x, u_prev, u). Before step k (t = k Ts) a moving reference (problem.reference)
 /// is evaluated at t + j Ts for every stage j and given to controller.set_reference. `progress(k)` is called after
 /// step k when given. A plant integration failure ends the run early: the log then holds the steps
 /// completed (X one row more than U) and `termination` says why.

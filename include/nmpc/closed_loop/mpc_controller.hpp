@@ -74,6 +74,19 @@ class MpcController {
   virtual ~MpcController() = default;
   /// Writes into u the input to apply at measured state x; u_prev is the input applied before.
   virtual ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) = 0;
+  /// Real-time iteration in two phases (acados' rti_phase; solver sqp with real_time_iteration):
+  /// call prepare(u_prev) right after applying u_prev, while the plant moves: it shifts the last
+  /// solution, linearizes there (x_0 at the state it predicts) and builds the QP. Then, when x is
+  /// measured, feedback(x, u_prev, u) only embeds x, solves that QP and writes u, with step()'s
+  /// fallback and status (time_s: the feedback phase alone). prepare() returns whether it
+  /// prepared a QP: false for the other controllers, before the first solution and after a
+  /// failure; feedback() is then a whole step(). A set_reference() between the phases reaches
+  /// the next preparation only.
+  virtual bool prepare(ConstVectorRef u_prev) {
+    (void)u_prev;
+    return false;
+  }
+  virtual ControlStep feedback(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) { return step(x, u_prev, u); }
   virtual const char* method_name() const = 0;
   virtual const char* solver_name() const = 0;
   /// The last solve's open-loop prediction: X is (N+1) x nx, U is N x nu (empty before a solve).

@@ -212,6 +212,17 @@ class SqpSolver {
   /// Never throws; allocates nothing when the sizes are right.
   SqpResult solve(Vector& w, Vector& lambda, Vector& z);
 
+  /// Real-time iteration in two phases (acados' rti_phase 1 and 2). The preparation linearizes at
+  /// (w, lambda, z), w's x_0 the predicted state, and builds the QP: everything but x_0's
+  /// embedding, while the plant moves. The feedback, once the transcription's initial state is
+  /// the measured one (Transcription::set_initial_state, the same u_prev as at the preparation),
+  /// embeds it (dx_0 = x - predicted x_0), solves the QP and takes its full step from the
+  /// prepared w: on return w, lambda, z are the new iterate, as SqpOptions::real_time_iteration's
+  /// one solve gives. Solved when the QP is; a feedback without a preparation since the last
+  /// feedback is Failed. Neither phase allocates when the sizes are right.
+  SqpResult prepare_feedback(const Vector& w, const Vector& lambda, const Vector& z);
+  SqpResult feedback(Vector& w, Vector& lambda, Vector& z);
+
   /// The multipliers of a solved problem shifted by one interval, as Transcription::initial_guess
   /// shifts w: interval k takes interval k+1's, the last interval and x_N keep theirs.
   /// `lambda` and `z` must not be `lambda_prev` and `z_prev`.
@@ -261,6 +272,8 @@ class SqpSolver {
   bool gauss_newton_ready_ = false;
   bool gauss_newton_fallback_ = false;  ///< the exact Hessian's restart: the cost's Hessian instead
   Vector w_start_, lambda_start_, z_start_;  ///< the guess, for the restart
+  bool prepared_ = false;       ///< prepare_feedback built qp_ (and the guess sol_ when warm)
+  bool prepared_warm_ = false;  ///< the prepared QP starts from the multipliers' guess
   // Dense per-interval Jacobian blocks [d g_k / d(x_k, c_k, u_k), d g_k / d x_{k+1}] (nd x (ns+nx))
   // and Hessian blocks over (x_k, c_k, u_k) (ns x ns), then x_N's (nx x nx); filled through the
   // offset tables from the sparse values.

@@ -7,6 +7,7 @@
 // naming the failure), all inside one wall-time measurement. A controller supplies the hooks:
 //
 //     solve()            set the initial state, the guess, run the solver; fill status, iterations
+//     prepare_next() / solve_prepared()  the real-time iteration's two phases (SQP only)
 //     usable()           the answer is a solution to apply
 //     improved()         not usable, yet better than the fallback (the SQP's time-budget iterate):
 //                        applied clipped to the input AND rate bounds, remembered, status word kept
@@ -32,34 +33,19 @@ namespace nmpc::detail {
 class ControllerBase : public MpcController {
  public:
   ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) final {
-    const auto start = std::chrono::steady_clock::now();
-    ControlStep out;
-    solve(x, u_prev, out);
-    const bool ok = usable(out);
-    const bool better = !ok && improved(out);
-    if (ok || better) {
-      const OcpProblem& p = problem();
-      if (ok) {
-        // Guard against a solution a hair outside the bounds (an interior point's tolerance).
-        u = planned_control(0).cwiseMax(p.u_min).cwiseMin(p.u_max);
-      } else {
-        u0_ = planned_control(0);
-        fallback_input(p, us0_, u0_, u_prev, u);
-      }
-      accept();
-      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, planned_control(k));
-      plan_.mark_valid();
-      have_solution_ = true;
-      out.status_word = ok ? "ok" : to_string(out.status);
-    } else {
-      plan_.fallback(problem(), us0_, u_prev, u);
-      reject();
-      have_solution_ = false;  // an unusable answer is not a warm start
-      out.fallback = true;
-      out.status_word = failure_word(out);
-    }
-    out.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    return out;
+    prepared_ = false;
+    return run(x, u_prev, u, false);
+  }
+
+  bool prepare(ConstVectorRef u_prev) final {
+    prepared_ = have_solution_ && prepare_next(u_prev);
+    return prepared_;
+  }
+
+  ControlStep feedback(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) final {
+    const bool prepared = prepared_;
+    prepared_ = false;
+    return run(x, u_prev, u, prepared);
   }
 
   void prediction(Matrix& X, Matrix& U) const final {
@@ -97,6 +83,10 @@ class ControllerBase : public MpcController {
 
   virtual const OcpProblem& problem() const = 0;
   virtual void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) = 0;
+  /// Real-time iteration's preparation (only called with a solution): true when it built the
+  /// next QP, which solve_prepared() then finishes for the measured x. Default: no split.
+  virtual bool prepare_next(ConstVectorRef) { return false; }
+  virtual void solve_prepared(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) { solve(x, u_prev, out); }
   virtual bool usable(const ControlStep& out) const = 0;
   virtual bool improved(const ControlStep&) const { return false; }
   virtual Eigen::VectorBlock<const Vector> planned_control(int k) const = 0;
@@ -110,9 +100,46 @@ class ControllerBase : public MpcController {
   virtual void apply_reference(const Matrix& Xs, const Matrix& Us) = 0;
 
  private:
+  // The step's skeleton; `prepared`: the solver's QP was built by prepare() (real-time iteration).
+  ControlStep run(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u, bool prepared) {
+    const auto start = std::chrono::steady_clock::now();
+    ControlStep out;
+    if (prepared) {
+      solve_prepared(x, u_prev, out);
+    } else {
+      solve(x, u_prev, out);
+    }
+    const bool ok = usable(out);
+    const bool better = !ok && improved(out);
+    if (ok || better) {
+      const OcpProblem& p = problem();
+      if (ok) {
+        // Guard against a solution a hair outside the bounds (an interior point's tolerance).
+        u = planned_control(0).cwiseMax(p.u_min).cwiseMin(p.u_max);
+      } else {
+        u0_ = planned_control(0);
+        fallback_input(p, us0_, u0_, u_prev, u);
+      }
+      accept();
+      for (int k = 0; k < p.N; ++k) plan_.remember_row(k, planned_control(k));
+      plan_.mark_valid();
+      have_solution_ = true;
+      out.status_word = ok ? "ok" : to_string(out.status);
+    } else {
+      plan_.fallback(problem(), us0_, u_prev, u);
+      reject();
+      have_solution_ = false;  // an unusable answer is not a warm start
+      out.fallback = true;
+      out.status_word = failure_word(out);
+    }
+    out.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return out;
+  }
+
   PlanMemory plan_;
   Vector u0_, us0_;  ///< u_0 of an improved iterate; the input reference of stage 0 (the fallback's)
   bool have_solution_ = false;
+  bool prepared_ = false;  ///< prepare() built the next QP: feedback() solves it
 };
 
 }  // namespace nmpc::detail

@@ -563,3 +563,68 @@ TEST(SqpSolver, GaussNewtonRestartSolvesWhereTheExactHessianStalls) {
 
 }  // namespace
 }  // namespace nmpc
+
+namespace nmpc {
+namespace {
+
+// MpcController::prepare / feedback: only the SQP's real-time iteration prepares, and only with a
+// solution to shift; the feedback then embeds the measured state in the prepared QP, takes one
+// step, allocates nothing, and lands on the measured x_0. A feedback with nothing prepared is a
+// whole step; SqpSolver::feedback without a preparation is refused.
+TEST(SqpController, RealTimeIterationPreparesThenFeedsBackWithoutAllocating) {
+  const Scenario s = scenario("vdp.toml");
+  ControllerOptions options = s.controller;
+  options.initial_guess = InitialGuess::Shift;
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    SCOPED_TRACE(to_string(method));
+    options.method = method;
+    options.solver = SolverKind::Ipopt;
+    auto ipopt = make_controller(s.problem, options);
+    Vector u(1);
+    EXPECT_FALSE(ipopt->prepare(s.problem.us));
+    options.solver = SolverKind::Sqp;
+    options.sqp.real_time_iteration = false;
+    auto converged = make_controller(s.problem, options);
+    converged->step(s.x0, s.problem.us, u);
+    EXPECT_FALSE(converged->prepare(u)) << "no preparation without real-time iteration";
+
+    options.sqp.real_time_iteration = true;
+    auto rti = make_controller(s.problem, options);
+    EXPECT_FALSE(rti->prepare(s.problem.us)) << "nothing to shift before the first solution";
+    ControlStep first = rti->feedback(s.x0, s.problem.us, u);  // a whole step: converges
+    ASSERT_EQ(first.status_word, "ok");
+    EXPECT_GT(first.iterations, 1);
+    Matrix X, U;
+    rti->prediction(X, U);
+    Vector x = X.row(1).transpose(), u_prev = u;
+    x[0] += 0.01;  // the plant is not the model: the measurement differs from the prediction
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_TRUE(rti->prepare(u_prev));
+      test::NoAllocGuard guard;
+      const ControlStep step = rti->feedback(x, u_prev, u);
+      const std::int64_t allocations = guard.allocations();
+      ASSERT_EQ(step.status_word, "ok") << "step " << k;
+      EXPECT_EQ(step.iterations, 1);
+      if (test::counts_malloc()) {
+        EXPECT_EQ(allocations, 0);
+      }
+      rti->prediction(X, U);
+      EXPECT_LT((X.row(0).transpose() - x).cwiseAbs().maxCoeff(), 1e-12) << "the plan starts at the measurement";
+      EXPECT_GE(u[0], s.problem.u_min[0]);
+      EXPECT_LE(u[0], s.problem.u_max[0]);
+      x = X.row(1).transpose();
+      u_prev = u;
+    }
+  }
+  // The solver refuses a feedback with nothing prepared.
+  MultipleShooting ms(s.problem, s.controller.multiple_shooting);
+  SqpSolver sqp(ms, {});
+  Vector w = Vector::Zero(ms.num_variables()), lambda = Vector::Zero(ms.num_constraints()),
+         z = Vector::Zero(ms.num_variables());
+  const SqpResult r = sqp.feedback(w, lambda, z);
+  EXPECT_EQ(r.status, SolveStatus::Failed);
+  EXPECT_NE(std::string(r.message).find("prepare"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace nmpc
