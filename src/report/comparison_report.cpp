@@ -164,18 +164,22 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
        << (sq.real_time_iteration ? ", real-time iteration" : "") << " |\n\n";
 
     md << "### Time per MPC step\n\n";
-    md << "| method | solver | mean [ms] | median [ms] | p95 [ms] | max [ms] | iterations mean / max | "
-          "closed-loop cost | failures |";
+    // Real-time iteration: the step is a preparation and a feedback; the feedback is what the
+    // plant waits for once the state is measured.
+    const bool phases = sq.real_time_iteration;
+    md << "| method | solver | mean [ms] | median [ms] | " << (phases ? "feedback median [ms] | " : "")
+       << "p95 [ms] | max [ms] | iterations mean / max | closed-loop cost | failures |";
     if (options.paper_baselines)
       md << " paper mean [ms] | authors' code here, mean / median [ms] | speed-up vs paper (mean) | "
             "speed-up vs authors here (median) |";
-    md << "\n|---|---|---:|---:|---:|---:|---:|---:|---:|";
+    md << "\n|---|---|---:|---:|---:|---:|---:|---:|---:|" << (phases ? "---:|" : "");
     if (options.paper_baselines) md << "---:|---:|---:|---:|";
     md << '\n';
     for (const RunRecord& r : sr.runs) {
       const ClosedLoopMetrics& m = r.metrics;
       md << "| " << r.method << " | " << r.solver << " | " << fmt("%.4f", 1e3 * m.solve_time.mean) << " | "
-         << fmt("%.4f", 1e3 * m.solve_time.median) << " | " << fmt("%.4f", 1e3 * m.solve_time.p95) << " | "
+         << fmt("%.4f", 1e3 * m.solve_time.median) << " | "
+         << (phases ? fmt("%.4f", 1e3 * m.feedback_time.median) + " | " : std::string()) << fmt("%.4f", 1e3 * m.solve_time.p95) << " | "
          << fmt("%.4f", 1e3 * m.solve_time.max) << " | " << fmt("%.1f", m.iterations_mean) << " / "
          << m.iterations_max << " | " << fmt("%.8g", m.closed_loop_cost) << " | " << m.failures << " |";
       if (options.paper_baselines) {

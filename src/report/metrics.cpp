@@ -74,6 +74,7 @@ ClosedLoopMetrics compute_metrics(const OcpProblem& problem, const ClosedLoopLog
       m.max_constraint_violation =
           std::max(m.max_constraint_violation, violation(log.X(k, i), problem.x_min[i], problem.x_max[i]));
   m.solve_time = sample_stats(log.solve_time_s);
+  m.feedback_time = sample_stats(log.feedback_time_s.empty() ? log.solve_time_s : log.feedback_time_s);
   for (int it : log.iterations) {
     m.iterations_mean += it;
     m.iterations_max = std::max(m.iterations_max, it);

@@ -46,6 +46,12 @@ std::string summary_json(const RunInfo& info, const OcpProblem& problem, const C
                        {"median", metrics.solve_time.median},
                        {"p95", metrics.solve_time.p95},
                        {"max", metrics.solve_time.max}};
+  // The feedback phase of each step (real-time iteration: from the measured state to the input;
+  // the whole step for every other controller).
+  j["feedback_time_s"] = {{"mean", metrics.feedback_time.mean},
+                          {"median", metrics.feedback_time.median},
+                          {"p95", metrics.feedback_time.p95},
+                          {"max", metrics.feedback_time.max}};
   j["iterations"] = {{"mean", metrics.iterations_mean}, {"max", metrics.iterations_max}};
   j["failures"] = metrics.failures;
   j["max_constraint_violation"] = finite_or_null(metrics.max_constraint_violation);

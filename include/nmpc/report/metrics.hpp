@@ -22,6 +22,7 @@ struct ClosedLoopMetrics {
   double closed_loop_cost = 0.0;          ///< sum_{k<steps} stage cost at (x_k, u_k), against the reference of k Ts
   double max_constraint_violation = 0.0;  ///< input, rate (u_{-1} = us), state bounds and path rows, 0 when none
   SampleStats solve_time;                 ///< seconds per controller step
+  SampleStats feedback_time;              ///< its feedback phase (real-time iteration; else the whole step)
   double iterations_mean = 0.0;
   int iterations_max = 0;
   int failures = 0;                       ///< steps whose status is not "ok"
