@@ -19,6 +19,9 @@ inline constexpr double kCstrMethodsAgree = 1e-3;
 inline constexpr double kSetpointChange = 1e-4;
 /// Our SQP (or QP solver) against IPOPT over a closed loop, scaled by each column's largest magnitude.
 inline constexpr double kSqpVsIpopt = 1e-6;
+/// Our SQP's iterates against those recorded before the stage-block layer (the same arithmetic up
+/// to summation order), relative to max(1, |value|).
+inline constexpr double kStageBlockIterates = 1e-12;
 /// Bounds respected by the applied inputs (IPOPT's bound relaxation is 1e-8 relative).
 inline constexpr double kBoundViolation = 1e-7;
 
