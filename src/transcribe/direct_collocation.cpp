@@ -19,7 +19,7 @@ DirectCollocation::DirectCollocation(const OcpProblem& problem, const DirectColl
   f_.resize(nx_);
   J_.resize(nx_, nx_ + nu_);
   H_.resize(nx_ + nu_, nx_ + nu_);
-  hess_tables_.assign(N_, std::vector<Eigen::MatrixXi>(scheme_.d));
+  for (int j = 1; j <= scheme_.d; ++j) hess_vars_.push_back(point_and_control(local_point(j)));
   finish_setup();
 }
 
@@ -29,21 +29,22 @@ double DirectCollocation::cost_weight(int j) const {
 }
 
 void DirectCollocation::dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const {
+  (void)k;  // every interval alike
   const int d = scheme_.d;
   for (int j = 1; j <= d; ++j) {
     const int row0 = (j - 1) * nx_;
     for (int i = 0; i < nx_; ++i) {
       // h df/dx - C(j, j) I on x_kj, h df/du on u_k, then -C(r, j) I on the other points.
-      for (int c = 0; c < nx_; ++c) entries.emplace_back(row0 + i, point_offset(k, j) + c);
-      for (int c = 0; c < nu_; ++c) entries.emplace_back(row0 + i, control_offset(k) + c);
+      for (int c = 0; c < nx_; ++c) entries.emplace_back(row0 + i, local_point(j) + c);
+      for (int c = 0; c < nu_; ++c) entries.emplace_back(row0 + i, local_control() + c);
       for (int r = 0; r <= d; ++r)
-        if (r != j) entries.emplace_back(row0 + i, point_offset(k, r) + i);
+        if (r != j) entries.emplace_back(row0 + i, local_point(r) + i);
     }
   }
   const int row0 = d * nx_;
   for (int i = 0; i < nx_; ++i) {
-    entries.emplace_back(row0 + i, state_offset(k + 1) + i);
-    for (int r = 0; r <= d; ++r) entries.emplace_back(row0 + i, point_offset(k, r) + i);
+    entries.emplace_back(row0 + i, local_next_state() + i);
+    for (int r = 0; r <= d; ++r) entries.emplace_back(row0 + i, local_point(r) + i);
   }
 }
 
@@ -63,43 +64,39 @@ bool DirectCollocation::eval_dynamics(int k, ConstVectorRef w, VectorRef g_block
   return ok;
 }
 
-bool DirectCollocation::eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) {
+bool DirectCollocation::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) {
   const int d = scheme_.d;
   const double h = problem_.Ts;
   bool ok = true;
   for (int j = 1; j <= d; ++j) {
     ok = problem_.model->jacobian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
                                   f_, J_) && ok;
+    const int row0 = (j - 1) * nx_;
     for (int i = 0; i < nx_; ++i) {
-      for (int c = 0; c < nx_; ++c) *values++ = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
-      for (int c = 0; c < nu_; ++c) *values++ = h * J_(i, nx_ + c);
+      for (int c = 0; c < nx_; ++c) J(row0 + i, local_point(j) + c) = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
+      for (int c = 0; c < nu_; ++c) J(row0 + i, local_control() + c) = h * J_(i, nx_ + c);
       for (int r = 0; r <= d; ++r)
-        if (r != j) *values++ = -scheme_.C(r, j);
+        if (r != j) J(row0 + i, local_point(r) + i) = -scheme_.C(r, j);
     }
   }
+  const int row0 = d * nx_;
   for (int i = 0; i < nx_; ++i) {
-    *values++ = 1.0;
-    for (int r = 0; r <= d; ++r) *values++ = -scheme_.D[r];
+    J(row0 + i, local_next_state() + i) = 1.0;
+    for (int r = 0; r <= d; ++r) J(row0 + i, local_point(r) + i) = -scheme_.D[r];
   }
   return ok;
 }
 
 void DirectCollocation::dynamics_hessian_structure(int k) {
-  for (int j = 1; j <= scheme_.d; ++j) {
-    std::vector<Index> vars;
-    for (int i = 0; i < nx_; ++i) vars.push_back(point_offset(k, j) + i);
-    for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
-    hess_tables_[k][j - 1] = hessian_block(vars);
-  }
+  for (const std::vector<Index>& vars : hess_vars_) declare_hessian_block(k, vars);
 }
 
-bool DirectCollocation::eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block,
-                                              VectorRef values) {
+bool DirectCollocation::eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) {
   bool ok = true;
   for (int j = 1; j <= scheme_.d; ++j) {
     ok = problem_.model->hessian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
                                  lambda_block.segment((j - 1) * nx_, nx_), H_) && ok;
-    add_block(hess_tables_[k][j - 1], H_, problem_.Ts, values);
+    add_lower(H, hess_vars_[static_cast<std::size_t>(j - 1)], H_, problem_.Ts);
   }
   return ok;
 }

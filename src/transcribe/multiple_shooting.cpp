@@ -9,15 +9,15 @@ MultipleShooting::MultipleShooting(const OcpProblem& problem, const MultipleShoo
   phi_.resize(nx_);
   J_.resize(nx_, nx_ + nu_);
   H_.resize(nx_ + nu_, nx_ + nu_);
-  hess_tables_.resize(N_);
   finish_setup();
 }
 
 void MultipleShooting::dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const {
   // Dense [dPhi/dx, dPhi/du] (x_k and u_k are adjacent), then -I on x_{k+1}.
+  (void)k;  // every interval alike
   for (int r = 0; r < nx_; ++r)
-    for (int c = 0; c < nx_ + nu_; ++c) entries.emplace_back(r, state_offset(k) + c);
-  for (int r = 0; r < nx_; ++r) entries.emplace_back(r, state_offset(k + 1) + r);
+    for (int c = 0; c < nx_ + nu_; ++c) entries.emplace_back(r, c);
+  for (int r = 0; r < nx_; ++r) entries.emplace_back(r, local_next_state() + r);
 }
 
 bool MultipleShooting::eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) {
@@ -27,28 +27,25 @@ bool MultipleShooting::eval_dynamics(int k, ConstVectorRef w, VectorRef g_block)
   return ok;
 }
 
-bool MultipleShooting::eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) {
+bool MultipleShooting::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) {
   const bool ok = problem_.model->rk4_jacobian(w.segment(state_offset(k), nx_),
                                                w.segment(control_offset(k), nu_), problem_.Ts,
                                                options_.rk4_steps, phi_, J_);
-  for (int r = 0; r < nx_; ++r)
-    for (int c = 0; c < nx_ + nu_; ++c) *values++ = J_(r, c);
-  for (int r = 0; r < nx_; ++r) *values++ = -1.0;
+  J.leftCols(nx_ + nu_) = J_;
+  for (int r = 0; r < nx_; ++r) J(r, local_next_state() + r) = -1.0;
   return ok;
 }
 
 void MultipleShooting::dynamics_hessian_structure(int k) {
-  std::vector<Index> vars;
-  for (int i = 0; i < nx_ + nu_; ++i) vars.push_back(state_offset(k) + i);
-  hess_tables_[k] = hessian_block(vars);
+  hess_vars_ = point_and_control(0);  // (x_k, u_k): adjacent
+  declare_hessian_block(k, hess_vars_);
 }
 
-bool MultipleShooting::eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block,
-                                             VectorRef values) {
+bool MultipleShooting::eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) {
   const bool ok = problem_.model->rk4_hessian(w.segment(state_offset(k), nx_),
                                               w.segment(control_offset(k), nu_), problem_.Ts,
                                               options_.rk4_steps, lambda_block, H_);
-  add_block(hess_tables_[k], H_, 1.0, values);
+  add_lower(H, hess_vars_, H_, 1.0);
   return ok;
 }
 

@@ -55,6 +55,7 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   block_rows_ = dyn_rows_ + rate_rows_ +
                 static_cast<Index>(soft_rows_.size() + static_cast<std::size_t>(path_points_) * path_rows_.size());
   ng_ = static_cast<Index>(N_) * block_rows_ + static_cast<Index>(terminal_rows_.size());
+  set_layout(stage_layout());  // the offsets below are the layout's
   const int nz = nx_ + nu_;
   const int ny = std::max(problem_.path.size(), problem_.terminal.size());
   h_.setZero(ny);
@@ -134,99 +135,101 @@ void Transcription::set_reference(const Matrix& Xs, const Matrix& Us) {
   store_stage_reference(Xs, Us, xs_ref_, us_ref_);
 }
 
+StageLayout Transcription::stage_layout() const {
+  StageLayout layout;
+  layout.nx = nx_;
+  layout.nu = nu_;
+  layout.N = N_;
+  layout.inner = extra_;
+  layout.slacks = nsl_;
+  layout.dynamics_rows = dyn_rows_;
+  for (int i = 0; i < rate_rows_; ++i) layout.rows.push_back({RowKind::Rate, i});
+  for (std::size_t r = 0; r < soft_rows_.size(); ++r) layout.rows.push_back({RowKind::SoftBound});
+  for (std::size_t r = 0; r < static_cast<std::size_t>(path_points_) * path_rows_.size(); ++r)
+    layout.rows.push_back({RowKind::Path});
+  layout.terminal_rows = static_cast<int>(terminal_rows_.size());
+  return layout;
+}
+
+std::vector<Index> Transcription::point_and_control(Index x0) const {
+  std::vector<Index> vars;
+  for (int i = 0; i < nx_; ++i) vars.push_back(x0 + i);
+  for (int i = 0; i < nu_; ++i) vars.push_back(local_control() + i);
+  return vars;
+}
+
 void Transcription::finish_setup() {
-  // Jacobian: interval by interval, the method's dynamics entries, then the rate entries.
+  // Jacobian, in the order of the sparse pattern: interval by interval, the method's dynamics
+  // entries, then the rate, soft-bound and path rows'; the terminal rows last. The linear rows'
+  // entries and the slack columns are constants, written here once.
   std::vector<std::pair<int, Index>> entries;
-  jac_stage_start_.resize(N_);
-  jac_linear_start_.resize(N_);
   for (int k = 0; k < N_; ++k) {
-    const int row0 = k * static_cast<int>(block_rows_);
-    jac_stage_start_[k] = jac_.nnz();
     entries.clear();
     dynamics_jacobian_structure(k, entries);
-    for (const auto& [r, c] : entries) jac_.push(row0 + r, static_cast<int>(c));
-    jac_linear_start_[k] = jac_.nnz();
+    for (const auto& [r, c] : entries) declare_jacobian_entry(k, r, c);
+    MatrixMap J = row_jacobian_mut(k);
     for (int i = 0; i < rate_rows_; ++i) {
-      jac_.push(row0 + dyn_rows_ + i, static_cast<int>(control_offset(k) + i));
-      if (k > 0) jac_.push(row0 + dyn_rows_ + i, static_cast<int>(control_offset(k - 1) + i));
+      declare_jacobian_entry(k, dyn_rows_ + i, local_control() + i);
+      J(i, local_control() + i) = 1.0;
     }
     for (std::size_t r = 0; r < soft_rows_.size(); ++r) {
-      const int row = row0 + static_cast<int>(soft_row_offset() + static_cast<Index>(r));
-      jac_.push(row, static_cast<int>(soft_row_state(k, soft_rows_[r])));
-      jac_.push(row, static_cast<int>(slack_offset(k) + soft_rows_[r].slack));
+      const SoftRow& row = soft_rows_[r];
+      const Index state = row.point < extra_states() ? local_point(row.point + 1) + row.state : local_next_state() + row.state;
+      const int block_row = rate_rows_ + static_cast<int>(r);
+      declare_jacobian_entry(k, dyn_rows_ + block_row, state);
+      declare_jacobian_entry(k, dyn_rows_ + block_row, local_slack() + row.slack);
+      J(block_row, state) = 1.0;
+      J(block_row, local_slack() + row.slack) = row.sign;
     }
     // A path row of point j: dense in (point state, u_k), and its slack.
     for (int j = 0; j < path_points_; ++j) {
       for (std::size_t r = 0; r < path_rows_.size(); ++r) {
-        const int row = row0 + static_cast<int>(path_row_offset(j) + static_cast<Index>(r));
-        for (int i = 0; i < nx_; ++i) jac_.push(row, static_cast<int>(point_offset(k, j) + i));
-        for (int i = 0; i < nu_; ++i) jac_.push(row, static_cast<int>(control_offset(k) + i));
-        if (path_rows_[r].slack >= 0) jac_.push(row, static_cast<int>(slack_offset(k) + path_rows_[r].slack));
+        const int row = static_cast<int>(path_row_offset(j) + static_cast<Index>(r));
+        for (int i = 0; i < nx_; ++i) declare_jacobian_entry(k, row, local_point(j) + i);
+        for (int i = 0; i < nu_; ++i) declare_jacobian_entry(k, row, local_control() + i);
+        if (path_rows_[r].slack >= 0) {
+          declare_jacobian_entry(k, row, local_slack() + path_rows_[r].slack);
+          J(row - dyn_rows_, local_slack() + path_rows_[r].slack) = path_rows_[r].sign;
+        }
       }
     }
   }
-  jac_terminal_start_ = jac_.nnz();
+  MatrixMap T = terminal_jacobian_mut();
   for (std::size_t r = 0; r < terminal_rows_.size(); ++r) {
-    const int row = static_cast<int>(terminal_row_offset() + static_cast<Index>(r));
-    for (int i = 0; i < nx_; ++i) jac_.push(row, static_cast<int>(state_offset(N_) + i));
-    if (terminal_rows_[r].slack >= 0) jac_.push(row, static_cast<int>(slack_offset(N_ - 1) + terminal_rows_[r].slack));
+    const int row = static_cast<int>(r);
+    for (int i = 0; i < nx_; ++i) declare_terminal_entry(row, local_next_state() + i);
+    if (terminal_rows_[r].slack >= 0) {
+      declare_terminal_entry(row, local_slack() + terminal_rows_[r].slack);
+      T(row, local_slack() + terminal_rows_[r].slack) = terminal_rows_[r].sign;
+    }
   }
-  // Hessian: the cost's blocks, then the method's.
-  cost_tables_.assign(N_, {});
+  // Hessian: the cost's blocks, then the method's (the order of today's pattern: the cost's
+  // point blocks, x_N's, the path rows', the dynamics', the slacks' diagonals).
   const int points = 1 + extra_ / nx_;
-  for (int k = 0; k < N_; ++k) {
-    cost_tables_[k].resize(points);
-    for (int j = 0; j < points; ++j) {
-      if (cost_weight(j) == 0.0) continue;
-      std::vector<Index> vars;
-      const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
-      for (int i = 0; i < nx_; ++i) vars.push_back(xo + i);
-      for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
-      cost_tables_[k][j] = hessian_block(vars);
-    }
-  }
-  std::vector<Index> terminal;
-  for (int i = 0; i < nx_; ++i) terminal.push_back(state_offset(N_) + i);
-  terminal_table_ = hessian_block(terminal);
-  path_tables_.assign(path_rows_.empty() ? 0 : N_, {});
-  for (int k = 0; k < N_ && !path_rows_.empty(); ++k) {
-    for (int j = 0; j < path_points_; ++j) {
-      std::vector<Index> vars;
-      for (int i = 0; i < nx_; ++i) vars.push_back(point_offset(k, j) + i);
-      for (int i = 0; i < nu_; ++i) vars.push_back(control_offset(k) + i);
-      path_tables_[k].push_back(hessian_block(vars));
-    }
-  }
-  for (int k = 0; k < N_; ++k) dynamics_hessian_structure(k);
-  slack_hess_.clear();
+  point_vars_.clear();
+  for (int j = 0; j < points; ++j) point_vars_.push_back(point_and_control(local_point(j)));
+  terminal_vars_.clear();
+  for (int i = 0; i < nx_; ++i) terminal_vars_.push_back(i);
   for (int k = 0; k < N_; ++k)
-    for (int j = 0; j < nsl_; ++j) slack_hess_.push_back(hessian_block({slack_offset(k) + j})(0, 0));
+    for (int j = 0; j < points; ++j)
+      if (cost_weight(j) != 0.0) declare_hessian_block(k, point_vars_[static_cast<std::size_t>(j)]);
+  declare_hessian_block(N_, terminal_vars_);
+  for (int k = 0; k < N_ && !path_rows_.empty(); ++k)
+    for (int j = 0; j < path_points_; ++j) declare_hessian_block(k, point_vars_[static_cast<std::size_t>(j)]);
+  for (int k = 0; k < N_; ++k) dynamics_hessian_structure(k);
+  for (int k = 0; k < N_; ++k)
+    for (int j = 0; j < nsl_; ++j) declare_hessian_block(k, {local_slack() + j});
+  finish_stage_setup();
 
   const int nz = nx_ + nu_;
   cost_H_.setZero(nz, nz);
 }
 
-Eigen::MatrixXi Transcription::hessian_block(const std::vector<Index>& vars) {
-  const int n = static_cast<int>(vars.size());
-  Eigen::MatrixXi table = Eigen::MatrixXi::Constant(n, n, -1);
-  for (int a = 0; a < n; ++a) {
-    for (int b = 0; b <= a; ++b) {
-      const auto key = std::make_pair(vars[a], vars[b]);  // vars increase, so row >= col
-      auto it = hess_index_.find(key);
-      if (it == hess_index_.end()) {
-        it = hess_index_.emplace(key, static_cast<int>(hess_.nnz())).first;
-        hess_.push(static_cast<int>(vars[a]), static_cast<int>(vars[b]));
-      }
-      table(a, b) = it->second;
-    }
-  }
-  return table;
-}
-
-void Transcription::add_block(const Eigen::MatrixXi& table, const Matrix& H, double scale,
-                              VectorRef values) {
-  for (Index a = 0; a < table.rows(); ++a)
-    for (Index b = 0; b <= a; ++b) values[table(a, b)] += scale * H(a, b);
+void Transcription::add_lower(MatrixMap block, const std::vector<Index>& vars, const Matrix& H, double scale) {
+  const Index n = static_cast<Index>(vars.size());
+  for (Index a = 0; a < n; ++a)
+    for (Index b = 0; b <= a; ++b)
+      block(vars[static_cast<std::size_t>(a)], vars[static_cast<std::size_t>(b)]) += scale * H(a, b);
 }
 
 void Transcription::set_initial_state(ConstVectorRef x0, ConstVectorRef u_prev) {
@@ -355,87 +358,81 @@ bool Transcription::eval_nonlinear_rows(const NonlinearConstraints& c, const std
 }
 
 bool Transcription::eval_nonlinear_jacobian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows,
-                                            ConstVectorRef x, ConstVectorRef u, bool with_u, double* values) {
+                                            ConstVectorRef x, ConstVectorRef u, bool with_u, MatrixMap J, Index row0,
+                                            Index x_col) {
   auto y = h_.head(c.size());
-  auto J = h_J_.topRows(c.size());
-  const bool ok = c.function->jacobian(x, u, y, J);
-  Index pos = 0;
-  for (const NonlinearRow& row : rows) {
-    for (int i = 0; i < nx_; ++i) values[pos++] = J(row.output, i);
-    for (int i = 0; i < nu_ && with_u; ++i) values[pos++] = J(row.output, nx_ + i);
-    if (row.slack >= 0) values[pos++] = row.sign;
+  auto Jh = h_J_.topRows(c.size());
+  const bool ok = c.function->jacobian(x, u, y, Jh);
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    const Index row = row0 + static_cast<Index>(r);
+    const int output = rows[r].output;
+    for (int i = 0; i < nx_; ++i) J(row, x_col + i) = Jh(output, i);
+    for (int i = 0; i < nu_ && with_u; ++i) J(row, local_control() + i) = Jh(output, nx_ + i);
   }
   return ok;
 }
 
 bool Transcription::add_nonlinear_hessian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows,
                                           ConstVectorRef x, ConstVectorRef u, const double* lambda,
-                                          const Eigen::MatrixXi& table, VectorRef values) {
+                                          const std::vector<Index>& vars, MatrixMap H) {
   // The rows of one output (a soft row's two sides) share its second derivatives.
   auto weights = h_lambda_.head(c.size());
   weights.setZero();
   for (std::size_t r = 0; r < rows.size(); ++r) weights[rows[r].output] += lambda[r];
   if (weights.cwiseAbs().maxCoeff() == 0.0) return true;
   const bool ok = c.function->hessian(x, u, weights, h_H_);
-  const Index n = table.rows();  // nx + nu, or nx for the terminal block
-  for (Index a = 0; a < n; ++a)
-    for (Index b = 0; b <= a; ++b) values[table(a, b)] += h_H_(a, b);
+  add_lower(H, vars, h_H_, 1.0);  // over x, then u (the terminal block: x only)
   return ok;
 }
 
-bool Transcription::eval_jacobian(ConstVectorRef w, VectorRef values) {
+bool Transcription::eval_blocks(ConstVectorRef w, const BlockRequest& request) {
   bool ok = true;
-  for (int k = 0; k < N_; ++k) {
-    ok = eval_dynamics_jacobian(k, w, values.data() + jac_stage_start_[k]) && ok;
-    Index pos = jac_linear_start_[k];
-    for (int i = 0; i < rate_rows_; ++i) {
-      values[pos++] = 1.0;
-      if (k > 0) values[pos++] = -1.0;
+  if (request.jacobian) {
+    for (int k = 0; k < N_; ++k) {
+      ok = eval_dynamics_jacobian(k, w, dynamics_jacobian_mut(k)) && ok;
+      for (int j = 0; j < path_points_ && !path_rows_.empty(); ++j)
+        ok = eval_nonlinear_jacobian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
+                                     w.segment(control_offset(k), nu_), true, row_jacobian_mut(k),
+                                     path_row_offset(j) - dyn_rows_, local_point(j)) && ok;
     }
-    for (const SoftRow& row : soft_rows_) {
-      values[pos++] = 1.0;
-      values[pos++] = row.sign;
-    }
-    for (int j = 0; j < path_points_ && !path_rows_.empty(); ++j) {
-      ok = eval_nonlinear_jacobian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
-                                   w.segment(control_offset(k), nu_), true, values.data() + pos) && ok;
-      pos += path_entries_;
-    }
+    if (!terminal_rows_.empty())
+      ok = eval_nonlinear_jacobian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_, false,
+                                   terminal_jacobian_mut(), 0, local_next_state()) && ok;
   }
-  if (!terminal_rows_.empty())
-    ok = eval_nonlinear_jacobian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_, false,
-                                 values.data() + jac_terminal_start_) && ok;
+  if (request.hessian) {
+    // The contributions in a fixed order (the cost, then the dynamics, then the path and terminal
+    // rows), each into the lower triangles; mirrored at the end.
+    clear_hessian_blocks();
+    const double obj_factor = request.obj_factor;
+    const int points = 1 + extra_ / nx_;
+    cost_H_.topLeftCorner(nx_, nx_) = problem_.Q;
+    cost_H_.bottomRightCorner(nu_, nu_) = problem_.R;
+    for (int k = 0; k < N_; ++k) {
+      MatrixMap H = hessian_block_mut(k);
+      for (int j = 0; j < points; ++j) {
+        const double weight = cost_weight(j);
+        if (weight != 0.0) add_lower(H, point_vars_[static_cast<std::size_t>(j)], cost_H_, 2.0 * weight * obj_factor);
+      }
+      for (int j = 0; j < nsl_; ++j) H(local_slack() + j, local_slack() + j) += 2.0 * problem_.soft_l2 * obj_factor;
+    }
+    add_lower(hessian_block_mut(N_), terminal_vars_, problem_.QN, 2.0 * obj_factor);
+    if (request.lambda != nullptr) {
+      const Eigen::Map<const Vector> lambda(request.lambda, ng_);
+      for (int k = 0; k < N_; ++k)
+        ok = eval_dynamics_hessian(k, w, lambda.segment(constraint_offset(k), dyn_rows_), hessian_block_mut(k)) && ok;
+      for (int k = 0; k < N_ && !path_rows_.empty(); ++k)
+        for (int j = 0; j < path_points_; ++j)
+          ok = add_nonlinear_hessian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
+                                     w.segment(control_offset(k), nu_),
+                                     request.lambda + constraint_offset(k) + path_row_offset(j),
+                                     point_vars_[static_cast<std::size_t>(j)], hessian_block_mut(k)) && ok;
+      if (!terminal_rows_.empty())
+        ok = add_nonlinear_hessian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
+                                   request.lambda + terminal_row_offset(), terminal_vars_, hessian_block_mut(N_)) && ok;
+    }
+    mirror_hessian_blocks();
+  }
   return ok;
-}
-
-bool Transcription::eval_hessian(ConstVectorRef w, double obj_factor, ConstVectorRef lambda,
-                                 VectorRef values) {
-  values.setZero();
-  const int points = 1 + extra_ / nx_;
-  for (int k = 0; k < N_; ++k) {
-    for (int j = 0; j < points; ++j) {
-      const double weight = cost_weight(j);
-      if (weight == 0.0) continue;
-      cost_H_.topLeftCorner(nx_, nx_) = problem_.Q;
-      cost_H_.bottomRightCorner(nu_, nu_) = problem_.R;
-      add_block(cost_tables_[k][j], cost_H_, 2.0 * weight * obj_factor, values);
-    }
-  }
-  add_block(terminal_table_, problem_.QN, 2.0 * obj_factor, values);
-  for (const int v : slack_hess_) values[v] += 2.0 * problem_.soft_l2 * obj_factor;
-  bool ok = true;
-  for (int k = 0; k < N_; ++k)
-    ok = eval_dynamics_hessian(k, w, lambda.segment(k * block_rows_, dyn_rows_), values) && ok;
-  for (int k = 0; k < N_ && !path_rows_.empty(); ++k)
-    for (int j = 0; j < path_points_; ++j)
-      ok = add_nonlinear_hessian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
-                                 w.segment(control_offset(k), nu_),
-                                 lambda.data() + k * block_rows_ + path_row_offset(j), path_tables_[k][j], values) &&
-           ok;
-  if (!terminal_rows_.empty())
-    ok = add_nonlinear_hessian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
-                               lambda.data() + terminal_row_offset(), terminal_table_, values) && ok;
-  return ok && values.allFinite();
 }
 
 }  // namespace nmpc

@@ -1,10 +1,12 @@
 // Every transcription: the NLP's gradient, sparse Jacobian and sparse Hessian of the Lagrangian
 // against finite differences of its own function values (so a missing pattern entry shows as a
-// mismatch), and the sparsity IPOPT receives equal to the transcription's, without dense blocks.
+// mismatch), the dense stage blocks (nlp/stage_problem.hpp) against finite differences on their
+// own, and the sparsity IPOPT receives equal to the transcription's, without dense blocks.
 #include "nmpc/nlp/ipopt_solver_detail.hpp"
 #include "nmpc/transcribe/direct_collocation.hpp"
 #include "nmpc/model/stage_function.hpp"
 #include "nmpc/transcribe/multiple_shooting.hpp"
+#include "support/tolerances.hpp"
 
 #include <gtest/gtest.h>
 
@@ -224,6 +226,85 @@ TEST_P(TranscriptionDerivatives, GradientJacobianAndHessianMatchFiniteDifference
     EXPECT_LT(rel(grad, fd_grad), 1e-6);
     EXPECT_LT(rel(J, fd_J), 1e-6);
     EXPECT_LT(rel(H, fd_H), 1e-6);
+  }
+}
+
+// The whole constraint Jacobian as the stage blocks state it: interval k's dynamics and other rows
+// over (y_k, x_{k+1}), a rate row's implied -1 on u_{k-1}, the terminal rows over (y_{N-1}, x_N).
+Matrix jacobian_from_blocks(const StageStructuredNlp& t) {
+  Matrix J = Matrix::Zero(t.num_constraints(), t.num_variables());
+  const Index cols = t.stage_size() + t.nx();
+  for (int k = 0; k < t.horizon(); ++k) {
+    const Index row0 = t.constraint_offset(k), col0 = t.state_offset(k);
+    J.block(row0, col0, t.dynamics_rows(), cols) = t.dynamics_jacobian(k);
+    const Index other = t.block_rows() - t.dynamics_rows();
+    J.block(row0 + t.dynamics_rows(), col0, other, cols) = t.row_jacobian(k);
+    for (Index r = 0; r < other; ++r) {
+      const StageRow& row = t.stage_rows()[static_cast<std::size_t>(r)];
+      if (row.kind == RowKind::Rate && k > 0) J(row0 + t.dynamics_rows() + r, t.control_offset(k - 1) + row.input) = -1.0;
+    }
+  }
+  J.block(t.terminal_row_offset(), t.state_offset(t.horizon() - 1), t.terminal_row_count(), cols) = t.terminal_jacobian();
+  return J;
+}
+
+// The Lagrangian Hessian as the stage blocks state it (block diagonal: y_0, ..., y_{N-1}, x_N).
+Matrix hessian_from_blocks(const StageStructuredNlp& t) {
+  Matrix H = Matrix::Zero(t.num_variables(), t.num_variables());
+  for (int k = 0; k <= t.horizon(); ++k) {
+    const auto B = t.hessian_block(k);
+    H.block(t.state_offset(k), t.state_offset(k), B.rows(), B.cols()) = B;
+  }
+  return H;
+}
+
+// The dense stage blocks themselves (not the sparse gathers) against central differences of the
+// constraints and of the Lagrangian's gradient (itself from the blocks), with every row's kind.
+TEST_P(TranscriptionDerivatives, StageBlocksMatchFiniteDifferences) {
+  auto t = GetParam().make(4);
+  std::mt19937 rng(11);
+  const Index n = t->num_variables(), m = t->num_constraints();
+  // The kinds: rate rows first (one per input, with rate bounds), then soft-bound, then path.
+  const auto& rows = t->stage_rows();
+  ASSERT_EQ(static_cast<Index>(rows.size()), t->block_rows() - t->dynamics_rows());
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    const Index soft0 = t->rate_rows(), path0 = soft0 + static_cast<Index>(t->soft_rows().size());
+    const Index i = static_cast<Index>(r);
+    EXPECT_EQ(rows[r].kind, i < soft0 ? RowKind::Rate : i < path0 ? RowKind::SoftBound : RowKind::Path) << r;
+  }
+  EXPECT_EQ(t->terminal_row_count(), static_cast<int>(t->terminal_rows().size()));
+  for (int trial = 0; trial < 2; ++trial) {
+    Vector w, scale;
+    random_point(*t, rng, w, scale);
+    Vector lambda(m);
+    std::uniform_real_distribution<double> U(-1.0, 1.0);
+    for (Index i = 0; i < m; ++i) lambda[i] = U(rng);
+    const double sigma = 0.7;
+    ASSERT_TRUE(t->eval_blocks(w, {.jacobian = true, .hessian = true, .obj_factor = sigma, .lambda = lambda.data()}));
+    const Matrix J = jacobian_from_blocks(*t), H = hessian_from_blocks(*t);
+    EXPECT_EQ(H, H.transpose()) << "a Hessian block is not symmetric";
+
+    auto lagrangian_gradient = [&](const Vector& ww) {
+      Vector gr(n);
+      EXPECT_TRUE(t->eval_gradient(ww, gr));
+      EXPECT_TRUE(t->eval_blocks(ww, {.jacobian = true}));
+      return Vector(sigma * gr + jacobian_from_blocks(*t).transpose() * lambda);
+    };
+    Matrix fd_J(m, n), fd_H(n, n);
+    for (Index c = 0; c < n; ++c) {
+      const double h = 1e-6 * scale[c];
+      Vector wp = w, wm = w, gp(m), gm(m);
+      wp[c] += h;
+      wm[c] -= h;
+      ASSERT_TRUE(t->eval_constraints(wp, gp) && t->eval_constraints(wm, gm));
+      fd_J.col(c) = (gp - gm) / (2 * h);
+      fd_H.col(c) = (lagrangian_gradient(wp) - lagrangian_gradient(wm)) / (2 * h);
+    }
+    auto rel = [](const Matrix& a, const Matrix& b) {
+      return (a - b).cwiseAbs().maxCoeff() / std::max(1.0, b.cwiseAbs().maxCoeff());
+    };
+    EXPECT_LT(rel(J, fd_J), test::kFiniteDifferenceFirst);
+    EXPECT_LT(rel(H, fd_H), test::kFiniteDifferenceSecond);
   }
 }
 

@@ -42,15 +42,15 @@ class DirectCollocation final : public Transcription {
  protected:
   void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const override;
   bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) override;
-  bool eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) override;
+  bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) override;
   void dynamics_hessian_structure(int k) override;
-  bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, VectorRef values) override;
+  bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) override;
   double cost_weight(int j) const override;
 
  private:
   DirectCollocationOptions options_;
   CollocationScheme scheme_;
-  std::vector<std::vector<Eigen::MatrixXi>> hess_tables_;  ///< [k][j - 1]
+  std::vector<std::vector<Index>> hess_vars_;  ///< [j - 1]: (x_{k,j}, u_k) in the interval's columns
   Vector f_;
   Matrix J_, H_;
 };

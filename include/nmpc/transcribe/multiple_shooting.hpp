@@ -26,13 +26,13 @@ class MultipleShooting final : public Transcription {
  protected:
   void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const override;
   bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) override;
-  bool eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) override;
+  bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) override;
   void dynamics_hessian_structure(int k) override;
-  bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, VectorRef values) override;
+  bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) override;
 
  private:
   MultipleShootingOptions options_;
-  std::vector<Eigen::MatrixXi> hess_tables_;
+  std::vector<Index> hess_vars_;  ///< (x_k, u_k) in the interval's columns
   Vector phi_;
   Matrix J_, H_;
 };

@@ -8,10 +8,11 @@
 // interval after x_k: c_k and x_{k+1}. The constraints are stage by stage too: interval k's
 // dynamics block (defects); then, when the problem has rate bounds, its rate block u_k - u_{k-1};
 // then, with soft bounds, its soft-bound rows x_p[i] + s_k[j] >= x_min[i], x_p[i] - s_k[j] <= x_max[i].
-// This base class owns everything the methods share (bounds, cost and its derivatives, rate
-// constraints, the initial guess, the sparsity bookkeeping); a method adds its dynamics.
-// The stage structure is public (state_offset, control_offset, ...), so that a structured solver
-// can address stage k's variables without parsing the flat NLP.
+// This base class owns everything the methods share (bounds, cost and its derivatives, rate,
+// soft-bound, path and terminal rows, the initial guess); a method adds its dynamics. It states
+// the NLP as a StageStructuredNlp (nlp/stage_problem.hpp): every evaluation writes the stage
+// blocks (one dense block per interval, rows with their kinds), and IPOPT's sparse Jacobian and
+// Hessian are gathered from them, so the structured solver and the sparse one see the same numbers.
 //
 //     MultipleShooting ms(problem, {});
 //     ms.set_initial_state(x0, u_prev);
@@ -23,7 +24,7 @@
 // u_0. The objective has no factor 1/2 (as in the paper).
 #pragma once
 
-#include "nmpc/nlp/nlp_problem.hpp"
+#include "nmpc/nlp/stage_problem.hpp"
 #include "nmpc/ocp/ocp_problem.hpp"
 
 #include <map>
@@ -42,7 +43,7 @@ enum class InitialGuess {
 InitialGuess parse_initial_guess(const std::string& word);
 const char* to_string(InitialGuess guess);
 
-class Transcription : public NlpProblem {
+class Transcription : public StageStructuredNlp {
  public:
   ~Transcription() override = default;
 
@@ -66,29 +67,14 @@ class Transcription : public NlpProblem {
   /// `previous` is the last step's solution, or nullptr when there is none.
   void initial_guess(InitialGuess guess, const Vector* previous, Vector& w0) const;
 
-  // Stage structure.
-  int nx() const { return nx_; }
-  int nu() const { return nu_; }
-  int horizon() const { return N_; }
-  Index state_offset(int k) const { return static_cast<Index>(k) * stage_size_; }
-  Index control_offset(int k) const { return state_offset(k) + nx_ + extra_; }
+  // Stage structure beyond StageStructuredNlp's layout (offsets, sizes, row kinds).
   /// Offset of extra state j (0-based) of interval k; collocation only.
   Index extra_state_offset(int k, int j) const { return state_offset(k) + nx_ + static_cast<Index>(j) * nx_; }
-  /// Slacks of interval k (soft state bounds only): slacks() entries after u_k.
-  Index slack_offset(int k) const { return control_offset(k) + nu_; }
-  /// Slack variables per interval: the number of bounded states with soft bounds, else 0.
-  int slacks() const { return nsl_; }
-  /// Variables of one interval's block [x_k, c_k, u_k, s_k]: nx + extra_states() * nx + nu + slacks().
-  Index stage_size() const { return stage_size_; }
   /// Extra state vectors per interval: 0 for multiple shooting, d for collocation.
   int extra_states() const { return static_cast<int>(extra_ / nx_); }
-  /// Constraint rows of one interval: its dynamics rows first, then its rate rows, then its soft
-  /// rows, then its path rows. The terminal rows follow the last interval's block.
-  Index block_rows() const { return block_rows_; }
-  /// Rows of one interval's dynamics block (nx for multiple shooting, (d + 1) nx for collocation).
-  /// They involve only that interval's block and x_{k+1}: a structured solver can eliminate the
-  /// extra states and x_{k+1} interval by interval.
-  int dynamics_rows() const { return dyn_rows_; }
+  // The rows of one interval (block_rows(), stage_rows() their kinds): its dynamics rows first
+  // (nx for multiple shooting, (d + 1) nx for collocation), then its rate rows, then its soft rows,
+  // then its path rows. The terminal rows follow the last interval's block.
   /// Rate rows per interval: nu when the problem has rate bounds, else 0. Row i of interval k is
   /// u_k[i] - u_{k-1}[i] (u_0[i] alone for k = 0, bounded around the previous input).
   int rate_rows() const { return rate_rows_; }
@@ -119,21 +105,16 @@ class Transcription : public NlpProblem {
   /// The terminal rows, after every interval's block (rows terminal_row_offset() on); they act on
   /// x_N and the last interval's slacks.
   const std::vector<NonlinearRow>& terminal_rows() const { return terminal_rows_; }
-  Index terminal_row_offset() const { return static_cast<Index>(N_) * block_rows_; }
   /// Offset of a soft row's state variable in interval k.
   Index soft_row_state(int k, const SoftRow& row) const {
     return (row.point < extra_states() ? extra_state_offset(k, row.point) : state_offset(k + 1)) + row.state;
   }
-  /// First constraint row of interval k.
-  Index constraint_offset(int k) const { return static_cast<Index>(k) * block_rows_; }
   Eigen::VectorBlock<const Vector> state(const Vector& w, int k) const { return w.segment(state_offset(k), nx_); }
   Eigen::VectorBlock<const Vector> control(const Vector& w, int k) const { return w.segment(control_offset(k), nu_); }
   /// The mesh states (X: (N+1) x nx) and inputs (U: N x nu) held in w.
   void trajectory(const Vector& w, Matrix& X, Matrix& U) const;
 
-  // NlpProblem.
-  Index num_variables() const override { return nw_; }
-  Index num_constraints() const override { return ng_; }
+  // NlpProblem (the Jacobian and the Hessian: StageStructuredNlp's gathers from the blocks).
   const Vector& variable_lower() const override { return w_lb_; }
   const Vector& variable_upper() const override { return w_ub_; }
   const Vector& constraint_lower() const override { return g_lb_; }
@@ -141,37 +122,45 @@ class Transcription : public NlpProblem {
   bool eval_objective(ConstVectorRef w, double& f) override;
   bool eval_gradient(ConstVectorRef w, VectorRef grad) override;
   bool eval_constraints(ConstVectorRef w, VectorRef g) override;
-  const SparsityPattern& jacobian_pattern() const override { return jac_; }
-  bool eval_jacobian(ConstVectorRef w, VectorRef values) override;
-  const SparsityPattern& hessian_pattern() const override { return hess_; }
-  bool eval_hessian(ConstVectorRef w, double obj_factor, ConstVectorRef lambda, VectorRef values) override;
+
+  // StageStructuredNlp.
+  double slack_l1_weight() const override { return nsl_ > 0 ? problem_.soft_l1 : 0.0; }
+  bool eval_blocks(ConstVectorRef w, const BlockRequest& request) override;
 
  protected:
   /// `extra_states`: extra state vectors per interval; `dynamics_rows`: rows of one dynamics block.
   Transcription(const OcpProblem& problem, int extra_states, int dynamics_rows);
 
-  /// To be called at the end of the derived constructor: builds the sparsity patterns.
+  /// To be called at the end of the derived constructor: declares the blocks' structural
+  /// nonzeros (the sparsity patterns, in their order).
   void finish_setup();
 
-  // What a method provides. Row and value order must be the same in structure and values.
-  /// Appends the Jacobian entries of interval k's dynamics block (rows relative to the block).
+  // What a method provides. Columns are relative to the interval's (y_k, x_{k+1}): local_point(j),
+  // local_control(), local_next_state().
+  /// Appends the structural nonzeros of interval k's dynamics block (row, column), in the order
+  /// of the sparse Jacobian.
   virtual void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const = 0;
   virtual bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) = 0;
-  virtual bool eval_dynamics_jacobian(int k, ConstVectorRef w, double* values) = 0;
-  /// Registers the Hessian blocks the dynamics of interval k touches (via hessian_block()).
+  /// Writes the structural nonzeros of interval k's dynamics block J (dynamics_rows() x (stage_size() + nx)).
+  virtual bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) = 0;
+  /// Declares the Hessian blocks the dynamics of interval k touches (declare_hessian_block).
   virtual void dynamics_hessian_structure(int k) = 0;
-  /// Adds lambda-weighted dynamics Hessians of interval k into `values`.
-  virtual bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block,
-                                     VectorRef values) = 0;
+  /// Adds the lambda-weighted dynamics Hessians of interval k into the lower triangle of H (stage_size() square).
+  virtual bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) = 0;
   /// The objective's stage weights on interval k: weight of each of its point states (j = 0 is
   /// x_k, j >= 1 the extra states). Multiple shooting and mesh-point costs return {1}.
   virtual double cost_weight(int j) const { return j == 0 ? 1.0 : 0.0; }
 
-  /// A dense symmetric block over the variables `vars` (increasing) in the Hessian: returns its
-  /// table of indices into the Hessian values (entry (a, b) for a >= b). Setup only.
-  Eigen::MatrixXi hessian_block(const std::vector<Index>& vars);
-  /// Adds the lower triangle of H (over the variables of `table`) into values.
-  static void add_block(const Eigen::MatrixXi& table, const Matrix& H, double scale, VectorRef values);
+  /// Point j's state in the interval's columns (0: x_k, j >= 1: extra state j - 1).
+  Index local_point(int j) const { return j == 0 ? 0 : nx_ + static_cast<Index>(j - 1) * nx_; }
+  Index local_control() const { return nx_ + extra_; }
+  Index local_slack() const { return nx_ + extra_ + nu_; }
+  /// x_{k+1}'s first column in the interval's columns (y_k, x_{k+1}).
+  Index local_next_state() const { return stage_size_; }
+  /// The variables (x at local offset `x0`, then u_k) of a block over a point's state and the input.
+  std::vector<Index> point_and_control(Index x0) const;
+  /// Adds scale x the lower triangle of H (over `vars`, local, increasing) into the lower triangle of `block`.
+  static void add_lower(MatrixMap block, const std::vector<Index>& vars, const Matrix& H, double scale);
 
   OcpProblem problem_;
   int nx_, nu_, N_, extra_;
@@ -186,29 +175,26 @@ class Transcription : public NlpProblem {
 
  private:
   Vector w_lb_, w_ub_, g_lb_, g_ub_;
-  SparsityPattern jac_, hess_;
-  std::vector<Index> jac_stage_start_;   ///< first Jacobian value of interval k's dynamics block
-  std::vector<Index> jac_linear_start_;  ///< first Jacobian value of interval k's rate and soft rows
-  Index jac_terminal_start_ = 0;         ///< first Jacobian value of the terminal rows
-  std::vector<int> slack_hess_;          ///< Hessian value of each slack's diagonal, interval-major
-  std::map<std::pair<Index, Index>, int> hess_index_;
-  std::vector<std::vector<Eigen::MatrixXi>> cost_tables_;  ///< [k][j] over (point j state, u_k)
-  Eigen::MatrixXi terminal_table_;
-  std::vector<std::vector<Eigen::MatrixXi>> path_tables_;  ///< [k][j] over (point j state, u_k)
+  std::vector<std::vector<Index>> point_vars_;  ///< [j]: (point j's state, u_k), local
+  std::vector<Index> terminal_vars_;             ///< x_N in stage N's block: 0..nx-1
   std::vector<Vector> xs_ref_, us_ref_;  ///< the reference per stage (N+1 states, N inputs)
   Matrix cost_H_;  ///< workspace
   Vector dx_, qx_, du_, ru_;  ///< workspaces
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
   Matrix h_J_, h_H_;
-  /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g (values) or their Jacobian
-  /// entries into values (x's, then u's when with_u, then the slack's).
+  /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g.
   bool eval_nonlinear_rows(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
                            ConstVectorRef u, const double* s, double* g);
+  /// Writes the rows' Jacobian in x (columns x_col..), and in u when with_u (local_control()..),
+  /// into the block rows J.middleRows(row0, rows.size()); the slack entries are constants, set at setup.
   bool eval_nonlinear_jacobian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
-                               ConstVectorRef u, bool with_u, double* values);
-  /// Adds the rows' lambda-weighted Hessian into the block `table` (over x, then u if it has nx + nu rows).
+                               ConstVectorRef u, bool with_u, MatrixMap J, Index row0, Index x_col);
+  /// Adds the rows' lambda-weighted Hessian into the lower triangle of H over `vars` (x, then u if
+  /// it has nx + nu entries).
   bool add_nonlinear_hessian(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
-                             ConstVectorRef u, const double* lambda, const Eigen::MatrixXi& table, VectorRef values);
+                             ConstVectorRef u, const double* lambda, const std::vector<Index>& vars, MatrixMap H);
+  /// The stage rows' kinds, for the layout.
+  StageLayout stage_layout() const;
 };
 
 }  // namespace nmpc
