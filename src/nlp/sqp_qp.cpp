@@ -11,8 +11,10 @@
 // (dc_k, dx_{k+1}) substituted; its dynamics multiplier pi_k and the full QP's lambda_k satisfy
 //     K_k' lambda_k = [ -(H_y dy_k + grad_y + z_c)_c ;  -pi_k ] - [J_c, J_next]' m
 // (m the general rows' multipliers), the stationarity of the full QP with respect to the
-// eliminated unknowns. The general rows (soft-bound, path, terminal) are linearized from their
-// dense stage blocks; the elastic QP is the same QP with every inequality row relaxed.
+// eliminated unknowns. Every number comes from the problem's stage blocks (nlp/stage_problem.hpp):
+// J from dynamics_jacobian(k), H_y from hessian_block(k), the general rows (the soft-bound and
+// path rows of row_jacobian(k), the terminal rows) linearized from their dense rows. The elastic
+// QP is the same QP with every inequality row relaxed.
 
 namespace nmpc {
 
@@ -21,11 +23,10 @@ void SqpSolver::build_qp(const Vector& w) {
   const Vector& ub = nlp_.variable_upper();
   const Vector& glb = nlp_.constraint_lower();
   const Vector& gub = nlp_.constraint_upper();
-  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
   qp_.x0.head(nx_) = lb.head(nx_) - w.head(nx_);  // x_0 is fixed at lb = ub = the measured state
   for (int k = 0; k < N_; ++k) {
     const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
-    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
+    const auto J = nlp_.dynamics_jacobian(k);
     // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k).
     K_.leftCols(nc_) = J.middleCols(nx_, nc_);
     K_.rightCols(nx_) = J.rightCols(nx_);
@@ -41,7 +42,7 @@ void SqpSolver::build_qp(const Vector& w) {
     t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
 
     // Condensed cost: H_z = T' H_y T, g_z = T' (grad_y + H_y t).
-    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
+    const auto Hy = nlp_.hessian_block(k);
     gy_ = grad_.segment(so, ns_);
     gy_.noalias() += Hy * t_[k];
     HT_.noalias() = Hy * T_[k];
@@ -82,13 +83,16 @@ void SqpSolver::build_qp(const Vector& w) {
     // dy = T (dx, dv) + t and dx_{k+1} from the elimination, as rows in (dx_k, dv_k).
     const int ngk = general_rows(k);
     if (ngk > 0) {
-      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
-      auto G = G_.topRows(ngk);
-      auto c = gconst_.head(ngk);
-      G.noalias() = Jg.topRows(ngk).leftCols(ns_) * T_[k];
-      G.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.block(nc_, 0, nx_, nz_);
-      c.noalias() = Jg.topRows(ngk).leftCols(ns_) * t_[k];
-      c.noalias() += Jg.topRows(ngk).rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
+      for_each_general_block(k, [&](const auto& Jg, int first) {
+        auto G = G_.middleRows(first, Jg.rows());
+        auto c = gconst_.segment(first, Jg.rows());
+        G.noalias() = Jg.leftCols(ns_) * T_[k];
+        G.noalias() += Jg.rightCols(nx_) * E_.block(nc_, 0, nx_, nz_);
+        c.noalias() = Jg.leftCols(ns_) * t_[k];
+        c.noalias() += Jg.rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
+      });
+      const auto G = G_.topRows(ngk);
+      const auto c = gconst_.head(ngk);
       const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
       for (int i = 0; i < ngk; ++i) {
         const Index row = gen0 + i, g = general_row(k, i);
@@ -100,7 +104,7 @@ void SqpSolver::build_qp(const Vector& w) {
     }
   }
   const Index soN = nlp_.state_offset(N_);
-  Hn_ = Eigen::Map<const Matrix>(hess_dense_.data() + N_ * ns_ * ns_, nx_, nx_);
+  Hn_ = nlp_.hessian_block(N_);
   clip(Hn_, V_n_, work_n_, llt_n_);
   qp_.Q[N_].topLeftCorner(nx_, nx_) = Hn_;
   qp_.q[N_].head(nx_) = grad_.segment(soN, nx_);
@@ -220,7 +224,7 @@ void SqpSolver::expand_step() {
       z_qp_[so + nx_ + bc_[k][j]] = sol_.lam_ug[k][row] - sol_.lam_lg[k][row];
     }
     // Multipliers of the eliminated rows: K' lambda_k = [-(H_y dy + grad_y + z)_c; -pi_k].
-    const Eigen::Map<const Matrix> Hy(hess_dense_.data() + k * ns_ * ns_, ns_, ns_);
+    const auto Hy = nlp_.hessian_block(k);
     gy_ = grad_.segment(so, ns_);
     gy_.noalias() += Hy * dy_;
     rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
@@ -234,9 +238,11 @@ void SqpSolver::expand_step() {
         m[i] = sol_.lam_ug[k][gen0 + i] - sol_.lam_lg[k][gen0 + i];
         lambda_qp_[general_row(k, i)] = m[i];
       }
-      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
-      rc_.head(nc_).noalias() -= Jg.topRows(ngk).middleCols(nx_, nc_).transpose() * m;
-      rc_.tail(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
+      for_each_general_block(k, [&](const auto& Jg, int first) {
+        const auto mg = gm_.segment(first, Jg.rows());
+        rc_.head(nc_).noalias() -= Jg.middleCols(nx_, nc_).transpose() * mg;
+        rc_.tail(nx_).noalias() -= Jg.rightCols(nx_).transpose() * mg;
+      });
     }
     // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
     // (PartialPivLU's own transposed solve permutes in place, which allocates).
@@ -251,7 +257,6 @@ void SqpSolver::expand_step() {
 void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
   // Inverse of expand_step's multiplier map: pi_k = -J_next' lambda_k (lambda_k itself for
   // multiple shooting), bound and rate multipliers split by sign; zero step.
-  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
   for (int k = 0; k <= N_; ++k) {
     const Index so = nlp_.state_offset(k);
     sol_.x[k].setZero();
@@ -263,7 +268,7 @@ void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
     }
     if (k == N_) break;
     const Index co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
-    const Eigen::Map<const Matrix> J(jac_dense_.data() + k * jac_block, nd_, ns_ + nx_);
+    const auto J = nlp_.dynamics_jacobian(k);
     sol_.pi[k].setZero();
     sol_.pi[k].head(nx_).noalias() = J.rightCols(nx_).transpose() * lambda.segment(row0, nd_);
     sol_.pi[k].head(nx_) *= -1.0;  // negating the product expression would evaluate a temporary
@@ -293,8 +298,9 @@ void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
         sol_.lam_ug[k][gen0 + i] = std::max(m[i], 0.0);
         sol_.lam_lg[k][gen0 + i] = std::max(-m[i], 0.0);
       }
-      const Eigen::Map<const Matrix> Jg(gen_dense_.data() + k * ngen_ * (ns_ + nx_), ngen_, ns_ + nx_);
-      sol_.pi[k].head(nx_).noalias() -= Jg.topRows(ngk).rightCols(nx_).transpose() * m;
+      for_each_general_block(k, [&](const auto& Jg, int first) {
+        sol_.pi[k].head(nx_).noalias() -= Jg.rightCols(nx_).transpose() * gm_.segment(first, Jg.rows());
+      });
     }
   }
 }

@@ -89,11 +89,34 @@ namespace {
 // the interior point far off its central path and it stalls (41 of 89 warm starts hit the
 // iteration cap on the soft VdP scenario, 0.9 ms per step). A floor of 1e-4 soft_l1 (0.1) removes
 // that (0.14 ms); without soft rows the 1e-2 floor is faster (a floor of 0.1 costs the CSTR 10%).
-RiccatiIpmOptions qp_options(const Transcription& problem, const SqpOptions& options) {
+RiccatiIpmOptions qp_options(const StageStructuredNlp& problem, const SqpOptions& options) {
   RiccatiIpmOptions o = options.qp;
-  if (!problem.soft_rows().empty())
-    o.warm_start_multiplier_push = std::max(o.warm_start_multiplier_push, 1e-4 * problem.problem().soft_l1);
+  const auto& rows = problem.stage_rows();
+  if (std::any_of(rows.begin(), rows.end(), [](const StageRow& r) { return r.kind == RowKind::SoftBound; }))
+    o.warm_start_multiplier_push = std::max(o.warm_start_multiplier_push, 1e-4 * problem.slack_l1_weight());
   return o;
+}
+
+// The rate rows the QP holds: one per input, in input order, before the interval's other rows
+// (the QP's state carries u_{k-1}); returns their count (0 or nu). Any other arrangement of the
+// stated kinds is a SetupError, so that no row is dropped from the QP.
+int checked_rate_rows(const StageStructuredNlp& problem) {
+  const auto& rows = problem.stage_rows();
+  int rate = 0;
+  while (rate < static_cast<int>(rows.size()) && rows[static_cast<std::size_t>(rate)].kind == RowKind::Rate) {
+    if (rows[static_cast<std::size_t>(rate)].input != rate)
+      throw SetupError("SqpSolver: rate row " + std::to_string(rate) + " is on input " +
+                       std::to_string(rows[static_cast<std::size_t>(rate)].input) + ": the QP holds one per input, in order");
+    ++rate;
+  }
+  if (rate != 0 && rate != problem.nu())
+    throw SetupError("SqpSolver: " + std::to_string(rate) + " rate rows for " + std::to_string(problem.nu()) +
+                     " inputs: the QP holds one per input or none");
+  for (std::size_t i = static_cast<std::size_t>(rate); i < rows.size(); ++i)
+    if (rows[i].kind != RowKind::SoftBound && rows[i].kind != RowKind::Path)
+      throw SetupError(std::string("SqpSolver: an interval's ") + to_string(rows[i].kind) +
+                       " row after its rate rows: the QP holds only soft-bound and path rows there");
+  return rate;
 }
 
 const SqpOptions& checked(const SqpOptions& options) {
@@ -123,18 +146,18 @@ double complementarity(double m, double v, double lb, double ub) {
 }  // namespace
 
 
-SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
+SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
     : nlp_(problem), options_(checked(options)), ipm_(qp_options(problem, options_)) {
   nx_ = nlp_.nx();
   nu_ = nlp_.nu();
   N_ = nlp_.horizon();
-  nc_ = nlp_.extra_states() * nx_;
+  nc_ = nlp_.inner_variables();
   nd_ = nlp_.dynamics_rows();
-  nr_ = nlp_.rate_rows();
+  nr_ = checked_rate_rows(nlp_);
   ns_ = nlp_.stage_size();
   nb_ = nlp_.block_rows();
   ngr_ = static_cast<int>(nb_) - nd_ - nr_;
-  nterm_ = static_cast<int>(nlp_.terminal_rows().size());
+  nterm_ = nlp_.terminal_row_count();
   ngen_ = ngr_ + nterm_;
   nv_ = static_cast<int>(ns_) - nx_ - nc_;  // u_k and the slacks s_k
   nxa_ = nx_ + (nr_ > 0 ? nu_ : 0);
@@ -145,58 +168,9 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
     throw SetupError("SqpSolver: a dynamics block must have as many rows as extra states plus x_{k+1} (" +
                      std::to_string(nd_) + " rows, " + std::to_string(nc_ + nx_) + " unknowns)");
 
-  // Where each sparse Jacobian entry goes in its interval's dense blocks: a dynamics row's in
-  // jac_dense_, a general row's (soft-bound, path, terminal: every row after the rate rows) in
-  // gen_dense_; the terminal rows are the last interval's, after its own general rows.
-  const SparsityPattern& jp = nlp_.jacobian_pattern();
-  const Index jac_block = static_cast<Index>(nd_) * (ns_ + nx_);
-  const Index gen_block = static_cast<Index>(ngen_) * (ns_ + nx_);
-  jac_target_.assign(static_cast<std::size_t>(jp.nnz()), -1);
-  gen_target_.assign(static_cast<std::size_t>(jp.nnz()), -1);
-  for (Index i = 0; i < jp.nnz(); ++i) {
-    const Index r = jp.rows[i], c = jp.cols[i];
-    const bool terminal = r >= nlp_.terminal_row_offset();
-    const int k = terminal ? N_ - 1 : static_cast<int>(r / nb_);
-    const Index lr = terminal ? nb_ + (r - nlp_.terminal_row_offset()) : r - k * nb_;
-    if (lr >= nd_ && lr < nd_ + nr_) continue;  // a rate row: linear, filled from the structure
-    Index col = -1;
-    if (c >= nlp_.state_offset(k) && c < nlp_.state_offset(k) + ns_) col = c - nlp_.state_offset(k);
-    else if (c >= nlp_.state_offset(k + 1) && c < nlp_.state_offset(k + 1) + nx_)
-      col = ns_ + c - nlp_.state_offset(k + 1);
-    if (col < 0)
-      throw SetupError("SqpSolver: row " + std::to_string(r) + " of interval " + std::to_string(k) +
-                       " depends on a variable outside the interval (column " + std::to_string(c) + ")");
-    if (lr < nd_) {
-      jac_target_[i] = k * jac_block + col * nd_ + lr;
-    } else {
-      const Index gr = terminal ? ngr_ + (r - nlp_.terminal_row_offset()) : lr - nd_ - nr_;
-      gen_target_[i] = k * gen_block + col * ngen_ + gr;
-    }
-  }
-  // Where each Hessian entry goes: both triangles of its stage's dense block.
-  const SparsityPattern& hp = nlp_.hessian_pattern();
-  hess_target_.assign(static_cast<std::size_t>(hp.nnz()), -1);
-  hess_mirror_.assign(static_cast<std::size_t>(hp.nnz()), -1);
-  const Index stage_area = ns_ * ns_;
-  auto stage_of = [&](Index v) { return static_cast<int>(std::min<Index>(v / ns_, N_)); };
-  for (Index i = 0; i < hp.nnz(); ++i) {
-    const Index r = hp.rows[i], c = hp.cols[i];
-    const int k = stage_of(r);
-    if (stage_of(c) != k)
-      throw SetupError("SqpSolver: the Hessian couples variables " + std::to_string(r) + " and " +
-                       std::to_string(c) + " of different intervals");
-    const Index a = r - nlp_.state_offset(k), b = c - nlp_.state_offset(k);
-    const Index dim = k < N_ ? ns_ : nx_;
-    const Index base = k * stage_area;
-    hess_target_[i] = base + a + b * dim;
-    if (a != b) hess_mirror_[i] = base + b + a * dim;
-  }
-
   // Bounds the QP carries: only finite components (RiccatiIpm drops infinite sides, but each
   // listed row still costs work per iteration).
-  const Vector& lb = nlp_.variable_lower();
-  const Vector& ub = nlp_.variable_upper();
-  auto bounded = [&](Index v) { return std::isfinite(lb[v]) || std::isfinite(ub[v]); };
+  auto bounded = [&](Index v) { return nlp_.is_bounded(v); };
   bx_.assign(N_ + 1, {});
   bu_.assign(N_ + 1, {});
   bc_.assign(N_ + 1, {});
@@ -236,15 +210,9 @@ SqpSolver::SqpSolver(Transcription& problem, const SqpOptions& options)
 
   grad_.setZero(nw_);
   g_.setZero(ng_);
-  jac_values_.setZero(jp.nnz());
-  hess_values_.setZero(hp.nnz());
-  zero_lambda_.setZero(ng_);
-  jac_dense_.setZero(N_ * jac_block);
-  gen_dense_.setZero(N_ * gen_block);
   G_.setZero(ngen_, nz_);
   gconst_.setZero(ngen_);
   gm_.setZero(ngen_);
-  hess_dense_.setZero(N_ * stage_area + nx_ * nx_);
 
   lu_.assign(N_, Eigen::PartialPivLU<Matrix>(nd_));
   Matrix T = Matrix::Zero(ns_, nz_);
@@ -287,42 +255,34 @@ bool SqpSolver::evaluate_point(const Vector& w, double& f) {
 }
 
 bool SqpSolver::evaluate_derivatives(const Vector& w) {
-  const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_jacobian(w, jac_values_);
-  if (!ok || !grad_.allFinite() || !jac_values_.allFinite()) return false;
-  jac_dense_.setZero();
-  gen_dense_.setZero();
-  for (std::size_t i = 0; i < jac_target_.size(); ++i) {
-    if (jac_target_[i] >= 0) jac_dense_[jac_target_[i]] += jac_values_[static_cast<Index>(i)];
-    if (gen_target_[i] >= 0) gen_dense_[gen_target_[i]] += jac_values_[static_cast<Index>(i)];
-  }
-  return true;
+  const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_blocks(w, {.jacobian = true});
+  return ok && grad_.allFinite() && nlp_.jacobian_blocks_finite();
 }
 
 bool SqpSolver::evaluate_hessian(const Vector& w, const Vector& lambda) {
-  bool ok = true;
-  if (options_.hessian == SqpHessian::Exact) {
-    ok = nlp_.eval_hessian(w, 1.0, lambda, hess_values_);
-  } else if (!gauss_newton_ready_) {
-    // The cost is quadratic: its Hessian is the same at every point.
-    ok = nlp_.eval_hessian(w, 1.0, zero_lambda_, hess_values_);
-    gauss_newton_ready_ = ok;
-  } else {
-    return true;  // hess_dense_ still holds it
-  }
-  if (!ok || !hess_values_.allFinite()) return false;
-  hess_dense_.setZero();
-  for (std::size_t i = 0; i < hess_target_.size(); ++i) {
-    const double v = hess_values_[static_cast<Index>(i)];
-    hess_dense_[hess_target_[i]] += v;
-    if (hess_mirror_[i] >= 0) hess_dense_[hess_mirror_[i]] += v;
-  }
-  return true;
+  // Gauss-Newton: the cost's Hessian alone (constant for a quadratic cost, and cheap: no model
+  // derivatives), rewritten at every iteration since the blocks are the problem's storage.
+  const BlockRequest request{.hessian = true,
+                             .obj_factor = 1.0,
+                             .lambda = options_.hessian == SqpHessian::Exact ? lambda.data() : nullptr};
+  return nlp_.eval_blocks(w, request) && nlp_.hessian_blocks_finite();
 }
 
 void SqpSolver::kkt_residuals(const Vector& w, const Vector& lambda, const Vector& z, SqpResult& r) {
-  const SparsityPattern& jp = nlp_.jacobian_pattern();
+  // grad f + J' lambda + z from the blocks: interval k's rows act on (y_k, x_{k+1}), a rate
+  // row also on u_{k-1} (-1), the terminal rows on (y_{N-1}, x_N).
   stat_ = grad_ + z;
-  for (Index i = 0; i < jp.nnz(); ++i) stat_[jp.cols[i]] += jac_values_[i] * lambda[jp.rows[i]];
+  const Index cols = ns_ + nx_;
+  for (int k = 0; k < N_; ++k) {
+    const Index row0 = nlp_.constraint_offset(k);
+    auto s = stat_.segment(nlp_.state_offset(k), cols);
+    s.noalias() += nlp_.dynamics_jacobian(k).transpose() * lambda.segment(row0, nd_);
+    if (nb_ > nd_) s.noalias() += nlp_.row_jacobian(k).transpose() * lambda.segment(row0 + nd_, nb_ - nd_);
+    for (int i = 0; i < nr_ && k > 0; ++i) stat_[nlp_.control_offset(k - 1) + i] -= lambda[row0 + nd_ + i];
+  }
+  if (nterm_ > 0)
+    stat_.segment(nlp_.state_offset(N_ - 1), cols).noalias() +=
+        nlp_.terminal_jacobian().transpose() * lambda.segment(nlp_.terminal_row_offset(), nterm_);
   // x_0 is fixed: its rows of the stationarity define its (unused) bound multiplier.
   r.res_stationarity = nw_ > nx_ ? stat_.tail(nw_ - nx_).cwiseAbs().maxCoeff() : 0.0;
   double eq = 0.0, ineq = 0.0, comp = 0.0;

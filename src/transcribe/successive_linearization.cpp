@@ -237,8 +237,8 @@ bool SuccessiveLinearization::fill_nonlinear_rows(int k, int row0, int slack0, O
     if (nr.slack >= 0) qp.D[k](row, slack0 + nr.slack) = nr.sign;
     // At stage 0 a row on x alone acts on data (the measured state): not imposed.
     const bool imposed = k > 0 || path_on_input_[static_cast<std::size_t>(nr.output)];
-    qp.lg[k][row] = ok && imposed && nr.has_lower() ? c.lower[nr.output] - constant : -kInf;
-    qp.ug[k][row] = ok && imposed && nr.has_upper() ? c.upper[nr.output] - constant : kInf;
+    qp.lg[k][row] = ok ? c.row_lower(nr, imposed) - constant : -kInf;
+    qp.ug[k][row] = ok ? c.row_upper(nr, imposed) - constant : kInf;
   }
   return ok;
 }

@@ -110,8 +110,8 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   // Nonlinear rows: [lower, upper] (hard), [lower, inf) (soft, lower side), (-inf, upper] (soft,
   // upper side). At k = 0 a path row that does not depend on u is free.
   const auto set_bounds = [&](const NonlinearConstraints& c, const NonlinearRow& row, Index g, bool imposed) {
-    g_lb_[g] = imposed && row.has_lower() ? c.lower[row.output] : -kInf;
-    g_ub_[g] = imposed && row.has_upper() ? c.upper[row.output] : kInf;
+    g_lb_[g] = c.row_lower(row, imposed);
+    g_ub_[g] = c.row_upper(row, imposed);
   };
   const std::vector<bool> on_input = problem_.path.depends_on_input();
   for (int k = 0; k < N_; ++k)

@@ -1,9 +1,10 @@
-// SqpSolver: the project's own sequential quadratic programming solver for the NLPs of multiple
-// shooting and direct collocation (docs/formulation.md, "SQP"), with the OCP-structured QP
-// solved by RiccatiIpm at every iteration.
+// SqpSolver: the project's own sequential quadratic programming solver for stage-structured NLPs
+// (nlp/stage_problem.hpp: multiple shooting, direct collocation; docs/formulation.md, "SQP"), with
+// the OCP-structured QP solved by RiccatiIpm at every iteration.
 //
-// Each iteration linearizes the transcription at the current primal-dual point (w, lambda, z),
-// builds one OcpQp in the step variables (dx_k, du_k) and solves it. Multiple shooting's QP
+// Each iteration linearizes the problem at the current primal-dual point (w, lambda, z): it has
+// the problem write its stage blocks (dense per-interval Jacobians and Hessians, every row with
+// its kind) and builds one OcpQp in the step variables (dx_k, du_k) from them directly. Multiple shooting's QP
 // dynamics are the linearization of Phi(x_k, u_k); collocation's interval states are eliminated
 // interval by interval (lifted collocation: the collocation-state step is an affine function of
 // (dx_k, du_k)), so the iterates are exactly those of SQP on the full collocation NLP. The step is
@@ -25,6 +26,8 @@
 // Common mistakes:
 //  - The solver keeps a reference to the transcription: construct it after the transcription and
 //    call set_initial_state() on that same object before every solve.
+//  - The derivatives live in the problem's stage blocks: a solve must not share its problem with
+//    another evaluation running at the same time (another solver on the same object, another thread).
 //  - Convergence is judged on the NLP's KKT residuals (absolute max-norms), not on the step size;
 //    the QP subproblems therefore run at tighter tolerances (SqpOptions::qp) than the NLP's.
 //  - A guess far from feasible is fine for the line search, not for the full-step option.
@@ -32,7 +35,7 @@
 
 #include "nmpc/qp/ocp_qp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
-#include "nmpc/transcribe/transcription.hpp"
+#include "nmpc/nlp/stage_problem.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
@@ -188,9 +191,10 @@ struct SqpResult {
 class SqpSolver {
  public:
   /// Binds the solver to `problem` (kept by reference) and allocates every workspace. Throws
-  /// SetupError if options.validate() is not empty or the transcription's derivatives are not
-  /// stagewise (a Jacobian or Hessian entry coupling variables of different intervals).
-  SqpSolver(Transcription& problem, const SqpOptions& options);
+  /// SetupError if options.validate() is not empty or the problem has a row its QP cannot hold
+  /// (rate rows other than one per input, in order, before the interval's other rows; a dynamics
+  /// block whose unknowns (c_k, x_{k+1}) are not as many as its rows).
+  SqpSolver(StageStructuredNlp& problem, const SqpOptions& options);
 
   /// Solves from the primal guess w and the multiplier guesses lambda (num_constraints) and
   /// z (num_variables); lambda and z are zeroed (allocating, once) when their size is wrong.
@@ -231,30 +235,29 @@ class SqpSolver {
   Index general_row(int k, int i) const {
     return i < ngr_ ? nlp_.constraint_offset(k) + nd_ + nr_ + i : nlp_.terminal_row_offset() + (i - ngr_);
   }
+  /// Calls use(J, first) for each group of interval k's general rows: J their Jacobian over
+  /// (y_k, x_{k+1}) from the problem's blocks, `first` the group's first general row (the
+  /// interval's rows after the rate rows; for the last interval, then the terminal rows).
+  template <class Use>
+  void for_each_general_block(int k, Use&& use) const {
+    if (ngr_ > 0) use(nlp_.row_jacobian(k).middleRows(nr_, ngr_), 0);
+    if (k == N_ - 1 && nterm_ > 0) use(nlp_.terminal_jacobian(), ngr_);
+  }
 
-  Transcription& nlp_;
+  StageStructuredNlp& nlp_;
   SqpOptions options_;
   int nx_, nu_, N_, nc_, nd_, nr_;
   int nv_;  ///< QP inputs per stage (u_k and the slacks s_k)
   int ngr_, nterm_, ngen_;  ///< general rows per interval (soft-bound, path), terminal rows, their sum
   Index ns_, nb_, nxa_, nz_, nw_, ng_;
 
-  // Derivatives at the current point. The Gauss-Newton Hessian (the quadratic cost's) is
-  // evaluated once and kept.
-  Vector grad_, g_, jac_values_, hess_values_, zero_lambda_;
-  bool gauss_newton_ready_ = false;
-  // Dense per-interval Jacobian blocks [d g_k / d(x_k, c_k, u_k), d g_k / d x_{k+1}] (nd x (ns+nx))
-  // and Hessian blocks over (x_k, c_k, u_k) (ns x ns), then x_N's (nx x nx); filled through the
-  // offset tables from the sparse values.
-  Vector jac_dense_, hess_dense_;
-  std::vector<Index> jac_target_;                ///< per Jacobian entry: offset in jac_dense_ or -1
-  // Dense per-interval Jacobian blocks of the general rows (ngen x (ns+nx)); the last interval's
-  // rows ngr.. are the terminal rows.
-  Vector gen_dense_;
-  std::vector<Index> gen_target_;                ///< per Jacobian entry: offset in gen_dense_ or -1
+  // Derivatives at the current point: the gradient and the constraint values here, the Jacobian
+  // and Hessian blocks in the problem (nlp_.dynamics_jacobian(k), row_jacobian(k),
+  // terminal_jacobian(), hessian_block(k)), written by its eval_blocks().
+  Vector grad_, g_;
+  // The general rows linearized in the QP's variables, their constants and multipliers.
   Matrix G_;
   Vector gconst_, gm_;
-  std::vector<Index> hess_target_, hess_mirror_; ///< per Hessian entry: (a,b) and (b,a) (-1: none)
 
   // Bounds handled by the QP: finite box components of x_k (k >= 1), of u_k, of c_k.
   std::vector<std::vector<Index>> bx_, bu_, bc_;

@@ -133,6 +133,10 @@ class StageStructuredNlp : public NlpProblem {
     return {hess_.data() + k * stage_size_ * stage_size_, n, n};
   }
 
+  /// Whether every Jacobian (Hessian) block entry is finite.
+  bool jacobian_blocks_finite() const { return jac_.allFinite(); }
+  bool hessian_blocks_finite() const { return hess_.allFinite(); }
+
   // NlpProblem: the sparse Jacobian and Hessian, gathered from the blocks.
   Index num_variables() const override { return nw_; }
   Index num_constraints() const override { return ng_; }

@@ -61,6 +61,15 @@ struct NonlinearConstraints {
   std::vector<NonlinearRow> rows(int first_slack) const;
   /// Per output: whether it depends on u (StageFunction::depends_on_input).
   std::vector<bool> depends_on_input() const;
+  /// A row's bounds, shared by every method: the output's [lower, upper] for a hard row, its own
+  /// side for a soft row's (the other infinite); both infinite when the row is not imposed (a
+  /// path row on x alone at the measured x_0 acts on data).
+  double row_lower(const NonlinearRow& row, bool imposed) const {
+    return imposed && row.has_lower() ? lower[row.output] : -kInf;
+  }
+  double row_upper(const NonlinearRow& row, bool imposed) const {
+    return imposed && row.has_upper() ? upper[row.output] : kInf;
+  }
 };
 
 struct OcpProblem {

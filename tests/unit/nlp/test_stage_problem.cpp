@@ -1,0 +1,113 @@
+// The stage-structured problem layer (nlp/stage_problem.hpp): the transcriptions' block
+// evaluations and the sparse gathers allocate nothing after setup, the layout's kinds are checked,
+// and a row the SQP's QP cannot hold is refused when the SQP is built (never dropped).
+#include "nmpc/nlp/sqp_solver.hpp"
+#include "nmpc/scenario/scenario.hpp"
+#include "nmpc/transcribe/direct_collocation.hpp"
+#include "nmpc/transcribe/multiple_shooting.hpp"
+#include "support/no_alloc_guard.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <string>
+
+namespace nmpc {
+namespace {
+
+// examples/vdp_keep_out.toml with soft state bounds, a soft path row and a terminal row: every row kind.
+Scenario every_row_kind() {
+  std::ifstream in(std::string(NMPC_SOURCE_DIR) + "/examples/vdp_keep_out.toml");
+  std::stringstream s;
+  s << in.rdbuf();
+  std::string text = s.str();
+  const std::string header = "[constraints]\n";
+  text.insert(text.find(header) + header.size(),
+              "du_min = [-0.3]\ndu_max = [0.3]\nx_min = [-1.0, -inf]\nx_max = [inf, 1.5]\nsoft_state_bounds = true\n");
+  text += "\n[constraints.path.tilt]\nexpr = \"x1 + x2 + 0.1*u^2\"\nmax = 1.2\nsoft = true\n"
+          "[constraints.terminal.near_origin]\nexpr = \"x1^2 + x2^2\"\nmax = 0.5\n";
+  return parse_scenario(text, "every_row_kind");
+}
+
+TEST(StageStructuredNlp, BlockEvaluationsAndTheirGathersAllocateNothingAfterSetup) {
+  if (!test::counts_malloc()) GTEST_SKIP() << "allocation counting is not available in this build";
+  const Scenario s = every_row_kind();
+  std::unique_ptr<Transcription> methods[] = {
+      std::make_unique<MultipleShooting>(s.problem, s.controller.multiple_shooting),
+      std::make_unique<DirectCollocation>(s.problem, s.controller.collocation)};
+  for (auto& t : methods) {
+    const auto& rows = t->stage_rows();
+    int kinds[5] = {};
+    for (const StageRow& r : rows) ++kinds[static_cast<int>(r.kind)];
+    EXPECT_EQ(kinds[static_cast<int>(RowKind::Rate)], 1) << t->method_name();
+    EXPECT_GT(kinds[static_cast<int>(RowKind::SoftBound)], 0) << t->method_name();
+    EXPECT_GT(kinds[static_cast<int>(RowKind::Path)], 0) << t->method_name();
+    EXPECT_EQ(t->terminal_row_count(), 1) << t->method_name();
+    Vector w, jac(t->jacobian_pattern().nnz()), hess(t->hessian_pattern().nnz());
+    t->initial_guess(InitialGuess::Reference, nullptr, w);
+    w.array() += 0.1;
+    const Vector lambda = Vector::Constant(t->num_constraints(), 0.5);
+    test::NoAllocGuard guard;
+    EXPECT_TRUE(t->eval_blocks(w, {.jacobian = true, .hessian = true, .obj_factor = 1.0, .lambda = lambda.data()}));
+    EXPECT_TRUE(t->eval_blocks(w, {.hessian = true}));
+    EXPECT_TRUE(t->eval_jacobian(w, jac));
+    EXPECT_TRUE(t->eval_hessian(w, 1.0, lambda, hess));
+    EXPECT_EQ(guard.allocations(), 0) << t->method_name();
+  }
+}
+
+// A stage-structured problem with a chosen row layout and nothing else: the SQP refuses it at
+// construction, before any evaluation.
+class LayoutOnly final : public StageStructuredNlp {
+ public:
+  LayoutOnly(int nu, std::vector<StageRow> rows) {
+    StageLayout layout;
+    layout.nx = 1;
+    layout.nu = nu;
+    layout.N = 2;
+    layout.dynamics_rows = 1;
+    layout.rows = std::move(rows);
+    set_layout(layout);
+    finish_stage_setup();
+    lb_ = Vector::Constant(num_variables(), -kInf);
+    ub_ = Vector::Constant(num_variables(), kInf);
+    glb_ = Vector::Zero(num_constraints());
+    gub_ = Vector::Zero(num_constraints());
+  }
+  const Vector& variable_lower() const override { return lb_; }
+  const Vector& variable_upper() const override { return ub_; }
+  const Vector& constraint_lower() const override { return glb_; }
+  const Vector& constraint_upper() const override { return gub_; }
+  bool eval_objective(ConstVectorRef, double&) override { return false; }
+  bool eval_gradient(ConstVectorRef, VectorRef) override { return false; }
+  bool eval_constraints(ConstVectorRef, VectorRef) override { return false; }
+  bool eval_blocks(ConstVectorRef, const BlockRequest&) override { return false; }
+  double slack_l1_weight() const override { return 0.0; }
+
+ private:
+  Vector lb_, ub_, glb_, gub_;
+};
+
+void build_sqp(int nu, const std::vector<StageRow>& rows) {
+  LayoutOnly problem(nu, rows);
+  SqpSolver sqp(problem, {});
+}
+
+TEST(SqpSolver, ARowTheQpCannotHoldIsASetupErrorNotADroppedRow) {
+  using R = std::vector<StageRow>;
+  // The QP's rate rows are one per input in order, ahead of the soft-bound and path rows.
+  EXPECT_NO_THROW(build_sqp(2, R{{RowKind::Rate, 0}, {RowKind::Rate, 1}, {RowKind::SoftBound}, {RowKind::Path}}));
+  EXPECT_THROW(build_sqp(1, R{{RowKind::SoftBound}, {RowKind::Rate, 0}}), SetupError);
+  EXPECT_THROW(build_sqp(2, R{{RowKind::Rate, 1}, {RowKind::Rate, 0}}), SetupError);
+  EXPECT_THROW(build_sqp(2, R{{RowKind::Rate, 0}}), SetupError);
+  // The layout itself refuses dynamics and terminal rows among an interval's other rows, and a
+  // rate row that names no input.
+  EXPECT_THROW(build_sqp(1, R{{RowKind::Terminal}}), SetupError);
+  EXPECT_THROW(build_sqp(1, R{{RowKind::Dynamics}}), SetupError);
+  EXPECT_THROW(build_sqp(1, R{{RowKind::Rate}}), SetupError);
+}
+
+}  // namespace
+}  // namespace nmpc
