@@ -27,7 +27,6 @@
 #include "nmpc/nlp/stage_problem.hpp"
 #include "nmpc/ocp/ocp_problem.hpp"
 
-#include <map>
 #include <string>
 #include <utility>
 #include <vector>
