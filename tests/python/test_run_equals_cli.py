@@ -9,7 +9,7 @@ import nmpc
 from conftest import EXAMPLES, PAIRS, read_summary, read_trajectory, run_cli
 
 # Timing differs between any two runs; every other value of summary.json must be equal.
-TIMING_KEYS = {"solve_time_s"}
+TIMING_KEYS = {"solve_time_s", "feedback_time_s"}
 
 
 @pytest.mark.parametrize("scenario", ["vdp", "cstr"])
