@@ -23,6 +23,7 @@ void SqpSolver::build_qp(const Vector& w) {
   const Vector& ub = nlp_.variable_upper();
   const Vector& glb = nlp_.constraint_lower();
   const Vector& gub = nlp_.constraint_upper();
+  blocks_indefinite_ = false;
   qp_.x0.head(nx_) = lb.head(nx_) - w.head(nx_);  // x_0 is fixed at lb = ub = the measured state
   for (int k = 0; k < N_; ++k) {
     const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);

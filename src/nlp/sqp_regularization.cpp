@@ -73,6 +73,8 @@ void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt
   work.diagonal().array() -= options_.min_eigenvalue;
   llt.compute(work);
   if (llt.info() == Eigen::Success) return;
+  blocks_indefinite_ = true;
+  if (!regularize_blocks_) return;
   detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);
 }
 

@@ -79,6 +79,8 @@ std::string SqpOptions::validate() const {
   if (!(soc_decrease > 0.0 && soc_decrease < 1.0)) return "SqpOptions: soc_decrease must be in (0, 1)";
   if (!positive(elastic_penalty)) return "SqpOptions: elastic_penalty must be > 0";
   if (print_level < 0 || print_level > 1) return "SqpOptions: print_level must be 0 or 1";
+  if (!(std::isfinite(newton_near_solution) && newton_near_solution >= 0.0))
+    return "SqpOptions: newton_near_solution must be >= 0";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   return {};
@@ -439,30 +441,47 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       r.message = "the Hessian is not finite at an iterate";
       return r;
     }
+    // Near a solution (the last step full, theta small) the QP is first built with the stage
+    // blocks as they are: where one is indefinite but the reduced Hessian is positive definite,
+    // which the QP solver's unregularized Riccati factors show, its step is Newton's, and
+    // regularizing the blocks would have slowed the convergence to linear.
+    const bool try_newton = options_.newton_near_solution > 0.0 && options_.hessian == SqpHessian::Exact &&
+                            !gauss_newton_fallback_ && it > 0 && r.last_step == 1.0 &&
+                            r.violation <= options_.newton_near_solution * std::max(1.0, theta0);
+    regularize_blocks_ = !try_newton;
     build_qp(w);
+    regularize_blocks_ = true;
     RiccatiIpmResult qr;
-    bool warm = true, elastic = false;
-    if (options_.qp_warm_start && it == 0 && (lambda.any() || z.any())) {
-      // A warm-started solve (the controller's shift): the QP multipliers from the guess.
-      qp_guess_from(lambda, z);
-      qr = ipm_.solve_warm(qp_, sol_);
-    } else if (options_.qp_warm_start && it > 0) {
-      // The previous QP's multipliers, and a zero step: near convergence both are right.
-      for (int k = 0; k <= N_; ++k) {
-        sol_.x[k].setZero();
-        sol_.u[k].setZero();
+    bool elastic = false;
+    auto solve_qp = [&]() {
+      bool warm = true;
+      if (options_.qp_warm_start && it == 0 && (lambda.any() || z.any())) {
+        // A warm-started solve (the controller's shift): the QP multipliers from the guess.
+        qp_guess_from(lambda, z);
+        qr = ipm_.solve_warm(qp_, sol_);
+      } else if (options_.qp_warm_start && it > 0) {
+        // The previous QP's multipliers, and a zero step: near convergence both are right.
+        for (int k = 0; k <= N_; ++k) {
+          sol_.x[k].setZero();
+          sol_.u[k].setZero();
+        }
+        qr = ipm_.solve_warm(qp_, sol_);
+      } else {
+        qr = ipm_.solve(qp_, sol_);
+        warm = false;
       }
-      qr = ipm_.solve_warm(qp_, sol_);
-    } else {
-      qr = ipm_.solve(qp_, sol_);
-      warm = false;
-    }
-    r.qp_iterations += qr.iterations;
-    if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
-      // A warm start far from the QP's central path can stall the interior point (multipliers
-      // of 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
-      qr = ipm_.solve(qp_, sol_);
       r.qp_iterations += qr.iterations;
+      if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
+        // A warm start far from the QP's central path can stall the interior point (multipliers
+        // of 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
+        qr = ipm_.solve(qp_, sol_);
+        r.qp_iterations += qr.iterations;
+      }
+    };
+    solve_qp();
+    if (try_newton && blocks_indefinite_ && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
+      build_qp(w);  // not convex on the dynamics' null space: the regularized blocks after all
+      solve_qp();
     }
     if (options_.elastic_mode && (qr.status == SolveStatus::Infeasible || qr.status == SolveStatus::MaxIterations)) {
       // An inconsistent linearization: the elastic QP's step instead (a failure keeps the QP's status).

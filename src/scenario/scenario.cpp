@@ -55,7 +55,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
-               "print_level", "qp"}},
+               "newton_near_solution", "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start"}},
   };
   return s;
@@ -904,6 +904,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.elastic_mode = in.boolean("sqp.elastic_mode", false, sq.elastic_mode);
   sq.elastic_penalty = in.real("sqp.elastic_penalty", false, sq.elastic_penalty);
   sq.gauss_newton_restart = in.boolean("sqp.gauss_newton_restart", false, sq.gauss_newton_restart);
+  sq.newton_near_solution = in.real("sqp.newton_near_solution", false, sq.newton_near_solution);
   sq.print_level = static_cast<int>(in.integer("sqp.print_level", false, sq.print_level));
   // The SQP's QP subproblems: RiccatiIpm with tolerances below the SQP's (1e-10 by default).
   sq.qp_warm_start = in.boolean("sqp.qp.warm_start", false, sq.qp_warm_start);

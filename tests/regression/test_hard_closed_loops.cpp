@@ -214,6 +214,36 @@ TEST(HardClosedLoops, CstrInPhysicalUnitsAndItsWellScaledTwinAgree) {
   }
 }
 
+// A plant written after the battery (examples/chemostat.toml: Haldane growth, a substrate
+// overload): the exact Hessian's stage blocks are indefinite at the solution while its reduced
+// Hessian is positive definite. Every method x solver fails no step that IPOPT solves; the exact
+// Hessian converges like Newton's method (at most 15 iterations a step; with the blocks always
+// regularized, newton_near_solution = 0 below, the first three steps reach the cap of 50: the
+// convergence is linear).
+TEST(HardClosedLoops, ChemostatWithIndefiniteStageBlocksAtTheSolution) {
+  const Scenario s = test::load_example("chemostat.toml");
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    const ClosedLoopLog truth = ipopt_truth(s.problem, s.controller, method, s.x0, s.steps);
+    ASSERT_EQ(solved(truth), s.steps);
+    const auto logs = expect_sqp_matches("chemostat", s.problem, s.controller, method, s.x0, truth, 1e-6);
+    const ClosedLoopLog& exact = logs[0];
+    EXPECT_LE(*std::max_element(exact.iterations.begin(), exact.iterations.end()), 15) << to_string(method);
+    ControllerOptions regularized = s.controller;
+    regularized.method = method;
+    regularized.solver = SolverKind::Sqp;
+    regularized.sqp.newton_near_solution = 0.0;
+    regularized.sqp.gauss_newton_restart = false;
+    const ClosedLoopLog slow = run(s.problem, regularized, s.x0, 5);
+    std::printf("chemostat %s, regularized blocks only: iterations", to_string(method));
+    for (int it : slow.iterations) std::printf(" %d", it);
+    std::printf(" (statuses:");
+    for (const auto& st : slow.status) std::printf(" %s", st.c_str());
+    std::printf(")\n");
+    EXPECT_GT(*std::max_element(slow.iterations.begin(), slow.iterations.end()), 15) << "the option must matter";
+  }
+  expect_qp_matches("chemostat", s.problem, s.controller, s.x0, s.steps);
+}
+
 // The badly scaled reactor: the Van de Vusse CSTR in mol/m3, K and kJ/h
 // (examples/van_de_vusse.toml, automatic scaling on). Every method x solver, both SQP Hessians
 // and real-time iteration, fails no step that IPOPT solves, with and without the scaling; our SQP

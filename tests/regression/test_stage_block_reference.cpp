@@ -120,6 +120,9 @@ std::string iterates_text(const IterateCase& c) {
   options.hessian = c.hessian;
   options.max_time_s = std::numeric_limits<double>::infinity();
   options.real_time_iteration = false;
+  // The recorded algorithm: the blocks always regularized (the option came after the recording;
+  // it changes the steps, not how the QP is assembled from the blocks, which is what is checked).
+  options.newton_near_solution = 0.0;
   auto nlp = transcription(s, c.collocation);
   SqpSolver sqp(*nlp, options);
   CvodesIntegrator plant(s.plant_or_model(), s.plant);

@@ -99,6 +99,14 @@ struct SqpOptions {
   /// however badly scaled). Applied to both Hessian options.
   double min_eigenvalue = 1e-8;
   double min_eigenvalue_relative = 1e-8;
+  /// Near a solution (the last step was full and the l1 violation theta <= this x
+  /// max(1, theta_0)), the exact Hessian's QP is first solved with its stage blocks unregularized;
+  /// its step is kept when the QP solver's Riccati factors needed no regularization (the reduced
+  /// Hessian is positive definite: the step is Newton's), else the QP is rebuilt with the
+  /// regularized blocks. Regularizing an indefinite block whose reduced Hessian is positive
+  /// makes the convergence linear: an unseen chemostat (examples/chemostat.toml) took 50
+  /// iterations (the cap) at each of its first 3 steps, at most 7 with this. 0: off.
+  double newton_near_solution = 1e-2;
 
   SqpGlobalization globalization = SqpGlobalization::FilterLineSearch;
   double armijo = 1e-4;          ///< sufficient decrease: merit(w + a p) <= merit(w) + armijo a D (filter: f's)
@@ -284,6 +292,8 @@ class SqpSolver {
   Vector grad_, g_;
   bool gauss_newton_fallback_ = false;  ///< the exact Hessian's restart: the cost's Hessian instead
   Vector w_start_, lambda_start_, z_start_;  ///< the guess, for the restart
+  bool regularize_blocks_ = true;   ///< clip() regularizes (off: SqpOptions::newton_near_solution's try)
+  bool blocks_indefinite_ = false;  ///< the last build_qp met a block below min_eigenvalue
   bool prepared_ = false;       ///< prepare_feedback built qp_ (and the guess sol_ when warm)
   bool prepared_warm_ = false;  ///< the prepared QP starts from the multipliers' guess
   // The general rows linearized in the QP's variables, their constants and multipliers.
