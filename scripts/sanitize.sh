@@ -15,5 +15,9 @@ cmake --build "$build" -j "$(nproc)"
 # report as leaks, so leak detection stays off; every other ASan and UBSan check is on.
 export ASAN_OPTIONS="detect_leaks=0:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+# The statistical tests (the QP's cross-check against IPOPT, the Monte Carlo closed loops) run a
+# twentieth of their instances here: every code path still runs under the sanitizers, and the
+# Release suite asserts the statistics on the full counts (tests/support/test_budget.hpp).
+export NMPC_TEST_FRACTION="${NMPC_TEST_FRACTION:-0.05}"
 cd "$build"
 ctest --output-on-failure -j 2 -E install_consumer

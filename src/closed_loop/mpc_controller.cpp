@@ -205,22 +205,14 @@ class ScaledController final : public MpcController {
   }
 
   ControlStep step(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
-    x_ = x.cwiseQuotient(sx_);
-    u_prev_ = u_prev.cwiseQuotient(su_);
-    const ControlStep out = inner_->step(x_, u_prev_, u_);
-    u = u_.cwiseProduct(su_);
-    return out;
+    return scaled(&MpcController::step, x, u_prev, u);
   }
   bool prepare(ConstVectorRef u_prev) override {
     u_prev_ = u_prev.cwiseQuotient(su_);
     return inner_->prepare(u_prev_);
   }
   ControlStep feedback(ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) override {
-    x_ = x.cwiseQuotient(sx_);
-    u_prev_ = u_prev.cwiseQuotient(su_);
-    const ControlStep out = inner_->feedback(x_, u_prev_, u_);
-    u = u_.cwiseProduct(su_);
-    return out;
+    return scaled(&MpcController::feedback, x, u_prev, u);
   }
   const char* method_name() const override { return inner_->method_name(); }
   const char* solver_name() const override { return inner_->solver_name(); }
@@ -240,6 +232,16 @@ class ScaledController final : public MpcController {
   }
 
  private:
+  using StepFunction = ControlStep (MpcController::*)(ConstVectorRef, ConstVectorRef, VectorRef);
+  // The state and previous input scaled in, the inner controller's step, the input scaled out.
+  ControlStep scaled(StepFunction inner_step, ConstVectorRef x, ConstVectorRef u_prev, VectorRef u) {
+    x_ = x.cwiseQuotient(sx_);
+    u_prev_ = u_prev.cwiseQuotient(su_);
+    const ControlStep out = (inner_.get()->*inner_step)(x_, u_prev_, u_);
+    u = u_.cwiseProduct(su_);
+    return out;
+  }
+
   std::unique_ptr<MpcController> inner_;
   Vector sx_, su_, x_, u_prev_, u_;
   Matrix Xs_, Us_;

@@ -18,6 +18,18 @@
 
 namespace nmpc {
 
+namespace {
+
+template <class M>
+bool minus_identity(const M& m) {
+  for (Index j = 0; j < m.cols(); ++j)
+    for (Index i = 0; i < m.rows(); ++i)
+      if (m(i, j) != (i == j ? -1.0 : 0.0)) return false;
+  return true;
+}
+
+}  // namespace
+
 void SqpSolver::build_qp(const Vector& w) {
   const Vector& lb = nlp_.variable_lower();
   const Vector& ub = nlp_.variable_upper();
@@ -28,14 +40,22 @@ void SqpSolver::build_qp(const Vector& w) {
   for (int k = 0; k < N_; ++k) {
     const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
     const auto J = nlp_.dynamics_jacobian(k);
-    // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k).
-    K_.leftCols(nc_) = J.middleCols(nx_, nc_);
-    K_.rightCols(nx_) = J.rightCols(nx_);
-    lu_[k].compute(K_);
-    rhs_.leftCols(nx_) = -J.leftCols(nx_);
-    rhs_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
-    rhs_.col(nz_) = -g_.segment(row0, nd_);
-    E_ = lu_[k].solve(rhs_);
+    // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k). Explicit dynamics
+    // (multiple shooting's rows F(x_k, u_k) - x_{k+1}: no collocation states, K = -I) need no
+    // factorization: E = [J_x, J_u, g_k].
+    explicit_[static_cast<std::size_t>(k)] = nc_ == 0 && minus_identity(J.rightCols(nx_));
+    if (explicit_[static_cast<std::size_t>(k)]) {
+      E_.leftCols(nz_) = J.leftCols(nz_);
+      E_.col(nz_) = g_.segment(row0, nd_);
+    } else {
+      K_.leftCols(nc_) = J.middleCols(nx_, nc_);
+      K_.rightCols(nx_) = J.rightCols(nx_);
+      lu_[k].compute(K_);
+      rhs_.leftCols(nx_) = -J.leftCols(nx_);
+      rhs_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
+      rhs_.col(nz_) = -g_.segment(row0, nd_);
+      E_ = lu_[k].solve(rhs_);
+    }
     qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
     qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
     qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
@@ -44,11 +64,16 @@ void SqpSolver::build_qp(const Vector& w) {
 
     // Condensed cost: H_z = T' H_y T, g_z = T' (grad_y + H_y t).
     const auto Hy = nlp_.hessian_block(k);
-    gy_ = grad_.segment(so, ns_);
-    gy_.noalias() += Hy * t_[k];
-    HT_.noalias() = Hy * T_[k];
-    Hz_.noalias() = T_[k].transpose() * HT_;
-    gz_.noalias() = T_[k].transpose() * gy_;
+    if (nc_ == 0) {  // y = (x, u): T = I, t = 0
+      Hz_ = Hy;
+      gz_ = grad_.segment(so, ns_);
+    } else {
+      gy_ = grad_.segment(so, ns_);
+      gy_.noalias() += Hy * t_[k];
+      HT_.noalias() = Hy * T_[k];
+      Hz_.noalias() = T_[k].transpose() * HT_;
+      gz_.noalias() = T_[k].transpose() * gy_;
+    }
     clip(Hz_, V_z_, work_z_, llt_z_);
     qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
     qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nv_, nx_);
@@ -131,6 +156,32 @@ void SqpSolver::setup_elastic() {
   eipm_ = RiccatiIpm(options_.qp);
   eipm_.setup(e);
   elastic_ready_ = true;
+}
+
+RiccatiIpmResult SqpSolver::solve_qp(bool warm, SqpResult& r) {
+  RiccatiIpmResult qr = warm ? ipm_.solve_warm(qp_, sol_) : ipm_.solve(qp_, sol_);
+  r.qp_iterations += qr.iterations;
+  if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
+    // A warm start far from the QP's central path can stall the interior point (multipliers of
+    // 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
+    qr = ipm_.solve(qp_, sol_);
+    r.qp_iterations += qr.iterations;
+  }
+  return qr;
+}
+
+bool SqpSolver::elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, const Vector& z, SqpResult& r) {
+  if (!options_.elastic_mode || (qr.status != SolveStatus::Infeasible && qr.status != SolveStatus::MaxIterations)) {
+    return false;
+  }
+  // The penalty must exceed the multipliers of the consistent problem (exact penalty).
+  const double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
+  const RiccatiIpmResult er = solve_elastic(rho);
+  r.qp_iterations += er.iterations;
+  if (er.status != SolveStatus::Solved) return false;  // the QP's own status names the failure
+  qr = er;
+  ++r.elastic_qps;
+  return true;
 }
 
 RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
@@ -244,6 +295,10 @@ void SqpSolver::expand_step() {
         rc_.head(nc_).noalias() -= Jg.middleCols(nx_, nc_).transpose() * mg;
         rc_.tail(nx_).noalias() -= Jg.rightCols(nx_).transpose() * mg;
       });
+    }
+    if (explicit_[static_cast<std::size_t>(k)]) {  // K = -I
+      lambda_qp_.segment(row0, nd_) = -rc_;
+      continue;
     }
     // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
     // (PartialPivLU's own transposed solve permutes in place, which allocates).

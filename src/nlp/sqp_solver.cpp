@@ -12,7 +12,8 @@
 // The SQP solver: options, setup, the iteration (solve) and the KKT test. Its pieces live beside
 // it: sqp_qp.cpp (the QP of an iteration, from the stage blocks, and its elastic twin),
 // sqp_globalization.cpp (filter, watchdog, second-order correction, merit search),
-// sqp_regularization.cpp (the stage Hessian blocks made positive definite).
+// sqp_regularization.cpp (the stage Hessian blocks made positive definite), sqp_real_time.cpp
+// (the real-time iteration's preparation and feedback phases).
 
 namespace nmpc {
 
@@ -81,6 +82,9 @@ std::string SqpOptions::validate() const {
   if (print_level < 0 || print_level > 1) return "SqpOptions: print_level must be 0 or 1";
   if (!(std::isfinite(newton_near_solution) && newton_near_solution >= 0.0))
     return "SqpOptions: newton_near_solution must be >= 0";
+  if (!(std::isfinite(qp_tolerance_factor) && qp_tolerance_factor >= 0.0))
+    return "SqpOptions: qp_tolerance_factor must be >= 0";
+  if (!positive(qp_tolerance_max)) return "SqpOptions: qp_tolerance_max must be > 0";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   return {};
@@ -129,16 +133,6 @@ const SqpOptions& checked(const SqpOptions& options) {
   return options;
 }
 
-const char* qp_failure_message(SolveStatus status) {
-  switch (status) {
-    case SolveStatus::Infeasible: return "the QP subproblem is infeasible";
-    case SolveStatus::Unbounded: return "the QP subproblem is unbounded";
-    case SolveStatus::MaxIterations: return "the QP subproblem reached its iteration limit";
-    case SolveStatus::TimeLimit: return "the time budget ran out in a QP subproblem";
-    case SolveStatus::NumericalFailure: return "the QP subproblem broke down numerically";
-    default: return "the QP subproblem was not solved";
-  }
-}
 // |m| times the distance to the side m belongs to (m > 0: upper, m < 0: lower); a multiplier on
 // an absent side counts in full.
 double complementarity(double m, double v, double lb, double ub) {
@@ -219,6 +213,7 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   gm_.setZero(ngen_);
 
   lu_.assign(N_, Eigen::PartialPivLU<Matrix>(nd_));
+  explicit_.assign(static_cast<std::size_t>(N_), 0);
   Matrix T = Matrix::Zero(ns_, nz_);
   T.topLeftCorner(nx_, nx_).setIdentity();
   T.bottomRightCorner(nv_, nv_).setIdentity();
@@ -261,6 +256,22 @@ bool SqpSolver::evaluate_point(const Vector& w, double& f) {
 bool SqpSolver::evaluate_derivatives(const Vector& w) {
   const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_blocks(w, {.jacobian = true});
   return ok && grad_.allFinite() && nlp_.jacobian_blocks_finite();
+}
+
+bool SqpSolver::linearize(const Vector& w, double& f, bool prepared, SqpResult& r) {
+  if (!evaluate_point(w, f)) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = prepared ? "the model is not finite at the prepared point" : "the model is not finite at the initial point";
+    return false;
+  }
+  g_.swap(g_trial_);
+  if (!evaluate_derivatives(w)) {
+    r.status = SolveStatus::EvaluationFailed;
+    r.message = prepared ? "the derivatives are not finite at the prepared point"
+                         : "the derivatives are not finite at the initial point";
+    return false;
+  }
+  return true;
 }
 
 bool SqpSolver::evaluate_hessian(const Vector& w, const Vector& lambda) {
@@ -331,6 +342,16 @@ double SqpSolver::violation_l1(const Vector& w, const Vector& g) const {
   for (Index j = 0; j < nw_; ++j) v += detail::outside(w[j], lb[j], ub[j]);
   return v;
 }
+void SqpSolver::set_qp_tolerances(const SqpResult* r) {
+  const RiccatiIpmOptions& q = options_.qp;
+  // A real-time iteration's one QP is solved to qp.tol_*: its step is the step (formulation.md).
+  const double factor = r != nullptr && !options_.real_time_iteration ? options_.qp_tolerance_factor : 0.0;
+  const double kkt =
+      r != nullptr ? std::max({r->res_stationarity, r->res_equality, r->res_inequality, r->res_complementarity}) : 0.0;
+  auto tol = [&](double floor) { return std::clamp(factor * kkt, floor, std::max(floor, options_.qp_tolerance_max)); };
+  ipm_.set_tolerances(tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity));
+}
+
 SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
   if (w.size() != nw_) {
     SqpResult r;
@@ -375,17 +396,7 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
 SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start) {
   SqpResult r;
   double f = 0.0;
-  if (!evaluate_point(w, f)) {
-    r.status = SolveStatus::EvaluationFailed;
-    r.message = "the model is not finite at the initial point";
-    return r;
-  }
-  g_.swap(g_trial_);
-  if (!evaluate_derivatives(w)) {
-    r.status = SolveStatus::EvaluationFailed;
-    r.message = "the derivatives are not finite at the initial point";
-    return r;
-  }
+  if (!linearize(w, f, /*prepared=*/false, r)) return r;
   double mu = 0.0;  // merit penalty, nondecreasing within a solve
   // The filter starts with the bound on theta only (Waechter and Biegler's theta_max).
   const double theta0 = violation_l1(w, g_);
@@ -449,51 +460,31 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
                             !gauss_newton_fallback_ && it > 0 && r.last_step == 1.0 &&
                             r.violation <= options_.newton_near_solution * std::max(1.0, theta0);
     regularize_blocks_ = !try_newton;
+    set_qp_tolerances(&r);
     build_qp(w);
     regularize_blocks_ = true;
-    RiccatiIpmResult qr;
-    bool elastic = false;
-    auto solve_qp = [&]() {
-      bool warm = true;
+    // The QP's start: the controller's guess at the first iteration (its shifted multipliers),
+    // later the previous QP's multipliers with a zero step (near convergence both are right).
+    auto solve_step_qp = [&]() {
+      bool warm = false;
       if (options_.qp_warm_start && it == 0 && (lambda.any() || z.any())) {
-        // A warm-started solve (the controller's shift): the QP multipliers from the guess.
         qp_guess_from(lambda, z);
-        qr = ipm_.solve_warm(qp_, sol_);
+        warm = true;
       } else if (options_.qp_warm_start && it > 0) {
-        // The previous QP's multipliers, and a zero step: near convergence both are right.
         for (int k = 0; k <= N_; ++k) {
           sol_.x[k].setZero();
           sol_.u[k].setZero();
         }
-        qr = ipm_.solve_warm(qp_, sol_);
-      } else {
-        qr = ipm_.solve(qp_, sol_);
-        warm = false;
+        warm = true;
       }
-      r.qp_iterations += qr.iterations;
-      if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
-        // A warm start far from the QP's central path can stall the interior point (multipliers
-        // of 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
-        qr = ipm_.solve(qp_, sol_);
-        r.qp_iterations += qr.iterations;
-      }
+      return solve_qp(warm, r);
     };
-    solve_qp();
+    RiccatiIpmResult qr = solve_step_qp();
     if (try_newton && blocks_indefinite_ && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
       build_qp(w);  // not convex on the dynamics' null space: the regularized blocks after all
-      solve_qp();
+      qr = solve_step_qp();
     }
-    if (options_.elastic_mode && (qr.status == SolveStatus::Infeasible || qr.status == SolveStatus::MaxIterations)) {
-      // An inconsistent linearization: the elastic QP's step instead (a failure keeps the QP's status).
-      const double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
-      const RiccatiIpmResult er = solve_elastic(rho);
-      r.qp_iterations += er.iterations;
-      if (er.status == SolveStatus::Solved) {
-        qr = er;
-        ++r.elastic_qps;
-      }
-      elastic = er.status == SolveStatus::Solved;
-    }
+    const bool elastic = elastic_fallback(qr, lambda, z, r);
     // The watchdog's trial points are not tested: a QP that fails at one (a linearization far
     // off, a certificate made of rounding) sends the solve back to the saved point and its step.
     bool restored = false;
@@ -506,7 +497,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     } else if (qr.status != SolveStatus::Solved) {
       // The QP's own outcome names the step's failure (an iteration cap, a time budget, ...).
       r.status = qr.status;
-      r.message = qp_failure_message(qr.status);
+      r.message = detail::qp_failure_message(qr.status);
       r.qp_failed = true;
       return r;
     }
@@ -614,87 +605,6 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     }
   }
 }
-SqpResult SqpSolver::prepare_feedback(const Vector& w, const Vector& lambda, const Vector& z) {
-  SqpResult r;
-  prepared_ = false;
-  if (w.size() != nw_ || lambda.size() != ng_ || z.size() != nw_) {
-    r.message = "w, lambda or z does not have the problem's size";
-    return r;
-  }
-  double f = 0.0;
-  if (!evaluate_point(w, f)) {
-    r.status = SolveStatus::EvaluationFailed;
-    r.message = "the model is not finite at the prepared point";
-    return r;
-  }
-  g_.swap(g_trial_);
-  if (!evaluate_derivatives(w) || !evaluate_hessian(w, lambda)) {
-    r.status = SolveStatus::EvaluationFailed;
-    r.message = "the derivatives are not finite at the prepared point";
-    return r;
-  }
-  build_qp(w);
-  prepared_warm_ = options_.qp_warm_start && (lambda.any() || z.any());
-  if (prepared_warm_) qp_guess_from(lambda, z);
-  prepared_ = true;
-  r.status = SolveStatus::Solved;
-  r.message = "prepared";
-  r.objective = r.initial_objective = f;
-  r.violation = r.initial_violation = violation_l1(w, g_);
-  return r;
-}
-
-SqpResult SqpSolver::feedback(Vector& w, Vector& lambda, Vector& z) {
-  SqpResult r;
-  if (!prepared_) {
-    r.message = "feedback without a prepared QP (prepare_feedback first)";
-    return r;
-  }
-  prepared_ = false;
-  if (w.size() != nw_ || lambda.size() != ng_ || z.size() != nw_) {
-    r.message = "w, lambda or z does not have the problem's size";
-    return r;
-  }
-  // x_0 is fixed at lb = ub = the measured state: the QP's dx_0 moves the prepared point onto it.
-  qp_.x0.head(nx_) = nlp_.variable_lower().head(nx_) - w.head(nx_);
-  if (std::isfinite(options_.max_time_s)) ipm_.set_time_limit(std::min(options_.max_time_s, options_.qp.max_time_s));
-  RiccatiIpmResult qr = prepared_warm_ ? ipm_.solve_warm(qp_, sol_) : ipm_.solve(qp_, sol_);
-  r.qp_iterations = qr.iterations;
-  if (prepared_warm_ && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
-    qr = ipm_.solve(qp_, sol_);  // as in a solve: a stalled warm start is retried cold
-    r.qp_iterations += qr.iterations;
-  }
-  if (options_.elastic_mode && (qr.status == SolveStatus::Infeasible || qr.status == SolveStatus::MaxIterations)) {
-    const double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
-    const RiccatiIpmResult er = solve_elastic(rho);
-    r.qp_iterations += er.iterations;
-    if (er.status == SolveStatus::Solved) {
-      qr = er;
-      ++r.elastic_qps;
-    }
-  }
-  if (qr.status != SolveStatus::Solved) {
-    r.status = qr.status;
-    r.message = qp_failure_message(qr.status);
-    r.qp_failed = true;
-    return r;
-  }
-  expand_step();
-  w += p_;
-  lambda = lambda_qp_;
-  z = z_qp_;
-  r.iterations = 1;
-  r.last_step = 1.0;
-  if (!w.allFinite()) {
-    r.status = SolveStatus::EvaluationFailed;
-    r.message = "the real-time iteration's step is not finite";
-    return r;
-  }
-  r.status = SolveStatus::Solved;
-  r.message = "one real-time iteration (feedback)";
-  return r;
-}
-
 void SqpSolver::shift_multipliers(const Vector& lambda_prev, const Vector& z_prev, Vector& lambda,
                                   Vector& z) const {
   lambda.resize(ng_);

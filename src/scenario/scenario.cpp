@@ -56,7 +56,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
                "newton_near_solution", "print_level", "qp"}},
-      {"sqp.qp", {"tolerance", "max_iterations", "warm_start"}},
+      {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max"}},
   };
   return s;
 }
@@ -911,6 +911,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.qp.max_iterations = static_cast<int>(in.integer("sqp.qp.max_iterations", false, sq.qp.max_iterations));
   const double sqp_qp_tol = in.real("sqp.qp.tolerance", false, sq.qp.tol_stationarity);
   sq.qp.tol_stationarity = sq.qp.tol_equality = sq.qp.tol_inequality = sq.qp.tol_complementarity = sqp_qp_tol;
+  sq.qp_tolerance_factor = in.real("sqp.qp.tolerance_factor", false, sq.qp_tolerance_factor);
+  sq.qp_tolerance_max = in.real("sqp.qp.tolerance_max", false, sq.qp_tolerance_max);
   if (std::string err = sq.qp.validate(); !err.empty()) in.fail("sqp.qp", err, in.node("sqp.qp"));
   if (std::string err = sq.validate(); !err.empty()) in.fail("sqp", err, in.node("sqp"));
   // One budget for every solver's step: IPOPT's CPU-time limit, the wall-time limit of our QP

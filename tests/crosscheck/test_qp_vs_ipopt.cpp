@@ -7,12 +7,13 @@
 // general constraints and a terminal input; two are semidefinite (a zero eigenvalue in every
 // stage Hessian) and badly scaled (variables, rows and cost scaled by factors in 0.1 .. 10).
 //
-// Counts: by default 2,634 instances (20 s in one process on the 2-core development machine);
-// with NMPC_QP_CROSSCHECK_FULL=1 in the environment 10,000 (the same seeds, more instances per
-// family; the first instances are the default run's), 64 s there. Every instance must pass in both.
+// Counts: 10,000 instances over the families (64 s in one process on the 2-core development
+// machine); under the sanitizers a fraction of them, the first ones of each family
+// (NMPC_TEST_FRACTION, tests/support/test_budget.hpp). Every instance must pass.
 #include "nmpc/nlp/ipopt_solver.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
+#include "support/test_budget.hpp"
 #include "unit/qp/qp_test_problems.hpp"
 
 #include <gtest/gtest.h>
@@ -132,11 +133,9 @@ void run_family(const char* name, unsigned seed, int count,
               rep.max_kkt, rep.mean_iterations, rep.max_iterations);
 }
 
-// The instance count of a family: `normal` in ctest, `full` with NMPC_QP_CROSSCHECK_FULL=1.
-int count(int normal, int full) {
-  const char* e = std::getenv("NMPC_QP_CROSSCHECK_FULL");
-  return e != nullptr && std::string(e) == "1" ? full : normal;
-}
+// The instance count of a family: its full count in the Release suite (10^4 over the families,
+// issue 11), a fraction under the sanitizers (tests/support/test_budget.hpp).
+int count(int full) { return test::scaled_count(full, 10); }
 
 // The families must exercise the inequality machinery: most optima have active constraints.
 void expect_mostly_active(const FamilyReport& rep) {
@@ -146,7 +145,7 @@ void expect_mostly_active(const FamilyReport& rep) {
 
 TEST(QpVsIpopt, SmallUniformDims) {
   FamilyReport rep;
-  run_family("small", 101, count(1200, 5000), [](std::mt19937& rng, int n) {
+  run_family("small", 101, count(5000), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 20);
     s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
@@ -160,7 +159,7 @@ TEST(QpVsIpopt, SmallUniformDims) {
 
 TEST(QpVsIpopt, StageVaryingDims) {
   FamilyReport rep;
-  run_family("stage-varying", 202, count(600, 1500), [](std::mt19937& rng, int n) {
+  run_family("stage-varying", 202, count(1500), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 2, 30);
     s.nx_min = test::uniform_index(rng, 1, 4);
@@ -176,7 +175,7 @@ TEST(QpVsIpopt, StageVaryingDims) {
 
 TEST(QpVsIpopt, TerminalInputAndOneSidedBounds) {
   FamilyReport rep;
-  run_family("terminal-u", 303, count(60, 300), [](std::mt19937& rng, int n) {
+  run_family("terminal-u", 303, count(300), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 15);
     s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
@@ -192,7 +191,7 @@ TEST(QpVsIpopt, TerminalInputAndOneSidedBounds) {
 
 TEST(QpVsIpopt, MediumSizes) {
   FamilyReport rep;
-  run_family("medium", 404, count(150, 300), [](std::mt19937& rng, int n) {
+  run_family("medium", 404, count(300), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 20, 60);
     s.nx_min = s.nx_max = test::uniform_index(rng, 4, 10);
@@ -206,7 +205,7 @@ TEST(QpVsIpopt, MediumSizes) {
 
 TEST(QpVsIpopt, LargeSizes) {
   FamilyReport rep;
-  run_family("large", 505, count(24, 50), [](std::mt19937& rng, int n) {
+  run_family("large", 505, count(50), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 50, 100);
     s.nx_min = s.nx_max = test::uniform_index(rng, 10, 20);
@@ -222,7 +221,7 @@ TEST(QpVsIpopt, LargeSizes) {
 // so that the optimum exists (and, for generic data, is unique).
 TEST(QpVsIpopt, SemidefiniteHessians) {
   FamilyReport rep;
-  run_family("semidefinite", 606, count(300, 1500), [](std::mt19937& rng, int n) {
+  run_family("semidefinite", 606, count(1500), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 20);
     s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
@@ -248,7 +247,7 @@ TEST(QpVsIpopt, SemidefiniteHessians) {
 // problems to be scaled first.)
 TEST(QpVsIpopt, BadlyScaled) {
   FamilyReport rep;
-  run_family("badly-scaled", 707, count(300, 1350), [](std::mt19937& rng, int n) {
+  run_family("badly-scaled", 707, count(1350), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 20);
     s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);

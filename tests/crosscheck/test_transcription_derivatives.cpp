@@ -177,6 +177,13 @@ void random_point(const Transcription& t, std::mt19937& rng, Vector& w, Vector& 
   }
 }
 
+// Constraint multipliers uniform in [-1, 1].
+void random_multipliers(Index m, std::mt19937& rng, Vector& lambda) {
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  lambda.resize(m);
+  for (Index i = 0; i < m; ++i) lambda[i] = U(rng);
+}
+
 class TranscriptionDerivatives : public ::testing::TestWithParam<Case> {};
 
 TEST_P(TranscriptionDerivatives, GradientJacobianAndHessianMatchFiniteDifferences) {
@@ -184,11 +191,9 @@ TEST_P(TranscriptionDerivatives, GradientJacobianAndHessianMatchFiniteDifference
   std::mt19937 rng(3);
   const Index n = t->num_variables(), m = t->num_constraints();
   for (int trial = 0; trial < 3; ++trial) {
-    Vector w, scale;
+    Vector w, scale, lambda;
     random_point(*t, rng, w, scale);
-    Vector lambda(m);
-    std::uniform_real_distribution<double> U(-1.0, 1.0);
-    for (Index i = 0; i < m; ++i) lambda[i] = U(rng);
+    random_multipliers(m, rng, lambda);
     const double sigma = 0.7;
 
     Vector grad(n), g(m), jac(t->jacobian_pattern().nnz()), hess(t->hessian_pattern().nnz());
@@ -274,11 +279,9 @@ TEST_P(TranscriptionDerivatives, StageBlocksMatchFiniteDifferences) {
   }
   EXPECT_EQ(t->terminal_row_count(), static_cast<int>(t->terminal_rows().size()));
   for (int trial = 0; trial < 2; ++trial) {
-    Vector w, scale;
+    Vector w, scale, lambda;
     random_point(*t, rng, w, scale);
-    Vector lambda(m);
-    std::uniform_real_distribution<double> U(-1.0, 1.0);
-    for (Index i = 0; i < m; ++i) lambda[i] = U(rng);
+    random_multipliers(m, rng, lambda);
     const double sigma = 0.7;
     ASSERT_TRUE(t->eval_blocks(w, {.jacobian = true, .hessian = true, .obj_factor = sigma, .lambda = lambda.data()}));
     const Matrix J = jacobian_from_blocks(*t), H = hessian_from_blocks(*t);

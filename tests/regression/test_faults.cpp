@@ -5,6 +5,7 @@
 #include "nmpc/closed_loop/closed_loop_simulator.hpp"
 #include "nmpc/report/metrics.hpp"
 #include "nmpc/scenario/scenario.hpp"
+#include "support/test_budget.hpp"
 
 #include <gtest/gtest.h>
 
@@ -168,11 +169,15 @@ TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
     SolverKind solver;
     int trials;
   };
-  const Pair pairs[] = {{Method::MultipleShooting, SolverKind::Ipopt, 500},
-                        {Method::Collocation, SolverKind::Ipopt, 500},
-                        {Method::MultipleShooting, SolverKind::Sqp, 1000},
-                        {Method::Collocation, SolverKind::Sqp, 1000},
-                        {Method::SuccessiveLinearization, SolverKind::Qp, 1000}};
+  // Under the sanitizers a fraction of the trials (the first ones, the same states): there every
+  // code path is what is tested; the 99.5% below is asserted on the full counts only.
+  const bool full = test::test_fraction() == 1.0;
+  const int ipopt_trials = test::scaled_count(500, 10), our_trials = test::scaled_count(1000, 20);
+  const Pair pairs[] = {{Method::MultipleShooting, SolverKind::Ipopt, ipopt_trials},
+                        {Method::Collocation, SolverKind::Ipopt, ipopt_trials},
+                        {Method::MultipleShooting, SolverKind::Sqp, our_trials},
+                        {Method::Collocation, SolverKind::Sqp, our_trials},
+                        {Method::SuccessiveLinearization, SolverKind::Qp, our_trials}};
   // Per pair, per trial: each step's status word.
   std::map<std::pair<Method, SolverKind>, std::vector<std::vector<std::string>>> runs;
   for (const Pair& pair : pairs) {
@@ -231,7 +236,9 @@ TEST(MonteCarlo, RandomVanDerPolInitialStatesNeverCrashOrMislead) {
     // mode (h lambda near -5), stalled at a violation near 2.7 with steps cut to 1e-3. The restart
     // with the Gauss-Newton Hessian (SqpOptions::gauss_newton_restart) solves 12 of those 17.
     const double required = 0.995;
-    EXPECT_GE(both_ok, required * ipopt_ok) << to_string(method);
+    if (full) {
+      EXPECT_GE(both_ok, required * ipopt_ok) << to_string(method);
+    }
   }
 }
 

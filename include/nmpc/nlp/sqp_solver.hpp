@@ -175,6 +175,12 @@ struct SqpOptions {
   /// iterations on both scenarios.
   bool qp_warm_start = true;
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
+  /// Inexact QPs far from a solution: each QP's four tolerances are
+  /// clamp(qp_tolerance_factor x the iterate's largest KKT residual, qp.tol_*, qp_tolerance_max),
+  /// so the early QPs stop after fewer interior-point iterations and the last ones are solved to
+  /// qp.tol_* (an inexact Newton step; Dembo, Eisenstat and Steihaug). 0: every QP to qp.tol_*.
+  double qp_tolerance_factor = 1e-4;
+  double qp_tolerance_max = 1e-6;
 
   /// 0: silent. 1: one line per iteration on stderr (iteration, f, the l1 violation theta, the
   /// stationarity and complementarity residuals, the QP's interior-point iterations, the step
@@ -251,6 +257,9 @@ class SqpSolver {
   /// One SQP run from (w, lambda, z): solve() without the Gauss-Newton restart.
   SqpResult iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start);
   bool evaluate_point(const Vector& w, double& f);
+  /// f, g_ and the constraint Jacobians at w (the start of a solve or of a preparation); false
+  /// with r's status and message set when the model or its derivatives are not finite there.
+  bool linearize(const Vector& w, double& f, bool prepared, SqpResult& r);
   bool evaluate_derivatives(const Vector& w);
   bool evaluate_hessian(const Vector& w, const Vector& lambda);
   void kkt_residuals(const Vector& w, const Vector& lambda, const Vector& z, SqpResult& r);
@@ -258,6 +267,15 @@ class SqpSolver {
   void build_qp(const Vector& w);
   void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
   void expand_step();
+  /// The QP's tolerances for the iterate whose KKT residuals r holds (qp_tolerance_factor);
+  /// nullptr, or a real-time iteration: qp.tol_*.
+  void set_qp_tolerances(const SqpResult* r);
+  /// Solves qp_ into sol_, from sol_ as the guess when `warm`; a warm start that fails (other
+  /// than by the time budget) is retried cold. Adds the QP iterations to r.
+  RiccatiIpmResult solve_qp(bool warm, SqpResult& r);
+  /// An infeasible or capped QP (an inconsistent linearization) in elastic mode: solves the
+  /// elastic QP and, if it is solved, replaces qr by its result (true). Counts into r.
+  bool elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, const Vector& z, SqpResult& r);
   /// Elastic mode: eqp_ from qp_ with every inequality row relaxed (penalty rho), solved cold;
   /// on success its step and multipliers are copied into sol_ (in qp_'s layout).
   RiccatiIpmResult solve_elastic(double rho);
@@ -305,6 +323,7 @@ class SqpSolver {
 
   // Elimination per interval: [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k, K_k = [J_c, J_next].
   std::vector<Eigen::PartialPivLU<Matrix>> lu_;
+  std::vector<char> explicit_;  ///< interval k's dynamics are explicit (K = -I): no lu_[k]
   std::vector<Matrix> T_;   ///< ns x nz: (dx_k, dc_k, du_k) = T_k (dx_k, du_k) + t_k
   std::vector<Vector> t_;   ///< ns
   Matrix K_, rhs_, E_, HT_, Hz_, Hn_;

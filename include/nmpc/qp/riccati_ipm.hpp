@@ -147,6 +147,14 @@ class RiccatiIpm {
   /// Sets options().max_time_s for the next solves (an SQP hands each QP what is left of its
   /// own budget). seconds > 0; infinity removes the budget.
   void set_time_limit(double seconds) { options_.max_time_s = seconds; }
+  /// Sets the four KKT tolerances of the next solves (an SQP solves its early QPs inexactly).
+  /// Each > 0.
+  void set_tolerances(double stationarity, double equality, double inequality, double complementarity) {
+    options_.tol_stationarity = stationarity;
+    options_.tol_equality = equality;
+    options_.tol_inequality = inequality;
+    options_.tol_complementarity = complementarity;
+  }
 
  private:
   friend struct RiccatiIpmKernels;

@@ -461,6 +461,7 @@ TEST(SqpSolver, RealTimeIterationTakesExactlyOneFullQpStep) {
     SqpOptions one_step;
     one_step.globalization = SqpGlobalization::FullStep;
     one_step.max_iterations = 1;
+    one_step.qp_tolerance_factor = 0.0;  // the real-time iteration's QP is never solved inexactly
     SqpSolver rti(*nlp, rti_options), reference(*nlp, one_step);
     nlp->set_initial_state(s.x0, s.problem.us);
     Vector w, lambda, z, w_ref, lambda_ref, z_ref;
