@@ -264,8 +264,10 @@ def bench(scenarios: Optional[Iterable[Scenario]] = None, out: str = "bench", re
 
     ``nmpc bench``: the time per step of every method x solver on `scenarios` (default: the
     paper's two), `repeat` closed loops each, in this process; writes out/bench.json and returns
-    its rows ({scenario, method, solver, median_step_s, p95_step_s, max_step_s, mean_step_s,
-    steps, u_diff_vs_ipopt, failures}). With `verbose`, prints the command line's table."""
+    its rows ({scenario, method, solver, median_step_s, median_feedback_s, p95_step_s,
+    max_step_s, mean_step_s, steps, u_diff_vs_ipopt, speedup_vs_ipopt (the same method's IPOPT
+    median step over this row's; None without an IPOPT row), mean_iterations, failures,
+    text_model}). With `verbose`, prints the command line's table."""
     if scenarios is not None:
         if isinstance(scenarios, Scenario):
             scenarios = [scenarios]

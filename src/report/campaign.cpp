@@ -180,19 +180,25 @@ std::vector<ScenarioRuns> compare_scenarios(const std::vector<Scenario>& scenari
 std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const std::filesystem::path& out,
                       bool verbose) {
   nlohmann::json rows = nlohmann::json::array();
+  int name_width = 6;  // the table's first column fits the longest scenario name
+  for (const Scenario& s : scenarios) name_width = std::max(name_width, static_cast<int>(s.name.size()));
   if (verbose)
-    std::printf("%-6s %-26s %-7s %12s %14s %12s %12s %10s %14s\n", "scen.", "method", "solver", "median [ms]",
-                "feedback [ms]", "p95 [ms]", "max [ms]", "vs authors", "u_diff_ipopt");
+    std::printf("%-*s %-26s %-7s %12s %14s %12s %12s %8s %10s %10s %14s\n", name_width, "scen.", "method", "solver",
+                "median [ms]", "feedback [ms]", "p95 [ms]", "max [ms]", "iter.", "vs IPOPT", "vs authors",
+                "u_diff_ipopt");
   for (const Scenario& s : scenarios) {
     if (verbose && s.text_model)
       std::printf("%s: text model %s in %.3f s (%s)\n", s.name.c_str(),
                   s.model_load.cache_hit ? "loaded from the cache" : "compiled", s.model_load.seconds,
                   s.model_load.library.c_str());
-    // The IPOPT run of each method is the reference of that method's other solvers.
+    // The IPOPT run of each method is the reference of that method's other solvers: its inputs
+    // for u_diff_vs_ipopt, its median step for speedup_vs_ipopt (timed first, in this run).
     std::map<std::string, Matrix> ipopt_inputs;
+    std::map<std::string, double> ipopt_median_s;
     struct Timed {
       RunRecord record;
       std::vector<double> step_s, feedback_s;  // every closed loop's steps, whole and feedback phase
+      std::vector<int> iterations;             // every closed loop's steps
     };
     std::vector<Timed> results;
     auto pairs = available_pairs();
@@ -204,9 +210,13 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
         t.step_s.insert(t.step_s.end(), t.record.log.solve_time_s.begin(), t.record.log.solve_time_s.end());
         t.feedback_s.insert(t.feedback_s.end(), t.record.log.feedback_time_s.begin(),
                             t.record.log.feedback_time_s.end());
+        t.iterations.insert(t.iterations.end(), t.record.log.iterations.begin(), t.record.log.iterations.end());
       }
       if (solver_name != nullptr) t.record.solver = solver_name;
-      if (solver == SolverKind::Ipopt) ipopt_inputs[t.record.method] = t.record.log.U;
+      if (solver == SolverKind::Ipopt) {
+        ipopt_inputs[t.record.method] = t.record.log.U;
+        ipopt_median_s[t.record.method] = sample_stats(t.step_s).median;
+      }
       results.push_back(std::move(t));
     };
     for (const auto& [method, solver] : pairs) time_runs(s, method, solver, nullptr);
@@ -227,6 +237,15 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
         ref.log.U = it->second;
         diff = max_scaled_input_difference({ref, r});
       }
+      nlohmann::json speedup;  // null without an IPOPT row of the method (or a zero median)
+      if (auto it = ipopt_median_s.find(r.method); it != ipopt_median_s.end() && st.median > 0.0)
+        speedup = it->second / st.median;
+      // Iterations of the row's solver per step over every closed loop (IPOPT's, the SQP's, the QP
+      // solver's interior-point iterations): median_step_s / mean_iterations is the time per iteration.
+      double iterations_sum = 0.0;
+      for (int it : t.iterations) iterations_sum += it;
+      const double mean_iterations =
+          t.iterations.empty() ? 0.0 : iterations_sum / static_cast<double>(t.iterations.size());
       rows.push_back({{"scenario", s.name},
                       {"method", r.method},
                       {"solver", r.solver},
@@ -237,14 +256,19 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
                       {"mean_step_s", st.mean},
                       {"steps", times.size()},
                       {"u_diff_vs_ipopt", diff},
+                      {"speedup_vs_ipopt", speedup},
+                      {"mean_iterations", mean_iterations},
                       {"failures", r.metrics.failures},
                       {"text_model", s.text_model.has_value()}});
       if (!verbose) continue;
       const TimeBaseline b = paper_baseline(s.problem.model->info().name, r.method);
       char versus[16] = "-";
       if (b.authors_median_ms > 0) std::snprintf(versus, sizeof versus, "%.1fx", b.authors_median_ms / (1e3 * st.median));
-      std::printf("%-6s %-26s %-7s %12.4f %14.4f %12.4f %12.4f %10s %14s\n", s.name.c_str(), r.method.c_str(),
-                  r.solver.c_str(), 1e3 * st.median, 1e3 * feedback.median, 1e3 * st.p95, 1e3 * st.max, versus,
+      char vs_ipopt[16] = "-";
+      if (!speedup.is_null()) std::snprintf(vs_ipopt, sizeof vs_ipopt, "%.1fx", speedup.get<double>());
+      std::printf("%-*s %-26s %-7s %12.4f %14.4f %12.4f %12.4f %8.2f %10s %10s %14s\n", name_width, s.name.c_str(),
+                  r.method.c_str(), r.solver.c_str(), 1e3 * st.median, 1e3 * feedback.median, 1e3 * st.p95,
+                  1e3 * st.max, mean_iterations, vs_ipopt, versus,
                   diff.is_null() ? "-" : fmt_g(diff.get<double>()).c_str());
     }
   }
@@ -254,7 +278,8 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
   f << text;
   if (!f) throw std::runtime_error((out / "bench.json").string() + ": write failed");
   if (verbose)
-    std::printf("bench: %s (%d closed loops per row; 'vs authors' = the authors' median per step / ours)\n",
+    std::printf("bench: %s (%d closed loops per row; 'iter.' = the solver's mean iterations per step; 'vs IPOPT' = "
+                "the method's IPOPT median per step / this row's; 'vs authors' = the authors' median per step / ours)\n",
               (out / "bench.json").c_str(), repeats);
   return text;
 }

@@ -10,7 +10,7 @@ from conftest import PAIRS, read_trajectory, run_cli
 
 RTI_PAIRS = [("multiple-shooting", "sqp-rti"), ("collocation", "sqp-rti")]
 BENCH_KEYS = {"scenario", "method", "solver", "median_step_s", "median_feedback_s", "p95_step_s", "max_step_s", "steps",
-              "u_diff_vs_ipopt"}
+              "u_diff_vs_ipopt", "speedup_vs_ipopt", "mean_iterations"}
 
 
 def test_compare_writes_the_report_and_every_run(tmp_path, vdp_path):
@@ -62,6 +62,11 @@ def test_bench_rows(tmp_path, vdp_path):
             assert r["u_diff_vs_ipopt"] < 1e-2  # tracks the solution, does not converge
         else:
             assert r["u_diff_vs_ipopt"] < 1e-4
+    # The method's IPOPT median step over the row's (sqp-rti and qp rows against their method's ipopt row).
+    ipopt = {r["method"]: r["median_step_s"] for r in rows if r["solver"] == "ipopt"}
+    for r in rows:
+        assert r["speedup_vs_ipopt"] > 0
+        assert abs(r["speedup_vs_ipopt"] - ipopt[r["method"]] / r["median_step_s"]) <= 1e-12 * r["speedup_vs_ipopt"]
     # The default: the paper's two scenarios.
     rows = nmpc.bench(out=tmp_path / "both", repeat=1, steps=2)
     assert {r["scenario"] for r in rows} == {"vdp", "cstr"} and len(rows) == 2 * (len(PAIRS) + len(RTI_PAIRS))

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 #include <string>
 #include <sys/wait.h>
@@ -179,8 +180,8 @@ TEST(Cli, BenchWritesEveryMethodAndSolverWithTheSpecifiedFields) {
   std::set<std::string> seen;
   for (const auto& r : rows) {
     for (const char* k : {"scenario", "method", "solver", "median_step_s", "p95_step_s", "max_step_s", "steps",
-                          "u_diff_vs_ipopt"})
-      EXPECT_TRUE(r.contains(k)) << k;
+                          "u_diff_vs_ipopt", "speedup_vs_ipopt", "mean_iterations"})
+      ASSERT_TRUE(r.contains(k)) << k;
     EXPECT_EQ(r.at("steps"), 6);  // 2 closed loops of 3 steps, every step a sample
     EXPECT_GT(r.at("median_step_s").get<double>(), 0.0);
     EXPECT_LE(r.at("median_step_s").get<double>(), r.at("p95_step_s").get<double>());
@@ -197,8 +198,29 @@ TEST(Cli, BenchWritesEveryMethodAndSolverWithTheSpecifiedFields) {
       EXPECT_LT(r.at("u_diff_vs_ipopt").get<double>(), 1e-5) << r.dump();
       EXPECT_EQ(r.at("median_feedback_s").get<double>(), r.at("median_step_s").get<double>());  // one phase
     }
+    // Every solver takes at least one iteration per step.
+    EXPECT_GE(r.at("mean_iterations").get<double>(), 1.0) << r.dump();
     seen.insert(r.at("scenario").get<std::string>() + "/" + r.at("method").get<std::string>() + "/" +
                 r.at("solver").get<std::string>());
+  }
+  // speedup_vs_ipopt: the IPOPT row's median step of the same scenario and method over this row's,
+  // from the numbers in the file (sqp-rti against its method's IPOPT row, successive
+  // linearization's qp against its ipopt row); every row here has an IPOPT twin.
+  std::map<std::string, double> ipopt_median;
+  for (const auto& r : rows)
+    if (r.at("solver") == "ipopt")
+      ipopt_median[r.at("scenario").get<std::string>() + "/" + r.at("method").get<std::string>()] =
+          r.at("median_step_s").get<double>();
+  for (const auto& r : rows) {
+    const auto twin = ipopt_median.find(r.at("scenario").get<std::string>() + "/" + r.at("method").get<std::string>());
+    ASSERT_NE(twin, ipopt_median.end()) << r.dump();
+    ASSERT_TRUE(r.at("speedup_vs_ipopt").is_number()) << r.dump();
+    const double speedup = r.at("speedup_vs_ipopt").get<double>();
+    EXPECT_GT(speedup, 0.0) << r.dump();
+    EXPECT_DOUBLE_EQ(speedup, twin->second / r.at("median_step_s").get<double>()) << r.dump();
+    if (r.at("solver") == "ipopt") {
+      EXPECT_EQ(speedup, 1.0) << r.dump();
+    }
   }
   for (const char* key : {"vdp/multiple-shooting/ipopt", "vdp/collocation/ipopt", "vdp/successive-linearization/qp",
                           "cstr/successive-linearization/ipopt", "vdp/multiple-shooting/sqp-rti",
