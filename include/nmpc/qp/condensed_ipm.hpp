@@ -1,0 +1,127 @@
+// CondensedIpm: OcpQp with x_0 fixed, solved by full condensing and a dense primal-dual
+// interior-point method (HPIPM's cond + dense IPM, acados' "FULL_CONDENSING"), a drop-in
+// alternative to RiccatiIpm for short horizons.
+//
+// Each solve (1) eliminates the states, x_k = Gamma_k U + c_k with U = [u_0; ...; u_N] and c_k the
+// free response of x0 and b, forming the dense QP
+//     minimize 1/2 U' H U + g' U   subject to  lbu <= U[idx] <= ubu,  lg' <= G U <= ug'
+// (H, g and G by the O(N^2) recursions of docs/qp_kernels.md, "Full condensing"; state boxes of
+// stages 1..N and the general rows C x + D u become rows of G, their bounds less the free
+// response); (2) runs the Mehrotra predictor-corrector of RiccatiIpm on it, with one dense
+// Cholesky of H + G' W G per iteration; (3) expands: x_k by the dynamics, pi_k by the backward
+// recursion of stationarity in x_k, every multiplier in OcpQpSolution's sign convention.
+//
+//     CondensedIpm ipm(options);                 // the same RiccatiIpmOptions
+//     ipm.setup(qp.dims);                        // allocates everything, once
+//     OcpQpSolution sol(qp.dims);
+//     RiccatiIpmResult res = ipm.solve(qp, sol); // allocates nothing
+//     res = ipm.solve_warm(qp, sol);             // sol is the initial guess and the answer
+//
+// Same options, result type, statuses and tolerances as RiccatiIpm: the stationarity residual is
+// the gradient of the Lagrangian in U, which equals RiccatiIpm's in u once pi is expanded (the one
+// in x is zero by construction of pi, the dynamics hold by construction of x: res_equality = 0).
+// Outcomes: Solved, MaxIterations, TimeLimit, Infeasible (a Farkas certificate of the dense QP:
+// lam >= 0 with G'(lam_l - lam_u) ~ 0 and lam_l'lb - lam_u'ub > 0, bounds less the free response;
+// trusted only while the primal residual stalls, as in RiccatiIpm), Unbounded (a recession
+// direction of the dense QP: H d ~ 0, G d in the recession cone, g'd < 0), NumericalFailure
+// (non-finite iterates, or H + G'WG indefinite after regularization up to max_regularization).
+//
+// Supported: time-varying A, B, b, Q, S, R, q, r; box bounds on x and u; general rows; nx and nu
+// varying over the stages (nu = 0 stages and a terminal input nu[N] > 0 included).
+// Not supported: x_0 free (setup() throws SetupError: condensing needs a fixed x_0; use RiccatiIpm).
+//
+// Common mistakes:
+//  - The dense QP has sum(nu) variables and its factorization costs (N nu)^3 / 6 per iteration:
+//    for long horizons RiccatiIpm (linear in N) is faster. docs/qp_kernels.md has the crossover.
+//  - solve_warm() reads u and the multipliers of the guess; x and pi are recomputed (the states
+//    are not variables of the dense QP).
+//  - solve() needs setup() with the same dims (a mismatch gives Failed, "dims differ from setup").
+#pragma once
+
+#include "nmpc/core/types.hpp"
+#include "nmpc/qp/ocp_qp.hpp"
+#include "nmpc/qp/riccati_ipm.hpp"
+
+#include <vector>
+
+namespace nmpc {
+
+class CondensedIpm {
+ public:
+  /// Throws SetupError if options.validate() is not empty.
+  explicit CondensedIpm(const RiccatiIpmOptions& options = {});
+
+  /// Allocates every workspace for problems of size `dims`. Throws SetupError on invalid dims and
+  /// when dims.x0_fixed is false.
+  void setup(const OcpQpDims& dims);
+
+  /// Cold-start solve; `qp.dims` must equal setup()'s, `solution` must match them. Never throws,
+  /// never allocates.
+  RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution);
+
+  /// Warm-start solve: u and the lam_* of `solution` are the initial guess (pushed into the
+  /// interior as in RiccatiIpm); the answer overwrites it.
+  RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
+
+  const RiccatiIpmOptions& options() const { return options_; }
+  const OcpQpDims& dims() const { return dims_; }
+  void set_time_limit(double seconds) { options_.max_time_s = seconds; }
+  /// Variables of the dense QP: the sum of nu over the stages.
+  Index dense_variables() const { return n_; }
+  /// General rows of the dense QP: state boxes of stages 1..N plus the general rows.
+  Index dense_rows() const { return nr_; }
+
+ private:
+  RiccatiIpmResult run(const OcpQp& qp, OcpQpSolution& solution, bool warm);
+  bool same_dims(const OcpQpDims& d) const;
+  void condense(const OcpQp& qp);
+  void init_cold();
+  void init_warm(const OcpQpSolution& guess);
+  void row_values(const double* u, double* out) const;
+  void add_rows_transposed(const double* y, double* out) const;
+  void residuals();
+  bool factor(double& reg_used);
+  void assemble(double reg);
+  void newton_step(bool correction);
+  void refine();
+  double max_step(double cap) const;
+  double centred_step(double alpha) const;
+  bool infeasibility_certificate(bool use_step);
+  bool unboundedness_certificate();
+  void expand(const OcpQp& qp, OcpQpSolution& solution) const;
+  static double objective_of(const OcpQp& qp, const OcpQpSolution& solution);
+
+  RiccatiIpmOptions options_;
+  OcpQpDims dims_;
+  bool is_setup_ = false;
+  Index n_ = 0;   // dense variables (sum nu)
+  Index nb_ = 0;  // box rows on U
+  Index nr_ = 0;  // general rows of the dense QP
+  Index ni_ = 0;  // nb_ + nr_
+  Index nx_max_ = 0, nu_max_ = 0;
+  // Per stage: offset of u_k in U (N + 2 entries, the last is n_), of x_k in the state arrays,
+  // of Gamma_k in gamma_, of stage k's box rows and of its general rows (state boxes first).
+  std::vector<Index> ou_, ox_, og_, ob_, orow_;
+  std::vector<Index> idx_u_;      // nb_: box row i bounds U[idx_u_[i]]
+  std::vector<Index> prefix_;     // nr_: row r of G is zero from column prefix_[r] on
+  std::vector<Index> first_row_;  // n_: the first row whose prefix covers column j (rows nondecreasing)
+  // Condensing: Gamma_k (nx[k] x ou[k], column-major, stage after stage), the free response c_k
+  // and the dense data: H (n x n, full), g, G (nr x n) and G' (n x nr), both column-major.
+  Vector gamma_, free_, hess_, grad_, g_rows_, g_rows_t_;
+  // Recursion scratch: W_{k+1}, W_k, W A, W B, K = S + B'W A, the adjoint of the free response.
+  Vector w_next_, w_now_, wa_, wb_, kmat_, adj_, adj_next_;
+  Vector factor_;  // the Cholesky factor of H + G'WG (lower, n x n)
+  // IPM arrays as in RiccatiIpm. Primal (n): iterate, step, saved step, stationarity residual,
+  // refinement residual, right-hand side, scratch. Sides (2 ni: [lower; upper]): lam, t, 1/t,
+  // steps, saved steps, mask (1 finite, 0 absent side), bound d (0 on absent sides), residuals.
+  // Rows (ni): g(U), g(dU), W, v.
+  Vector u_, du_, sdu_, res_u_, rho_, rhs_, hu_;
+  Vector lam_, t_, tinv_, dlam_, dt_, sdlam_, sdt_, mask_, d_, res_t_, res_c_;
+  Vector gz_, dgz_, w_, v_;
+  Index n_active_ = 0;
+  double cost_scale_ = 1.0;
+  double mu_ = 0.0;
+  double res_stat_ = 0.0, res_ineq_ = 0.0, res_comp_ = 0.0;
+};
+
+}  // namespace nmpc

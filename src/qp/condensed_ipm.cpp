@@ -1,0 +1,823 @@
+#include "nmpc/qp/condensed_ipm.hpp"
+
+#include "qp/detail/small_dense.hpp"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <utility>
+
+// Notation of docs/formulation.md and riccati_ipm.cpp. The dense QP's inequality rows are
+// [box rows on U (nb); general rows of G (nr)] = ni rows with values g(U), each with a lower side
+// (index i) and an upper side (ni + i):
+//   lower:  g_i(U) - lb_i - t_i = 0,       upper:  ub_i - g_i(U) - t_{ni+i} = 0,      t, lam >= 0.
+// An infinite side has mask 0: lam 0, t 1, residuals 0. The general rows are ordered by stage
+// ([state boxes of stage k; general rows of stage k], k = 0..N), so that row r depends on the
+// inputs before prefix_[r] only and prefix_ is nondecreasing: G U and G'y skip the zero blocks.
+// Every inner loop is an axpy over contiguous memory (independent iterations), or a dot product
+// with four partial sums: at these sizes a single accumulator would wait on the adder each step.
+
+namespace nmpc {
+
+namespace {
+
+constexpr double kBig = 1e300;
+constexpr std::size_t kStallWindow = 4;  // iterations over which the primal residual must stall
+
+namespace sd = detail::small;
+
+inline double nanmax(double a, double b) { return (b > a || b != b) ? b : a; }
+
+// y += a x (n entries).
+inline void axpy(Index n, double a, const double* x, double* y) {
+  for (Index i = 0; i < n; ++i) y[i] += a * x[i];
+}
+
+inline double dot(Index n, const double* x, const double* y) {
+  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+  Index i = 0;
+  for (; i + 4 <= n; i += 4) {
+    s0 += x[i] * y[i];
+    s1 += x[i + 1] * y[i + 1];
+    s2 += x[i + 2] * y[i + 2];
+    s3 += x[i + 3] * y[i + 3];
+  }
+  for (; i < n; ++i) s0 += x[i] * y[i];
+  return (s0 + s1) + (s2 + s3);
+}
+
+// In-place Cholesky A = L L' of the lower triangle (column-major, leading dimension n), left-
+// looking by columns: column j receives one axpy per finished column. False at the first pivot
+// that is not positive (a NaN pivot passes, as in sd::potrf_lower; the NaN check sees it later).
+bool cholesky(Index n, double* A) {
+  for (Index j = 0; j < n; ++j) {
+    double* aj = A + j * n;
+    for (Index l = 0; l < j; ++l) {
+      const double* al = A + l * n;
+      axpy(n - j, -al[j], al + j, aj + j);
+    }
+    if (aj[j] <= 0.0) return false;
+    const double p = std::sqrt(aj[j]);
+    aj[j] = p;
+    const double inv = 1.0 / p;
+    for (Index i = j + 1; i < n; ++i) aj[i] *= inv;
+  }
+  return true;
+}
+
+// x = L^{-1} x (axpy form) and x = L^{-T} x (dot form on the columns of L).
+void solve_lower(Index n, const double* L, double* x) {
+  for (Index j = 0; j < n; ++j) {
+    const double* lj = L + j * n;
+    const double xj = x[j] /= lj[j];
+    axpy(n - j - 1, -xj, lj + j + 1, x + j + 1);
+  }
+}
+void solve_lower_t(Index n, const double* L, double* x) {
+  for (Index i = n - 1; i >= 0; --i) {
+    const double* li = L + i * n;
+    x[i] = (x[i] - dot(n - i - 1, li + i + 1, x + i + 1)) / li[i];
+  }
+}
+
+// y = H x for the full symmetric n x n H (column-major): axpys over its columns.
+void symv(Index n, const double* H, const double* x, double* y) {
+  std::fill(y, y + n, 0.0);
+  for (Index j = 0; j < n; ++j) axpy(n, x[j], H + j * n, y);
+}
+
+}  // namespace
+
+CondensedIpm::CondensedIpm(const RiccatiIpmOptions& options) : options_(options) {
+  const std::string msg = options_.validate();
+  if (!msg.empty()) throw SetupError(msg);
+}
+
+void CondensedIpm::setup(const OcpQpDims& dims) {
+  dims.validate();
+  if (!dims.x0_fixed) {
+    throw SetupError(
+        "CondensedIpm: x0 free is not supported (condensing eliminates the states from a fixed "
+        "x_0); use RiccatiIpm");
+  }
+  dims_ = dims;
+  const Index N = dims.N;
+  const auto n1 = static_cast<std::size_t>(N + 2);
+  ou_.assign(n1, 0);
+  ox_.assign(n1, 0);
+  og_.assign(n1, 0);
+  ob_.assign(n1, 0);
+  orow_.assign(n1, 0);
+  nx_max_ = nu_max_ = 0;
+  for (Index k = 0; k <= N; ++k) {
+    // Stage 0's state boxes are constants with x_0 fixed (ocp_qp.hpp): they are not rows.
+    const Index rows = (k > 0 ? dims.nbx[k] : 0) + dims.ng[k];
+    ou_[k + 1] = ou_[k] + dims.nu[k];
+    ox_[k + 1] = ox_[k] + dims.nx[k];
+    og_[k + 1] = og_[k] + dims.nx[k] * ou_[k];
+    ob_[k + 1] = ob_[k] + dims.nbu[k];
+    orow_[k + 1] = orow_[k] + rows;
+    nx_max_ = std::max(nx_max_, dims.nx[k]);
+    nu_max_ = std::max(nu_max_, dims.nu[k]);
+  }
+  n_ = ou_[N + 1];
+  nb_ = ob_[N + 1];
+  nr_ = orow_[N + 1];
+  ni_ = nb_ + nr_;
+  idx_u_.assign(static_cast<std::size_t>(nb_), 0);
+  prefix_.assign(static_cast<std::size_t>(nr_), 0);
+  for (Index k = 0; k <= N; ++k) {
+    const Index nbx = k > 0 ? dims.nbx[k] : 0;
+    for (Index i = 0; i < nbx; ++i) prefix_[orow_[k] + i] = ou_[k];  // x_k: inputs before u_k
+    for (Index i = 0; i < dims.ng[k]; ++i) prefix_[orow_[k] + nbx + i] = ou_[k + 1];  // and u_k
+  }
+  first_row_.assign(static_cast<std::size_t>(n_), nr_);
+  for (Index j = 0, r = 0; j < n_; ++j) {
+    while (r < nr_ && prefix_[r] <= j) ++r;
+    first_row_[j] = r;
+  }
+  const Index nx2 = nx_max_ * nx_max_;
+  gamma_.setZero(std::max<Index>(1, og_[N + 1]));
+  free_.setZero(std::max<Index>(1, ox_[N + 1]));
+  hess_.setZero(std::max<Index>(1, n_ * n_));
+  factor_.setZero(std::max<Index>(1, n_ * n_));
+  grad_.setZero(std::max<Index>(1, n_));
+  g_rows_.setZero(std::max<Index>(1, nr_ * n_));
+  g_rows_t_.setZero(std::max<Index>(1, nr_ * n_));
+  for (Vector* v : {&w_next_, &w_now_, &wa_}) v->setZero(std::max<Index>(1, nx2));
+  for (Vector* v : {&wb_, &kmat_}) v->setZero(std::max<Index>(1, nx_max_ * nu_max_));
+  for (Vector* v : {&adj_, &adj_next_}) v->setZero(std::max<Index>(1, nx_max_));
+  for (Vector* v : {&u_, &du_, &sdu_, &res_u_, &rho_, &rhs_, &hu_}) v->setZero(std::max<Index>(1, n_));
+  for (Vector* v : {&lam_, &t_, &tinv_, &dlam_, &dt_, &sdlam_, &sdt_, &mask_, &d_, &res_t_, &res_c_}) {
+    v->setZero(std::max<Index>(1, 2 * ni_));
+  }
+  for (Vector* v : {&gz_, &dgz_, &w_, &v_}) v->setZero(std::max<Index>(1, ni_));
+  is_setup_ = true;
+}
+
+bool CondensedIpm::same_dims(const OcpQpDims& d) const {
+  return is_setup_ && d.N == dims_.N && d.nx == dims_.nx && d.nu == dims_.nu &&
+         d.nbx == dims_.nbx && d.nbu == dims_.nbu && d.ng == dims_.ng &&
+         d.x0_fixed == dims_.x0_fixed;
+}
+
+RiccatiIpmResult CondensedIpm::solve(const OcpQp& qp, OcpQpSolution& solution) {
+  return run(qp, solution, false);
+}
+
+RiccatiIpmResult CondensedIpm::solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
+  return run(qp, solution, true);
+}
+
+// Full condensing (docs/qp_kernels.md, "Full condensing"). Forward: Gamma_{k+1} = [A_k Gamma_k,
+// B_k] and c_{k+1} = A_k c_k + b_k from c_0 = x0. Backward, with W_N = Q_N and
+// W_k = Q_k + A_k' W_{k+1} A_k (the cost-to-go of a state perturbation), the blocks of H are
+//   H_kk = R_k + B_k' W_{k+1} B_k,    H_kj = (S_k + B_k' W_{k+1} A_k) Gamma_k[:, j]  (j < k),
+// and, with the adjoint a_k = Q_k c_k + q_k + A_k' a_{k+1}, the gradient g_k = r_k + S_k c_k +
+// B_k' a_{k+1}. Every product is of stage-block size: O(N^2 nx nu^2 + N^2 nx^2 nu) in all, never
+// Gamma' Q Gamma as a product of the big matrices. Then the rows of G from Gamma and the bounds less
+// the free response; mask and d as in RiccatiIpm.
+void CondensedIpm::condense(const OcpQp& qp) {
+  const Index N = dims_.N, n = n_;
+  cost_scale_ = 1.0;
+  auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
+  auto amax_v = [](const Vector& v) { return sd::amax(v.size(), v.data()); };
+  for (Index k = 0; k <= N; ++k) {
+    cost_scale_ = std::max({cost_scale_, amax_v(qp.q[k]), amax_v(qp.r[k]), amax_m(qp.Q[k]),
+                            amax_m(qp.R[k]), amax_m(qp.S[k])});
+  }
+  double* c = free_.data();
+  double* gam = gamma_.data();
+  std::copy(qp.x0.data(), qp.x0.data() + dims_.nx[0], c);
+  for (Index k = 0; k < N; ++k) {
+    const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1], nu = dims_.nu[k], m = ou_[k];
+    const double* A = qp.A[k].data();
+    double* c1 = c + ox_[k + 1];
+    std::copy(qp.b[k].data(), qp.b[k].data() + nx1, c1);
+    sd::gemv_n(nx1, nx, 1.0, A, nx1, c + ox_[k], c1);
+    double* g1 = gam + og_[k + 1];  // nx1 x (m + nu)
+    std::fill(g1, g1 + nx1 * m, 0.0);
+    sd::gemm_nn(nx1, m, nx, A, nx1, gam + og_[k], nx, g1, nx1);
+    std::copy(qp.B[k].data(), qp.B[k].data() + nx1 * nu, g1 + nx1 * m);
+  }
+
+  double* H = hess_.data();
+  double* g = grad_.data();
+  double* Wn = w_next_.data();
+  double* Wk = w_now_.data();
+  double* a1 = adj_next_.data();
+  double* ak = adj_.data();
+  for (Index k = N; k >= 0; --k) {
+    const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k], m = ou_[k];
+    const Matrix& Q = qp.Q[k];
+    const Matrix& R = qp.R[k];
+    const double* S = qp.S[k].data();
+    const double* ck = c + ox_[k];
+    double* K = kmat_.data();  // nu x nx: S_k + B_k' W_{k+1} A_k
+    std::copy(S, S + nu * nx, K);
+    for (Index j = 0; j < nu; ++j) {
+      for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] = 0.5 * (R(i, j) + R(j, i));
+    }
+    double* gk = g + o;
+    std::copy(qp.r[k].data(), qp.r[k].data() + nu, gk);
+    sd::gemv_n(nu, nx, 1.0, S, nu, ck, gk);
+    const bool last = k == N;
+    if (!last) {
+      const Index nx1 = dims_.nx[k + 1];
+      const double* A = qp.A[k].data();
+      const double* B = qp.B[k].data();
+      double* WA = wa_.data();
+      double* WB = wb_.data();
+      std::fill(WA, WA + nx1 * nx, 0.0);
+      std::fill(WB, WB + nx1 * nu, 0.0);
+      sd::gemm_nn(nx1, nx, nx1, Wn, nx1, A, nx1, WA, nx1);
+      sd::gemm_nn(nx1, nu, nx1, Wn, nx1, B, nx1, WB, nx1);
+      // H_kk += B' W B (lower), K += B' W A, g_k += B' a_{k+1}.
+      for (Index j = 0; j < nu; ++j) {
+        for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] += dot(nx1, B + i * nx1, WB + j * nx1);
+      }
+      for (Index j = 0; j < nx; ++j) {
+        for (Index i = 0; i < nu; ++i) K[i + j * nu] += dot(nx1, B + i * nx1, WA + j * nx1);
+      }
+      sd::gemv_t(nx1, nu, 1.0, B, nx1, a1, gk);
+      if (k > 0) {
+        // W_k = sym(Q_k) + A' W A and a_k = Q_k c_k + q_k + A' a_{k+1}, for the next stage down.
+        for (Index j = 0; j < nx; ++j) {
+          for (Index i = j; i < nx; ++i) {
+            const double v = 0.5 * (Q(i, j) + Q(j, i)) + dot(nx1, A + i * nx1, WA + j * nx1);
+            Wk[i + j * nx] = v;
+            Wk[j + i * nx] = v;
+          }
+        }
+        std::copy(qp.q[k].data(), qp.q[k].data() + nx, ak);
+        sd::gemv_n(nx, nx, 1.0, Q.data(), nx, ck, ak);
+        sd::gemv_t(nx1, nx, 1.0, A, nx1, a1, ak);
+      }
+    } else if (k > 0) {
+      for (Index j = 0; j < nx; ++j) {
+        for (Index i = j; i < nx; ++i) {
+          const double v = 0.5 * (Q(i, j) + Q(j, i));
+          Wk[i + j * nx] = v;
+          Wk[j + i * nx] = v;
+        }
+      }
+      std::copy(qp.q[k].data(), qp.q[k].data() + nx, ak);
+      sd::gemv_n(nx, nx, 1.0, Q.data(), nx, ck, ak);
+    }
+    // Row block k left of the diagonal: H[o + i, j] = (K Gamma_k)(i, j), j < o.
+    const double* Gk = gam + og_[k];
+    for (Index j = 0; j < m; ++j) {
+      double* h = H + o + j * n;
+      std::fill(h, h + nu, 0.0);
+      sd::gemv_n(nu, nx, 1.0, K, nu, Gk + j * nx, h);
+    }
+    std::swap(Wn, Wk);
+    std::swap(a1, ak);
+  }
+  sd::mirror_lower(n, H, n);
+
+  // Rows and bounds.
+  n_active_ = 0;
+  auto set_side = [&](Index i, double lb, double ub, bool use) {
+    const bool has_l = use && std::isfinite(lb);
+    const bool has_u = use && std::isfinite(ub);
+    mask_[i] = has_l ? 1.0 : 0.0;
+    d_[i] = has_l ? lb : 0.0;
+    mask_[ni_ + i] = has_u ? 1.0 : 0.0;
+    d_[ni_ + i] = has_u ? ub : 0.0;
+    n_active_ += (has_l ? 1 : 0) + (has_u ? 1 : 0);
+  };
+  double* GT = g_rows_t_.data();
+  double* G = g_rows_.data();
+  for (Index k = 0; k <= N; ++k) {
+    const auto ku = static_cast<std::size_t>(k);
+    const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k];
+    for (Index i = 0; i < dims_.nbu[k]; ++i) {
+      const Index r = ob_[k] + i;
+      idx_u_[r] = o + qp.idxbu[ku][static_cast<std::size_t>(i)];
+      set_side(r, qp.lbu[ku][i], qp.ubu[ku][i], true);
+    }
+    const double* Gk = gam + og_[k];
+    const double* ck = c + ox_[k];
+    const Index nbx = k > 0 ? dims_.nbx[k] : 0;
+    for (Index i = 0; i < nbx; ++i) {
+      const Index r = orow_[k] + i, ix = qp.idxbx[ku][static_cast<std::size_t>(i)];
+      double* row = GT + r * n;
+      for (Index j = 0; j < o; ++j) row[j] = Gk[ix + j * nx];
+      const double off = ck[ix];
+      set_side(nb_ + r, qp.lbx[ku][i] - off, qp.ubx[ku][i] - off, true);
+    }
+    const Index ng = dims_.ng[k];
+    if (ng > 0) {
+      const Matrix& Cm = qp.C[k];
+      const Matrix& Dm = qp.D[k];
+      for (Index i = 0; i < ng; ++i) {
+        const Index r = orow_[k] + nbx + i;
+        double* row = GT + r * n;
+        for (Index j = 0; j < o; ++j) {
+          double s = 0.0;
+          for (Index l = 0; l < nx; ++l) s += Cm(i, l) * Gk[l + j * nx];
+          row[j] = s;
+        }
+        for (Index j = 0; j < nu; ++j) row[o + j] = Dm(i, j);
+        double off = 0.0;
+        for (Index l = 0; l < nx; ++l) off += Cm(i, l) * ck[l];
+        // An infinite side stays infinite: inf - off.
+        set_side(nb_ + r, qp.lg[ku][i] - off, qp.ug[ku][i] - off, true);
+      }
+    }
+  }
+  for (Index r = 0; r < nr_; ++r) {
+    const double* row = GT + r * n;
+    for (Index j = 0; j < prefix_[r]; ++j) G[r + j * nr_] = row[j];
+  }
+}
+
+// out = g(U): the box rows pick entries, the general rows are G U (axpys down G's columns, each
+// over the rows that the column reaches).
+void CondensedIpm::row_values(const double* u, double* out) const {
+  for (Index i = 0; i < nb_; ++i) out[i] = u[idx_u_[i]];
+  double* gr = out + nb_;
+  std::fill(gr, gr + nr_, 0.0);
+  const double* G = g_rows_.data();
+  for (Index j = 0; j < n_; ++j) {
+    const Index r0 = first_row_[j];
+    axpy(nr_ - r0, u[j], G + r0 + j * nr_, gr + r0);
+  }
+}
+
+// out += A' y for y of size ni (A: the box rows and G).
+void CondensedIpm::add_rows_transposed(const double* y, double* out) const {
+  for (Index i = 0; i < nb_; ++i) out[idx_u_[i]] += y[i];
+  const double* GT = g_rows_t_.data();
+  for (Index r = 0; r < nr_; ++r) axpy(prefix_[r], y[nb_ + r], GT + r * n_, out);
+}
+
+// Residuals at the current iterate: stationarity H U + g + A'(lam_u - lam_l), slacks, and the
+// complementarity pairs; 1 / t for the iteration.
+void CondensedIpm::residuals() {
+  const Index ni = ni_;
+  symv(n_, hess_.data(), u_.data(), res_u_.data());
+  for (Index i = 0; i < n_; ++i) res_u_[i] += grad_[i];
+  for (Index i = 0; i < ni; ++i) v_[i] = lam_[ni + i] - lam_[i];
+  add_rows_transposed(v_.data(), res_u_.data());
+  row_values(u_.data(), gz_.data());
+  double ineq = 0.0, comp = 0.0, gap = 0.0;
+  for (Index i = 0; i < ni; ++i) {
+    res_t_[i] = mask_[i] * (gz_[i] - d_[i] - t_[i]);
+    res_t_[ni + i] = mask_[ni + i] * (d_[ni + i] - gz_[i] - t_[ni + i]);
+  }
+  ineq = sd::amax(2 * ni, res_t_.data());
+  for (Index i = 0; i < 2 * ni; ++i) {
+    const double pair = lam_[i] * t_[i];
+    if (pair > comp || pair != pair) comp = pair;  // a NaN stays (non-finite iterate)
+    gap += pair;
+    tinv_[i] = 1.0 / t_[i];
+  }
+  res_stat_ = sd::amax(n_, res_u_.data());
+  res_ineq_ = ineq;
+  res_comp_ = comp;
+  mu_ = n_active_ > 0 ? gap / static_cast<double>(n_active_) : 0.0;
+}
+
+// factor_ = lower triangle of H + A' W A (+ reg * diag(max(1, its diagonal)) for reg > 0): the
+// box weights on the diagonal, each general row a rank-one update w_r a_r a_r' over its nonzero
+// prefix (axpys down the columns).
+void CondensedIpm::assemble(double reg) {
+  const Index n = n_;
+  double* F = factor_.data();
+  const double* H = hess_.data();
+  for (Index j = 0; j < n; ++j) std::copy(H + j * n + j, H + j * n + n, F + j * n + j);
+  for (Index i = 0; i < nb_; ++i) F[idx_u_[i] * (n + 1)] += w_[i];
+  const double* GT = g_rows_t_.data();
+  for (Index r = 0; r < nr_; ++r) {
+    const double wr = w_[nb_ + r];
+    if (wr == 0.0) continue;  // a row without a finite side adds nothing
+    const double* a = GT + r * n;
+    const Index p = prefix_[r];
+    for (Index j = 0; j < p; ++j) axpy(p - j, wr * a[j], a + j, F + j * n + j);
+  }
+  if (reg > 0.0) {
+    for (Index j = 0; j < n; ++j) F[j * (n + 1)] += reg * std::max(1.0, std::abs(F[j * (n + 1)]));
+  }
+}
+
+// The Newton matrix's Cholesky, with the smallest shift of RiccatiIpm's sequence (0, reg0,
+// 10 reg0, ... <= reg_max) that makes it succeed. Each diagonal entry is shifted relative to
+// itself: one dense matrix holds the whole horizon, whose diagonal spans the stage Hessians'
+// range times the barrier weights' (1e-6 .. 1e15); a shift relative to its largest entry (what a
+// stage block of RiccatiIpm gets) would swamp the directions of small curvature.
+bool CondensedIpm::factor(double& reg_used) {
+  const Index ni = ni_;
+  for (Index i = 0; i < ni; ++i) w_[i] = lam_[i] * tinv_[i] + lam_[ni + i] * tinv_[ni + i];
+  assemble(0.0);
+  if (cholesky(n_, factor_.data())) return true;
+  // Not positive definite: a semidefinite H whose null space the active rows do not cover yet,
+  // or rounding at large W = lam / t. The residuals stay the unshifted problem's, so convergence
+  // is still to the true KKT point.
+  for (double reg = options_.regularization; reg <= options_.max_regularization; reg *= 10.0) {
+    assemble(reg);
+    if (cholesky(n_, factor_.data())) {
+      reg_used = std::max(reg_used, reg);
+      return true;
+    }
+  }
+  return false;
+}
+
+// The Newton step for the right-hand side (res_u, res_t, res_c) or, for `correction`, for the
+// refinement residual (rho, 0, 0):  (H + A'WA) dU = -(r + A'v), then dt and dlam.
+void CondensedIpm::newton_step(bool correction) {
+  const Index ni = ni_;
+  double* rhs = rhs_.data();
+  if (correction) {
+    std::copy(rho_.data(), rho_.data() + n_, rhs);
+  } else {
+    // v = (rc_l + lam_l r_tl) / t_l - (rc_u + lam_u r_tu) / t_u; absent sides give 0.
+    for (Index i = 0; i < ni; ++i) {
+      v_[i] = (res_c_[i] + lam_[i] * res_t_[i]) * tinv_[i] -
+              (res_c_[ni + i] + lam_[ni + i] * res_t_[ni + i]) * tinv_[ni + i];
+    }
+    std::copy(res_u_.data(), res_u_.data() + n_, rhs);
+    add_rows_transposed(v_.data(), rhs);
+  }
+  solve_lower(n_, factor_.data(), rhs);
+  solve_lower_t(n_, factor_.data(), rhs);
+  for (Index i = 0; i < n_; ++i) du_[i] = -rhs[i];
+  row_values(du_.data(), dgz_.data());
+  if (correction) {
+    for (Index i = 0; i < ni; ++i) {
+      dt_[i] = mask_[i] * dgz_[i];
+      dt_[ni + i] = -mask_[ni + i] * dgz_[i];
+    }
+    for (Index i = 0; i < 2 * ni; ++i) dlam_[i] = -(lam_[i] * dt_[i]) * tinv_[i];
+  } else {
+    for (Index i = 0; i < ni; ++i) {
+      dt_[i] = mask_[i] * (dgz_[i] + res_t_[i]);
+      dt_[ni + i] = mask_[ni + i] * (res_t_[ni + i] - dgz_[i]);
+    }
+    for (Index i = 0; i < 2 * ni; ++i) dlam_[i] = -(res_c_[i] + lam_[i] * dt_[i]) * tinv_[i];
+  }
+}
+
+// One step of iterative refinement on the unreduced Newton system (as RiccatiIpm::refine): its
+// stationarity row r + H dU + A'(dlam_u - dlam_l) from the unscaled data, solved for with the
+// same factor (the slack and complementarity rows hold exactly by construction of dt, dlam).
+void CondensedIpm::refine() {
+  const Index ni = ni_;
+  symv(n_, hess_.data(), du_.data(), rho_.data());
+  for (Index i = 0; i < n_; ++i) rho_[i] += res_u_[i];
+  for (Index i = 0; i < ni; ++i) v_[i] = dlam_[ni + i] - dlam_[i];
+  add_rows_transposed(v_.data(), rho_.data());
+  du_.swap(sdu_);
+  dlam_.swap(sdlam_);
+  dt_.swap(sdt_);
+  newton_step(true);
+  du_ += sdu_;
+  dlam_ += sdlam_;
+  dt_ += sdt_;
+}
+
+// min(cap, the largest alpha keeping t + alpha dt >= 0 and lam + alpha dlam >= 0).
+double CondensedIpm::max_step(double cap) const {
+  double alpha = cap;
+  for (Index i = 0; i < 2 * ni_; ++i) {
+    if (t_[i] + alpha * dt_[i] < 0.0) alpha = std::min(alpha, -t_[i] / dt_[i]);
+    if (lam_[i] + alpha * dlam_[i] < 0.0) alpha = std::min(alpha, -lam_[i] / dlam_[i]);
+  }
+  return alpha;
+}
+
+// RiccatiIpm::centred_step: backtrack alpha until every pair keeps lam_i t_i >= centrality x
+// mean at the new point; a current point that already breaks the rule must only not lose more
+// than half its centrality.
+double CondensedIpm::centred_step(double alpha) const {
+  const double m = static_cast<double>(n_active_);
+  const Index ns = 2 * ni_;
+  auto search = [&](double gamma, double a, bool& found) {
+    found = false;
+    for (int trial = 0; trial < 40; ++trial) {
+      double gap = 0.0, min_pair = kBig;
+      for (Index i = 0; i < ns; ++i) {
+        const double pair = (lam_[i] + a * dlam_[i]) * (t_[i] + a * dt_[i]);
+        const bool on = mask_[i] != 0.0;
+        gap += on ? pair : 0.0;
+        min_pair = std::min(min_pair, on ? pair : kBig);
+      }
+      if (min_pair >= gamma * gap / m) {
+        found = true;
+        return a;
+      }
+      a *= 0.8;
+    }
+    return a;
+  };
+  bool found = false;
+  const double a = search(options_.centrality, alpha, found);
+  if (found) return a;
+  double gap0 = 0.0, min0 = kBig;
+  for (Index i = 0; i < ns; ++i) {
+    if (mask_[i] == 0.0) continue;
+    gap0 += lam_[i] * t_[i];
+    min0 = std::min(min0, lam_[i] * t_[i]);
+  }
+  if (!(gap0 > 0.0) || min0 * m >= options_.centrality * gap0) return a;
+  return search(0.5 * min0 * m / gap0, alpha, found);
+}
+
+// Farkas on the dense QP: lam >= 0 with A'(lam_l - lam_u) = 0 and lam_l'lb - lam_u'ub > 0 (the
+// bounds less the free response, which carries x0 and b) proves that no U satisfies the rows, so
+// no (x, u) satisfies the OCP QP's constraints. The value for a feasible Uf is at most
+// ||Uf||_1 ||A'(lam_l - lam_u)||_inf: it must beat that with the current iterate standing in for Uf.
+bool CondensedIpm::infeasibility_certificate(bool use_step) {
+  const Index ni = ni_;
+  const double* LAM = use_step ? dlam_.data() : lam_.data();
+  const double ny = sd::amax(2 * ni, LAM);
+  if (!(ny > 0.0) || !std::isfinite(ny)) return false;
+  double neg = 0.0, value = 0.0;
+  for (Index i = 0; i < 2 * ni; ++i) neg = std::max(neg, -LAM[i]);
+  for (Index i = 0; i < ni; ++i) {
+    v_[i] = LAM[ni + i] - LAM[i];
+    value += LAM[i] * d_[i] - LAM[ni + i] * d_[ni + i];
+  }
+  double* s = hu_.data();
+  std::fill(s, s + n_, 0.0);
+  add_rows_transposed(v_.data(), s);
+  double z1 = 0.0;
+  for (Index i = 0; i < n_; ++i) z1 += std::abs(u_[i]);
+  const double sn = sd::amax(n_, s) / ny;
+  value /= ny;
+  neg /= ny;
+  const double tol = options_.infeasibility_tolerance;
+  return sn <= tol && neg <= tol && value > std::max(tol, 10.0 * z1 * sn);
+}
+
+// A recession direction d (the Newton step, normalized): H d ~ 0, A d >= 0 on the finite lower
+// sides and <= 0 on the finite upper sides, and a negative slope g'd.
+bool CondensedIpm::unboundedness_certificate() {
+  const double nd = sd::amax(n_, du_.data());
+  if (!(nd > 0.0) || !std::isfinite(nd)) return false;
+  double slope = 0.0;
+  for (Index i = 0; i < n_; ++i) slope += grad_[i] * du_[i];
+  const double tol = options_.unboundedness_tolerance;
+  if (!(slope / nd < -std::sqrt(tol))) return false;
+  const Index ni = ni_;
+  row_values(du_.data(), dgz_.data());
+  double rec = 0.0;
+  for (Index i = 0; i < ni; ++i) {
+    if (mask_[i] > 0.0) rec = std::max(rec, -dgz_[i]);
+    if (mask_[ni + i] > 0.0) rec = std::max(rec, dgz_[i]);
+  }
+  symv(n_, hess_.data(), du_.data(), hu_.data());
+  const double hn = sd::amax(n_, hu_.data());
+  return hn / nd <= tol && rec / nd <= tol;
+}
+
+void CondensedIpm::init_cold() {
+  // Multipliers scale with the cost (RiccatiIpm::init_cold). U = 0 is the free response.
+  const double mu0 = options_.mu0 * cost_scale_;
+  std::fill(u_.data(), u_.data() + n_, 0.0);
+  row_values(u_.data(), gz_.data());
+  const Index ni = ni_;
+  for (Index i = 0; i < ni; ++i) {
+    const double sl = gz_[i] - d_[i], su = d_[ni + i] - gz_[i];
+    t_[i] = mask_[i] > 0.0 ? std::max(sl, options_.initial_slack) : 1.0;
+    t_[ni + i] = mask_[ni + i] > 0.0 ? std::max(su, options_.initial_slack) : 1.0;
+  }
+  for (Index i = 0; i < 2 * ni; ++i) lam_[i] = mask_[i] * (mu0 / t_[i]);
+}
+
+void CondensedIpm::init_warm(const OcpQpSolution& guess) {
+  const Index N = dims_.N, ni = ni_;
+  const double push = options_.warm_start_push;
+  const double push_lam = options_.warm_start_multiplier_push;
+  for (Index k = 0; k <= N; ++k) {
+    const auto ku = static_cast<std::size_t>(k);
+    std::copy(guess.u[ku].data(), guess.u[ku].data() + dims_.nu[k], u_.data() + ou_[k]);
+    auto put = [](const Vector& src, double* dst) { std::copy(src.data(), src.data() + src.size(), dst); };
+    put(guess.lam_lbu[ku], lam_.data() + ob_[k]);
+    put(guess.lam_ubu[ku], lam_.data() + ni + ob_[k]);
+    const Index nbx = k > 0 ? dims_.nbx[k] : 0;
+    if (nbx > 0) {
+      put(guess.lam_lbx[ku], lam_.data() + nb_ + orow_[k]);
+      put(guess.lam_ubx[ku], lam_.data() + ni + nb_ + orow_[k]);
+    }
+    put(guess.lam_lg[ku], lam_.data() + nb_ + orow_[k] + nbx);
+    put(guess.lam_ug[ku], lam_.data() + ni + nb_ + orow_[k] + nbx);
+  }
+  row_values(u_.data(), gz_.data());
+  // Pushed into the interior (RiccatiIpm::init_warm): t = 0 or lam = 0 would freeze a side.
+  for (Index i = 0; i < ni; ++i) {
+    const double sl = gz_[i] - d_[i], su = d_[ni + i] - gz_[i];
+    const bool al = mask_[i] > 0.0, au = mask_[ni + i] > 0.0;
+    t_[i] = al ? std::max(sl, push) : 1.0;
+    t_[ni + i] = au ? std::max(su, push) : 1.0;
+    lam_[i] = al && std::isfinite(lam_[i]) ? std::max(lam_[i], push_lam) : (al ? push_lam : 0.0);
+    lam_[ni + i] =
+        au && std::isfinite(lam_[ni + i]) ? std::max(lam_[ni + i], push_lam) : (au ? push_lam : 0.0);
+  }
+}
+
+// Expansion: u_k from U, x_k by the dynamics from x0, the multipliers of the rows to their
+// bounds, and pi by the backward recursion of stationarity in x_k,
+//   pi_{k-1} = Q_k x_k + S_k' u_k + q_k + A_k' pi_k + G_x,k' (lam_u - lam_l),   k = N .. 1,
+// (G_x,k: the state boxes' selections and C_k), which makes the x-rows of the KKT system hold.
+void CondensedIpm::expand(const OcpQp& qp, OcpQpSolution& sol) const {
+  const Index N = dims_.N, ni = ni_;
+  std::copy(qp.x0.data(), qp.x0.data() + dims_.nx[0], sol.x[0].data());
+  for (Index k = 0; k <= N; ++k) {
+    const auto ku = static_cast<std::size_t>(k);
+    const Index nu = dims_.nu[k];
+    std::copy(u_.data() + ou_[k], u_.data() + ou_[k] + nu, sol.u[ku].data());
+    if (k < N) {
+      const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1];
+      double* x1 = sol.x[ku + 1].data();
+      std::copy(qp.b[ku].data(), qp.b[ku].data() + nx1, x1);
+      sd::gemv_n(nx1, nx, 1.0, qp.A[ku].data(), nx1, sol.x[ku].data(), x1);
+      sd::gemv_n(nx1, nu, 1.0, qp.B[ku].data(), nx1, sol.u[ku].data(), x1);
+    }
+    auto get = [](const double* src, Vector& dst) { std::copy(src, src + dst.size(), dst.data()); };
+    get(lam_.data() + ob_[k], sol.lam_lbu[ku]);
+    get(lam_.data() + ni + ob_[k], sol.lam_ubu[ku]);
+    const Index nbx = k > 0 ? dims_.nbx[k] : 0;
+    if (nbx > 0) {
+      get(lam_.data() + nb_ + orow_[k], sol.lam_lbx[ku]);
+      get(lam_.data() + ni + nb_ + orow_[k], sol.lam_ubx[ku]);
+    } else {
+      sol.lam_lbx[ku].setZero();  // stage 0's state boxes are constants: no multiplier
+      sol.lam_ubx[ku].setZero();
+    }
+    get(lam_.data() + nb_ + orow_[k] + nbx, sol.lam_lg[ku]);
+    get(lam_.data() + ni + nb_ + orow_[k] + nbx, sol.lam_ug[ku]);
+  }
+  for (Index k = N; k >= 1; --k) {
+    const auto ku = static_cast<std::size_t>(k);
+    const Index nx = dims_.nx[k], nu = dims_.nu[k];
+    double* p = sol.pi[ku - 1].data();  // nx[k] entries
+    std::copy(qp.q[ku].data(), qp.q[ku].data() + nx, p);
+    sd::gemv_n(nx, nx, 1.0, qp.Q[ku].data(), nx, sol.x[ku].data(), p);
+    sd::gemv_t(nu, nx, 1.0, qp.S[ku].data(), nu, sol.u[ku].data(), p);
+    if (k < N) sd::gemv_t(dims_.nx[k + 1], nx, 1.0, qp.A[ku].data(), dims_.nx[k + 1], sol.pi[ku].data(), p);
+    for (Index i = 0; i < dims_.nbx[k]; ++i) {
+      p[qp.idxbx[ku][static_cast<std::size_t>(i)]] += sol.lam_ubx[ku][i] - sol.lam_lbx[ku][i];
+    }
+    const Index ng = dims_.ng[k];
+    if (ng > 0) {
+      const Matrix& Cm = qp.C[ku];
+      for (Index j = 0; j < nx; ++j) {
+        double s = 0.0;
+        for (Index i = 0; i < ng; ++i) s += Cm(i, j) * (sol.lam_ug[ku][i] - sol.lam_lg[ku][i]);
+        p[j] += s;
+      }
+    }
+  }
+}
+
+// The cost at a solution, with loops (OcpQp::objective allocates).
+double CondensedIpm::objective_of(const OcpQp& qp, const OcpQpSolution& sol) {
+  double f = 0.0;
+  for (std::size_t k = 0; k < sol.x.size(); ++k) {
+    const Vector& x = sol.x[k];
+    const Vector& u = sol.u[k];
+    const Matrix& Q = qp.Q[k];
+    const Matrix& R = qp.R[k];
+    const Matrix& S = qp.S[k];
+    for (Index j = 0; j < x.size(); ++j) {
+      double qx = 0.0;
+      for (Index i = 0; i < x.size(); ++i) qx += Q(i, j) * x[i];
+      f += x[j] * (0.5 * qx + qp.q[k][j]);
+    }
+    for (Index j = 0; j < u.size(); ++j) {
+      double ru = 0.0, sx = 0.0;
+      for (Index i = 0; i < u.size(); ++i) ru += R(i, j) * u[i];
+      for (Index i = 0; i < x.size(); ++i) sx += S(j, i) * x[i];
+      f += u[j] * (0.5 * ru + sx + qp.r[k][j]);
+    }
+  }
+  return f;
+}
+
+// RiccatiIpm::run's loop on the dense QP: the same stopping test, Mehrotra predictor-corrector,
+// step rules, refinement rule and certificates.
+RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
+  const auto start = std::isfinite(options_.max_time_s) ? std::chrono::steady_clock::now()
+                                                        : std::chrono::steady_clock::time_point{};
+  RiccatiIpmResult res;
+  if (!same_dims(qp.dims) || !solution.matches(dims_)) {
+    res.status = SolveStatus::Failed;
+    res.message = "dims differ from setup";
+    return res;
+  }
+  condense(qp);
+  if (warm) {
+    init_warm(solution);
+  } else {
+    init_cold();
+  }
+  const RiccatiIpmOptions& o = options_;
+  const Index ns = 2 * ni_;
+  const double m = static_cast<double>(n_active_);
+  auto finish = [&](SolveStatus status, const char* message) {
+    res.status = status;
+    res.message = message;
+    res.res_stationarity = res_stat_;
+    res.res_equality = 0.0;  // the states come from the dynamics
+    res.res_inequality = res_ineq_;
+    res.res_complementarity = res_comp_;
+    expand(qp, solution);
+    res.objective = objective_of(qp, solution);
+    return res;
+  };
+  std::array<double, kStallWindow> primal_hist{}, dual_hist{};
+  primal_hist.fill(kBig);
+  dual_hist.fill(kBig);
+  auto dual_stalled = [&]() {
+    return res_stat_ > o.tol_stationarity * cost_scale_ && res_stat_ > 0.1 * dual_hist.front();
+  };
+  // The dense QP has no equality rows: its primal residual is the slack residual.
+  auto stalled = [&]() {
+    return res_ineq_ > o.tol_inequality && res_ineq_ > 0.1 * primal_hist.front();
+  };
+  for (int it = 0;; ++it) {
+    residuals();
+    res.iterations = it;
+    std::rotate(primal_hist.begin(), primal_hist.begin() + 1, primal_hist.end());
+    primal_hist.back() = res_ineq_;
+    std::rotate(dual_hist.begin(), dual_hist.begin() + 1, dual_hist.end());
+    dual_hist.back() = res_stat_;
+    if (!(std::isfinite(res_stat_) && std::isfinite(res_ineq_) && std::isfinite(res_comp_))) {
+      return finish(SolveStatus::NumericalFailure, "non-finite iterate");
+    }
+    if (res_stat_ <= o.tol_stationarity * cost_scale_ && res_ineq_ <= o.tol_inequality &&
+        res_comp_ <= o.tol_complementarity) {
+      return finish(SolveStatus::Solved, "solved");
+    }
+    if (stalled() && infeasibility_certificate(false)) {
+      return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
+    }
+    if (it >= o.max_iterations) return finish(SolveStatus::MaxIterations, "iteration limit");
+    if (std::isfinite(o.max_time_s) &&
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
+      return finish(SolveStatus::TimeLimit, "time budget exhausted");
+    // Factored only now: a converged or stopped iterate needs no factor.
+    double reg_now = 0.0;
+    if (!factor(reg_now)) {
+      return finish(SolveStatus::NumericalFailure, "dense Newton matrix indefinite after regularization");
+    }
+    res.max_regularization = std::max(res.max_regularization, reg_now);
+    if (n_active_ > 0) {
+      // Predictor (affine scaling, target lam_i t_i = 0).
+      for (Index i = 0; i < ns; ++i) res_c_[i] = lam_[i] * t_[i];
+      newton_step(false);
+      const double a_aff = max_step(1.0);
+      double gap_aff = 0.0;
+      for (Index i = 0; i < ns; ++i) gap_aff += (lam_[i] + a_aff * dlam_[i]) * (t_[i] + a_aff * dt_[i]);
+      const double mu_aff = gap_aff / m;
+      const double ratio = mu_aff / mu_;
+      const double sigma = mu_ > 0.0 ? std::clamp(ratio * ratio * ratio, 0.0, 1.0) : 0.0;
+      // Corrector: centring plus Mehrotra's second-order term, the target at least a tenth of
+      // the complementarity tolerance (RiccatiIpm::run says why).
+      const double target = std::max(sigma * mu_, 0.1 * o.tol_complementarity);
+      for (Index i = 0; i < ns; ++i) res_c_[i] = mask_[i] * ((lam_[i] * t_[i] + dlam_[i] * dt_[i]) - target);
+    } else {
+      std::fill(res_c_.data(), res_c_.data() + ns, 0.0);
+    }
+    newton_step(false);
+    int refinements = 0;
+    if (reg_now > 0.0) {
+      refinements = 1 + o.extra_refinement_steps;
+    } else if (o.refine_weight_ratio > 0.0) {
+      const double wmax = sd::amax(ni_, w_.data());
+      if (!(wmax <= o.refine_weight_ratio * cost_scale_)) refinements = 1;
+    } else {
+      refinements = 1;
+    }
+    for (int r = 0; r < refinements; ++r) refine();
+    if (stalled() && infeasibility_certificate(true)) {
+      return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
+    }
+    if ((reg_now > 0.0 || dual_stalled()) && unboundedness_certificate()) {
+      return finish(SolveStatus::Unbounded, "dual infeasible (unbounded direction)");
+    }
+    double alpha = o.step_fraction * max_step(1.0 / o.step_fraction);
+    alpha = std::min(1.0, alpha);
+    if (n_active_ > 0) alpha = centred_step(alpha);
+    for (Index i = 0; i < n_; ++i) u_[i] += alpha * du_[i];
+    for (Index i = 0; i < ns; ++i) {
+      lam_[i] += alpha * dlam_[i];
+      t_[i] += alpha * dt_[i];
+    }
+    const double zmax = nanmax(sd::amax(n_, u_.data()), sd::amax(ns, lam_.data()));
+    if (!(zmax <= o.divergence_limit)) {
+      res.iterations = it + 1;
+      residuals();
+      if (stalled() && infeasibility_certificate(false)) {
+        return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
+      }
+      return finish(SolveStatus::NumericalFailure, "iterates diverge without a certificate");
+    }
+  }
+}
+
+}  // namespace nmpc

@@ -1,0 +1,437 @@
+// CondensedIpm against RiccatiIpm on seeded random OCP QPs with x0 fixed (primal point and every
+// multiplier), the KKT conditions by the independent checker, the statuses of infeasible, capped
+// and unbounded problems, and zero heap allocation in solve() / solve_warm().
+#include "nmpc/qp/condensed_ipm.hpp"
+#include "nmpc/qp/riccati_ipm.hpp"
+#include "support/no_alloc_guard.hpp"
+#include "unit/qp/qp_test_problems.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+
+namespace nmpc {
+namespace {
+
+using test::RandomQpSpec;
+
+void expect_kkt(const OcpQp& qp, const OcpQpSolution& sol, double rel = 1e-7) {
+  const test::KktErrors e = test::kkt_errors(qp, sol);
+  const double scale = test::data_scale(qp);
+  EXPECT_LE(e.stationarity, rel * scale);
+  EXPECT_LE(e.dynamics, rel * scale);
+  EXPECT_LE(e.primal, rel * scale);
+  EXPECT_EQ(e.dual, 0.0);
+  EXPECT_LE(e.complementarity, rel * std::max(1.0, e.max_multiplier));
+}
+
+// Tighter than the defaults, so that both solvers sit within 1e-6 of the same KKT point even
+// where a bound is only weakly active (lam t <= tol puts lam and t at sqrt(tol) at worst).
+RiccatiIpmOptions tight() {
+  RiccatiIpmOptions o;
+  o.tol_stationarity = o.tol_equality = o.tol_inequality = 1e-11;
+  o.tol_complementarity = 1e-12;
+  return o;
+}
+
+struct Pair {
+  RiccatiIpmResult riccati, condensed;
+  OcpQpSolution ref, sol;
+};
+
+Pair solve_both(const OcpQp& qp, const RiccatiIpmOptions& o) {
+  Pair p;
+  RiccatiIpm ric(o);
+  ric.setup(qp.dims);
+  CondensedIpm con(o);
+  con.setup(qp.dims);
+  p.ref.resize(qp.dims);
+  p.sol.resize(qp.dims);
+  p.riccati = ric.solve(qp, p.ref);
+  p.condensed = con.solve(qp, p.sol);
+  return p;
+}
+
+// Primal point and all multipliers (pi and every bound and row) within `rel` of RiccatiIpm's,
+// relative to the larger of 1 and the largest entry of each.
+void expect_same_answer(const Pair& p, double rel = 1e-6) {
+  const double ps = test::primal_scale(p.ref);
+  double ds = 1.0;
+  auto upd = [&](const std::vector<Vector>& v) {
+    for (const Vector& e : v)
+      if (e.size() > 0) ds = std::max(ds, e.cwiseAbs().maxCoeff());
+  };
+  for (const auto* v : {&p.ref.pi, &p.ref.lam_lbx, &p.ref.lam_ubx, &p.ref.lam_lbu, &p.ref.lam_ubu,
+                        &p.ref.lam_lg, &p.ref.lam_ug}) {
+    upd(*v);
+  }
+  EXPECT_LE(test::primal_difference(p.sol, p.ref), rel * ps);
+  EXPECT_LE(test::dual_difference(p.sol, p.ref), rel * ds);
+}
+
+TEST(CondensedIpm, FreeInitialStateIsASetupError) {
+  OcpQpDims d = OcpQpDims::uniform(5, 2, 1, /*x0_fixed=*/false);
+  CondensedIpm ipm;
+  try {
+    ipm.setup(d);
+    FAIL() << "setup accepted x0 free";
+  } catch (const SetupError& e) {
+    EXPECT_NE(std::string(e.what()).find("x0 free"), std::string::npos) << e.what();
+  }
+  RiccatiIpmOptions bad;
+  bad.max_iterations = 0;
+  EXPECT_THROW(CondensedIpm{bad}, SetupError);
+}
+
+TEST(CondensedIpm, SolveWithOtherDimsThanSetupFails) {
+  std::mt19937 rng(7);
+  const OcpQp qp = test::random_feasible_qp(rng, RandomQpSpec{});
+  OcpQpDims other = OcpQpDims::uniform(qp.dims.N + 1, 2, 1);
+  CondensedIpm ipm;
+  ipm.setup(other);
+  OcpQpSolution sol(qp.dims);
+  const RiccatiIpmResult res = ipm.solve(qp, sol);
+  EXPECT_EQ(res.status, SolveStatus::Failed);
+  EXPECT_STREQ(res.message, "dims differ from setup");
+}
+
+// Without inequalities one Newton step is exact, as for RiccatiIpm.
+TEST(CondensedIpm, UnconstrainedLqIsOneStepAndMatchesRiccati) {
+  std::mt19937 rng(11);
+  for (int n = 0; n < 30; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 12);
+    sp.nx_min = 1;
+    sp.nx_max = 4;
+    sp.nu_min = 0;
+    sp.nu_max = 2;
+    sp.box_fraction = 0.0;
+    sp.terminal_input = n % 3 == 0;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    const Pair p = solve_both(qp, RiccatiIpmOptions{});
+    ASSERT_EQ(p.riccati.status, SolveStatus::Solved);
+    ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
+    EXPECT_LE(p.condensed.iterations, 1);
+    expect_same_answer(p, 1e-8);
+    expect_kkt(qp, p.sol, 1e-9);
+  }
+}
+
+// The main comparison: several hundred random feasible QPs with box bounds on x and u, general
+// rows, stage-varying nx and nu, terminal inputs, and (one family in three) semidefinite stage
+// Hessians with every variable boxed.
+TEST(CondensedIpm, AgreesWithRiccatiOnRandomFamilies) {
+  std::mt19937 rng(21);
+  int compared = 0, semidefinite = 0, state_bounded = 0;
+  long it_riccati = 0, it_condensed = 0;
+  for (int n = 0; n < 450; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 30);
+    sp.nx_min = test::uniform_index(rng, 1, 6);
+    sp.nx_max = sp.nx_min + (n % 4 == 0 ? test::uniform_index(rng, 1, 3) : 0);
+    sp.nu_min = test::uniform_index(rng, n % 5 == 0 ? 0 : 1, 2);
+    sp.nu_max = sp.nu_min + test::uniform_index(rng, 0, 2);
+    sp.ng_max = test::uniform_index(rng, 0, 3);
+    sp.terminal_input = n % 7 == 0;
+    const bool semidef = n % 3 == 2;
+    if (semidef) {
+      // A zero eigenvalue in every stage Hessian [Q S'; S R]; R stays positive definite (a
+      // principal block), so the condensed Hessian is positive definite too.
+      sp.hess_min = 0.0;
+      sp.box_fraction = 1.0;
+      sp.one_sided = 0.0;
+    }
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    const Pair p = solve_both(qp, tight());
+    if (p.riccati.status != SolveStatus::Solved) continue;  // the reference must have converged
+    ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
+    expect_same_answer(p);
+    expect_kkt(qp, p.sol);
+    EXPECT_NEAR(p.condensed.objective, qp.objective(p.sol.x, p.sol.u),
+                1e-10 * (1 + std::abs(p.condensed.objective)));
+    EXPECT_NEAR(p.condensed.objective, p.riccati.objective, 1e-7 * (1 + std::abs(p.riccati.objective)));
+    ++compared;
+    semidefinite += semidef ? 1 : 0;
+    Index nbx = 0;
+    for (Index k = 1; k <= qp.dims.N; ++k) nbx += qp.dims.nbx[k];
+    state_bounded += nbx > 0 ? 1 : 0;
+    it_riccati += p.riccati.iterations;
+    it_condensed += p.condensed.iterations;
+  }
+  std::printf("[ cond    ] %d compared (%d semidefinite, %d state-bounded); mean iterations "
+              "riccati %.2f condensed %.2f\n",
+              compared, semidefinite, state_bounded, static_cast<double>(it_riccati) / compared,
+              static_cast<double>(it_condensed) / compared);
+  EXPECT_GE(compared, 430);
+  EXPECT_GE(semidefinite, 140);
+  EXPECT_GE(state_bounded, 350);
+  EXPECT_LT(it_condensed, 2 * it_riccati);  // the same method: comparable iteration counts
+}
+
+// At the default tolerances (what a caller uses) the answer satisfies KKT and the statuses agree.
+TEST(CondensedIpm, DefaultTolerancesSatisfyKktAndAgreeWithRiccati) {
+  std::mt19937 rng(23);
+  for (int n = 0; n < 150; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 25);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    sp.box_fraction = 0.9;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    const Pair p = solve_both(qp, RiccatiIpmOptions{});
+    ASSERT_EQ(p.riccati.status, SolveStatus::Solved);
+    ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
+    EXPECT_LE(p.condensed.res_stationarity, 1e-8 * std::max(1.0, test::data_scale(qp)));
+    EXPECT_LE(p.condensed.res_complementarity, 1e-8);
+    expect_kkt(qp, p.sol);
+    expect_same_answer(p, 1e-4);  // both within the default tolerances of the same point
+  }
+}
+
+// Hessian eigenvalues over 1e-6 .. 1e6 in every stage.
+TEST(CondensedIpm, IllConditionedFamilySolves) {
+  std::mt19937 rng(51);
+  int solved = 0;
+  for (int n = 0; n < 80; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 20);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    sp.hess_min = 1e-6;
+    sp.hess_max = 1e6;
+    sp.log_spread = true;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    CondensedIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution sol(qp.dims);
+    const RiccatiIpmResult res = ipm.solve(qp, sol);
+    EXPECT_EQ(res.status, SolveStatus::Solved) << res.message;
+    if (res.status == SolveStatus::Solved) {
+      expect_kkt(qp, sol);
+      ++solved;
+    }
+  }
+  EXPECT_EQ(solved, 80);
+}
+
+// Infeasible: two general rows on the same combination with disjoint intervals.
+TEST(CondensedIpm, ConflictingConstraintsAreInfeasible) {
+  std::mt19937 rng(31);
+  int tested = 0;
+  for (int n = 0; n < 40; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 20);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 4);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = 3;
+    OcpQp qp = test::random_feasible_qp(rng, sp);
+    Index k = -1;
+    for (Index j = 0; j <= qp.dims.N; ++j)
+      if (qp.dims.ng[j] >= 2 && qp.dims.nu[j] > 0) k = j;
+    if (k < 0) continue;
+    qp.C[k].row(1) = qp.C[k].row(0);
+    qp.D[k].row(1) = qp.D[k].row(0);
+    qp.lg[k][0] = 1.0;
+    qp.ug[k][0] = 2.0;
+    qp.lg[k][1] = -2.0;
+    qp.ug[k][1] = -1.0;
+    qp.validate();
+    CondensedIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution sol(qp.dims);
+    const RiccatiIpmResult res = ipm.solve(qp, sol);
+    EXPECT_EQ(res.status, SolveStatus::Infeasible) << "instance " << n << ": " << res.message;
+    ++tested;
+  }
+  EXPECT_GE(tested, 20);
+}
+
+// Infeasible through the dynamics (a state bound, a row of the dense QP): x_{k+1} = x_k + u_k,
+// |u_k| <= 1 from x_0 = 0 cannot reach x_N >= N + 1; just reachable, the bound is active.
+TEST(CondensedIpm, UnreachableTerminalBoundIsInfeasible) {
+  for (Index N : {1, 3, 10, 30}) {
+    OcpQpDims d = OcpQpDims::uniform(N, 1, 1);
+    d.nbu.assign(N + 1, 1);
+    d.nbu[N] = 0;
+    d.nbx[N] = 1;
+    OcpQp qp(d);
+    for (Index k = 0; k <= N; ++k) {
+      qp.Q[k](0, 0) = 1.0;
+      if (k < N) {
+        qp.A[k](0, 0) = 1.0;
+        qp.B[k](0, 0) = 1.0;
+        qp.R[k](0, 0) = 1.0;
+        qp.lbu[k][0] = -1.0;
+        qp.ubu[k][0] = 1.0;
+      }
+    }
+    qp.x0 = Vector::Zero(1);
+    qp.lbx[N][0] = static_cast<double>(N) + 1.0;
+    CondensedIpm ipm;
+    ipm.setup(d);
+    OcpQpSolution sol(d);
+    EXPECT_EQ(ipm.solve(qp, sol).status, SolveStatus::Infeasible) << "N = " << N;
+    qp.lbx[N][0] = static_cast<double>(N) - 1e-3;
+    const RiccatiIpmResult ok = ipm.solve(qp, sol);
+    ASSERT_EQ(ok.status, SolveStatus::Solved) << "N = " << N;
+    EXPECT_GE(sol.x[N][0], static_cast<double>(N) - 1e-3 - 1e-8);
+    EXPECT_GT(sol.lam_lbx[N][0], 1e-3);  // the active terminal bound carries the multiplier
+    expect_kkt(qp, sol);
+  }
+}
+
+TEST(CondensedIpm, IterationCapGivesMaxIterations) {
+  std::mt19937 rng(33);
+  RandomQpSpec sp;
+  sp.N = 15;
+  sp.nx_min = sp.nx_max = 3;
+  sp.ng_max = 1;
+  const OcpQp qp = test::random_feasible_qp(rng, sp);
+  RiccatiIpmOptions o;
+  o.max_iterations = 2;
+  CondensedIpm ipm(o);
+  ipm.setup(qp.dims);
+  OcpQpSolution sol(qp.dims);
+  const RiccatiIpmResult res = ipm.solve(qp, sol);
+  EXPECT_EQ(res.status, SolveStatus::MaxIterations);
+  EXPECT_EQ(res.iterations, 2);
+  EXPECT_GT(std::max(res.res_complementarity, res.res_stationarity), 1e-8);
+  // Uncapped, the same solver solves it.
+  CondensedIpm full;
+  full.setup(qp.dims);
+  EXPECT_EQ(full.solve(qp, sol).status, SolveStatus::Solved);
+}
+
+// Unbounded: an input that enters nothing but a negative linear cost term.
+TEST(CondensedIpm, FreeDirectionWithLinearCostIsUnbounded) {
+  std::mt19937 rng(41);
+  for (int n = 0; n < 20; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 15);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 4);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 2, 3);
+    sp.box_fraction = 0.0;
+    OcpQp qp = test::random_feasible_qp(rng, sp);
+    const Index k = test::uniform_index(rng, 0, qp.dims.N - 1);
+    qp.R[k].row(0).setZero();
+    qp.R[k].col(0).setZero();
+    qp.S[k].row(0).setZero();
+    qp.B[k].col(0).setZero();
+    qp.r[k][0] = -1.0;
+    CondensedIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution sol(qp.dims);
+    const RiccatiIpmResult res = ipm.solve(qp, sol);
+    EXPECT_EQ(res.status, SolveStatus::Unbounded) << "instance " << n << ": " << res.message;
+  }
+}
+
+// Warm start from the previous solution on the next MPC step's QP (x0 moved, cost perturbed):
+// the same answer as a cold start, in fewer iterations on average.
+TEST(CondensedIpm, WarmStartOnPerturbedProblems) {
+  std::mt19937 rng(71);
+  long cold = 0, warm = 0;
+  const int count = 60;
+  for (int n = 0; n < count; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 5, 25);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    CondensedIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution prev(qp.dims);
+    ASSERT_EQ(ipm.solve(qp, prev).status, SolveStatus::Solved);
+    OcpQp next = qp;
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      next.q[k] += test::random_vector(rng, next.q[k].size(), 0.05);
+      next.r[k] += test::random_vector(rng, next.r[k].size(), 0.05);
+    }
+    next.x0 += test::random_vector(rng, next.x0.size(), 0.01);
+    OcpQpSolution sol_cold(qp.dims), sol_warm = prev;
+    const RiccatiIpmResult rc = ipm.solve(next, sol_cold);
+    const RiccatiIpmResult rw = ipm.solve_warm(next, sol_warm);
+    ASSERT_EQ(rc.status, SolveStatus::Solved);
+    ASSERT_EQ(rw.status, SolveStatus::Solved);
+    EXPECT_LE(test::primal_difference(sol_cold, sol_warm), 1e-5 * test::primal_scale(sol_cold));
+    cold += rc.iterations;
+    warm += rw.iterations;
+  }
+  std::printf("[ cond    ] warm start: mean iterations cold %.2f warm %.2f over %d problems\n",
+              static_cast<double>(cold) / count, static_cast<double>(warm) / count, count);
+  EXPECT_LT(warm, cold);
+}
+
+TEST(CondensedIpm, CopiedSolverGivesTheSameAnswer) {
+  std::mt19937 rng(93);
+  RandomQpSpec sp;
+  sp.N = 12;
+  sp.nx_min = sp.nx_max = 3;
+  sp.ng_max = 1;
+  const OcpQp qp = test::random_feasible_qp(rng, sp);
+  CondensedIpm a;
+  a.setup(qp.dims);
+  OcpQpSolution sa(qp.dims), sb(qp.dims);
+  ASSERT_EQ(a.solve(qp, sa).status, SolveStatus::Solved);
+  CondensedIpm b = a;
+  ASSERT_EQ(b.solve(qp, sb).status, SolveStatus::Solved);
+  EXPECT_EQ(test::primal_difference(sa, sb), 0.0);
+  EXPECT_EQ(test::dual_difference(sa, sb), 0.0);
+}
+
+TEST(CondensedIpm, SolveAfterSetupAllocatesNothing) {
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
+  std::mt19937 rng(81);
+  struct Case {
+    Index N, nx, nu, ng;
+    bool semidefinite = false;
+    Index nx_extra = 0;  // stage-varying nx up to nx + nx_extra
+  };
+  // Small and larger stages (the products past small_dense's Eigen threshold), state-bounded
+  // semidefinite problems (regularized factors: the refinement path) and stage-varying sizes.
+  for (const Case c : {Case{10, 2, 1, 0}, Case{15, 3, 1, 1}, Case{15, 3, 2, 2, true},
+                       Case{15, 18, 3, 0}, Case{12, 3, 2, 2, false, 3}, Case{30, 4, 2, 1, true}}) {
+    RandomQpSpec sp;
+    sp.N = c.N;
+    sp.nx_min = c.nx;
+    sp.nx_max = c.nx + c.nx_extra;
+    sp.nu_min = sp.nu_max = c.nu;
+    sp.ng_max = c.ng;
+    if (c.semidefinite) {
+      sp.hess_min = 0.0;
+      sp.box_fraction = 1.0;
+      sp.one_sided = 0.0;
+    }
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    CondensedIpm ipm;
+    ipm.setup(qp.dims);
+    OcpQpSolution sol(qp.dims);
+    std::int64_t cold_allocs = 0, warm_allocs = 0;
+    RiccatiIpmResult rc, rw;
+    {
+      test::NoAllocGuard guard;
+      rc = ipm.solve(qp, sol);
+      cold_allocs = guard.allocations();
+    }
+    {
+      test::NoAllocGuard guard;
+      rw = ipm.solve_warm(qp, sol);
+      warm_allocs = guard.allocations();
+    }
+    EXPECT_EQ(rc.status, SolveStatus::Solved) << "nx = " << c.nx;
+    EXPECT_EQ(rw.status, SolveStatus::Solved) << "nx = " << c.nx;
+    EXPECT_EQ(cold_allocs, 0) << "nx = " << c.nx;
+    EXPECT_EQ(warm_allocs, 0) << "nx = " << c.nx;
+  }
+}
+
+}  // namespace
+}  // namespace nmpc
