@@ -9,9 +9,12 @@
 //  - chain of masses: nx = 18, nu = 3, N = 15, state (wall) and input bounds;
 //  - a horizon sweep N = 10, 30, 100, 300, 1000 at nx = 4, nu = 2 with input bounds: time grows
 //    linearly in N (benchmarks/fit_slope.py fits the log-log slope).
+//  - *Condensed: the same QPs solved by CondensedIpm (full condensing + dense IPM), and its
+//    horizon sweep N = 10 .. 100 (the dense factorization grows as N^3: the crossover in N).
 // Each benchmark solves the same QP from a cold start; setup() is outside the timed loop.
 // NMPC_BENCH_REFINE_RATIO in the environment sets RiccatiIpmOptions::refine_weight_ratio.
 // Baseline vs the specialized kernels (medians, us): docs/qp_kernels.md.
+#include "nmpc/qp/condensed_ipm.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 
 #include <benchmark/benchmark.h>
@@ -222,10 +225,11 @@ OcpQp chain18_qp() {
   return qp;
 }
 
-void run(benchmark::State& state, const OcpQp& qp) {
+template <class Solver>
+void run_with(benchmark::State& state, const OcpQp& qp) {
   nmpc::RiccatiIpmOptions o;
   if (const char* r = std::getenv("NMPC_BENCH_REFINE_RATIO")) o.refine_weight_ratio = std::atof(r);
-  nmpc::RiccatiIpm ipm(o);
+  Solver ipm(o);
   ipm.setup(qp.dims);
   nmpc::OcpQpSolution sol(qp.dims);
   int iterations = 0;
@@ -241,6 +245,9 @@ void run(benchmark::State& state, const OcpQp& qp) {
   state.counters["ipm_iterations"] = iterations;
 }
 
+void run(benchmark::State& state, const OcpQp& qp) { run_with<nmpc::RiccatiIpm>(state, qp); }
+void run_condensed(benchmark::State& state, const OcpQp& qp) { run_with<nmpc::CondensedIpm>(state, qp); }
+
 void BM_VdpSize(benchmark::State& state) { run(state, vdp_qp()); }
 void BM_CstrSize(benchmark::State& state) { run(state, cstr_qp()); }
 void BM_VdpRateSize(benchmark::State& state) { run(state, vdp_rate_qp()); }
@@ -250,6 +257,18 @@ void BM_Chain18Size(benchmark::State& state) { run(state, chain18_qp()); }
 void BM_HorizonSweep(benchmark::State& state) {
   const OcpQp qp = chain_qp(state.range(0));
   run(state, qp);
+  state.SetComplexityN(state.range(0));
+}
+
+void BM_VdpSizeCondensed(benchmark::State& state) { run_condensed(state, vdp_qp()); }
+void BM_CstrSizeCondensed(benchmark::State& state) { run_condensed(state, cstr_qp()); }
+void BM_VdpRateSizeCondensed(benchmark::State& state) { run_condensed(state, vdp_rate_qp()); }
+void BM_CstrWideSizeCondensed(benchmark::State& state) { run_condensed(state, cstr_wide_qp()); }
+void BM_CstrRateSizeCondensed(benchmark::State& state) { run_condensed(state, cstr_rate_qp()); }
+void BM_Chain18SizeCondensed(benchmark::State& state) { run_condensed(state, chain18_qp()); }
+void BM_HorizonSweepCondensed(benchmark::State& state) {
+  const OcpQp qp = chain_qp(state.range(0));
+  run_condensed(state, qp);
   state.SetComplexityN(state.range(0));
 }
 
@@ -267,6 +286,20 @@ BENCHMARK(BM_HorizonSweep)
     ->Arg(1000)
     ->Unit(benchmark::kMicrosecond)
     ->Complexity(benchmark::oN);
+BENCHMARK(BM_VdpSizeCondensed)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CstrSizeCondensed)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_VdpRateSizeCondensed)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CstrWideSizeCondensed)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CstrRateSizeCondensed)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Chain18SizeCondensed)->Unit(benchmark::kMicrosecond);
+// The crossover in N: the Riccati sweep's N = 10, 30, 100 and the points between.
+BENCHMARK(BM_HorizonSweepCondensed)
+    ->Arg(10)
+    ->Arg(20)
+    ->Arg(30)
+    ->Arg(50)
+    ->Arg(100)
+    ->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

@@ -6,6 +6,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <type_traits>
 #include <utility>
 
 // Notation of docs/formulation.md and riccati_ipm.cpp. The dense QP's inequality rows are
@@ -48,43 +49,129 @@ inline double dot(Index n, const double* x, const double* y) {
 }
 
 // In-place Cholesky A = L L' of the lower triangle (column-major, leading dimension n), left-
-// looking by columns: column j receives one axpy per finished column. False at the first pivot
-// that is not positive (a NaN pivot passes, as in sd::potrf_lower; the NaN check sees it later).
-bool cholesky(Index n, double* A) {
-  for (Index j = 0; j < n; ++j) {
+// looking, two columns at a time: each finished column updates both in one pass (half the loops
+// of a column-by-column sweep, and two independent chains). dinv gets 1 / L_jj, so that the
+// triangular solves multiply instead of divide. False at the first pivot that is not positive
+// (a NaN pivot passes, as in sd::potrf_lower; the NaN check of the residuals sees it later).
+bool cholesky(Index n, double* A, double* dinv) {
+  auto pivot = [&](Index j) {
     double* aj = A + j * n;
-    for (Index l = 0; l < j; ++l) {
-      const double* al = A + l * n;
-      axpy(n - j, -al[j], al + j, aj + j);
-    }
     if (aj[j] <= 0.0) return false;
     const double p = std::sqrt(aj[j]);
-    aj[j] = p;
     const double inv = 1.0 / p;
+    aj[j] = p;
+    dinv[j] = inv;
     for (Index i = j + 1; i < n; ++i) aj[i] *= inv;
+    return true;
+  };
+  Index j = 0;
+  for (; j + 1 < n; j += 2) {
+    double* a0 = A + j * n;
+    double* a1 = a0 + n;
+    for (Index l = 0; l < j; ++l) {
+      const double* al = A + l * n;
+      const double c0 = al[j], c1 = al[j + 1];
+      a0[j] -= c0 * al[j];
+      for (Index i = j + 1; i < n; ++i) {
+        a0[i] -= c0 * al[i];
+        a1[i] -= c1 * al[i];
+      }
+    }
+    if (!pivot(j)) return false;
+    const double c = a0[j + 1];
+    for (Index i = j + 1; i < n; ++i) a1[i] -= c * a0[i];
+    if (!pivot(j + 1)) return false;
+  }
+  if (j < n) {
+    double* aj = A + j * n;
+    for (Index l = 0; l < j; ++l) aj[j] -= A[j + l * n] * A[j + l * n];
+    if (!pivot(j)) return false;
   }
   return true;
 }
 
-// x = L^{-1} x (axpy form) and x = L^{-T} x (dot form on the columns of L).
-void solve_lower(Index n, const double* L, double* x) {
-  for (Index j = 0; j < n; ++j) {
-    const double* lj = L + j * n;
-    const double xj = x[j] /= lj[j];
-    axpy(n - j - 1, -xj, lj + j + 1, x + j + 1);
+// x = L^{-1} x (axpy form) and x = L^{-T} x (dot form on the columns of L), two columns / rows
+// at a time.
+void solve_lower(Index n, const double* L, const double* dinv, double* x) {
+  Index j = 0;
+  for (; j + 1 < n; j += 2) {
+    const double* l0 = L + j * n;
+    const double* l1 = l0 + n;
+    const double x0 = x[j] * dinv[j];
+    const double x1 = (x[j + 1] - l0[j + 1] * x0) * dinv[j + 1];
+    x[j] = x0;
+    x[j + 1] = x1;
+    for (Index i = j + 2; i < n; ++i) x[i] -= l0[i] * x0 + l1[i] * x1;
   }
+  if (j < n) x[j] *= dinv[j];
 }
-void solve_lower_t(Index n, const double* L, double* x) {
-  for (Index i = n - 1; i >= 0; --i) {
-    const double* li = L + i * n;
-    x[i] = (x[i] - dot(n - i - 1, li + i + 1, x + i + 1)) / li[i];
+void solve_lower_t(Index n, const double* L, const double* dinv, double* x) {
+  Index i = n - 1;
+  for (; i >= 1; i -= 2) {
+    const double* l1 = L + i * n;        // column i
+    const double* l0 = L + (i - 1) * n;  // column i - 1
+    double s1 = x[i], s0 = x[i - 1];
+    for (Index r = i + 1; r < n; ++r) {
+      s1 -= l1[r] * x[r];
+      s0 -= l0[r] * x[r];
+    }
+    const double xi = s1 * dinv[i];
+    x[i] = xi;
+    x[i - 1] = (s0 - l0[i] * xi) * dinv[i - 1];
+  }
+  if (i == 0) {
+    double s = x[0];
+    for (Index r = 1; r < n; ++r) s -= L[r] * x[r];
+    x[0] = s * dinv[0];
   }
 }
 
-// y = H x for the full symmetric n x n H (column-major): axpys over its columns.
+// y = H x for the full symmetric n x n H (column-major): axpys over its columns, two at a time.
 void symv(Index n, const double* H, const double* x, double* y) {
   std::fill(y, y + n, 0.0);
-  for (Index j = 0; j < n; ++j) axpy(n, x[j], H + j * n, y);
+  Index j = 0;
+  for (; j + 1 < n; j += 2) {
+    const double* h0 = H + j * n;
+    const double* h1 = h0 + n;
+    const double x0 = x[j], x1 = x[j + 1];
+    for (Index i = 0; i < n; ++i) y[i] += h0[i] * x0 + h1[i] * x1;
+  }
+  if (j < n) axpy(n, x[j], H + j * n, y);
+}
+
+// F (lower, leading dimension n) += sum_q w_q a_q a_q' over the first p rows and columns, for
+// R rows a_q at once (one pass over the triangle instead of R).
+template <int R>
+void rank_update(Index p, const double* const* a, const double* w, double* F, Index n) {
+  for (Index j = 0; j < p; ++j) {
+    double c[R];
+    for (int q = 0; q < R; ++q) c[q] = w[q] * a[q][j];
+    double* f = F + j * n;
+    for (Index i = j; i < p; ++i) {
+      double s = 0.0;
+      for (int q = 0; q < R; ++q) s += c[q] * a[q][i];
+      f[i] += s;
+    }
+  }
+}
+
+// out[0:p] += sum_q y_q a_q for R rows a_q at once.
+template <int R>
+void add_rows(Index p, const double* const* a, const double* y, double* out) {
+  for (Index i = 0; i < p; ++i) {
+    double s = 0.0;
+    for (int q = 0; q < R; ++q) s += y[q] * a[q][i];
+    out[i] += s;
+  }
+}
+
+// Calls f(chunk size, rows, first index) over [r0, r1) in chunks of 4, 2 and 1 rows.
+template <class F>
+inline void in_chunks(Index r0, Index r1, F&& f) {
+  Index r = r0;
+  for (; r + 4 <= r1; r += 4) f(std::integral_constant<int, 4>{}, r);
+  for (; r + 2 <= r1; r += 2) f(std::integral_constant<int, 2>{}, r);
+  for (; r < r1; ++r) f(std::integral_constant<int, 1>{}, r);
 }
 
 }  // namespace
@@ -132,6 +219,12 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
     for (Index i = 0; i < nbx; ++i) prefix_[orow_[k] + i] = ou_[k];  // x_k: inputs before u_k
     for (Index i = 0; i < dims.ng[k]; ++i) prefix_[orow_[k] + nbx + i] = ou_[k + 1];  // and u_k
   }
+  // Rows of equal prefix (stage k's state boxes and stage k-1's general rows) form one group:
+  // their rank-one updates and transposed products run as one pass.
+  group_.clear();
+  for (Index r = 0; r < nr_; ++r)
+    if (r == 0 || prefix_[r] != prefix_[r - 1]) group_.push_back(r);
+  group_.push_back(nr_);
   first_row_.assign(static_cast<std::size_t>(n_), nr_);
   for (Index j = 0, r = 0; j < n_; ++j) {
     while (r < nr_ && prefix_[r] <= j) ++r;
@@ -148,7 +241,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   for (Vector* v : {&w_next_, &w_now_, &wa_}) v->setZero(std::max<Index>(1, nx2));
   for (Vector* v : {&wb_, &kmat_}) v->setZero(std::max<Index>(1, nx_max_ * nu_max_));
   for (Vector* v : {&adj_, &adj_next_}) v->setZero(std::max<Index>(1, nx_max_));
-  for (Vector* v : {&u_, &du_, &sdu_, &res_u_, &rho_, &rhs_, &hu_}) v->setZero(std::max<Index>(1, n_));
+  for (Vector* v : {&u_, &du_, &sdu_, &res_u_, &rho_, &rhs_, &hu_, &dinv_}) v->setZero(std::max<Index>(1, n_));
   for (Vector* v : {&lam_, &t_, &tinv_, &dlam_, &dt_, &sdlam_, &sdt_, &mask_, &d_, &res_t_, &res_c_}) {
     v->setZero(std::max<Index>(1, 2 * ni_));
   }
@@ -341,17 +434,36 @@ void CondensedIpm::row_values(const double* u, double* out) const {
   double* gr = out + nb_;
   std::fill(gr, gr + nr_, 0.0);
   const double* G = g_rows_.data();
-  for (Index j = 0; j < n_; ++j) {
+  Index j = 0;
+  for (; j + 1 < n_; j += 2) {
+    // Column j reaches rows from first_row_[j], column j + 1 from first_row_[j + 1] >= that.
+    const Index r0 = first_row_[j], r1 = first_row_[j + 1];
+    const double* g0 = G + j * nr_;
+    const double* g1 = g0 + nr_;
+    const double u0 = u[j], u1 = u[j + 1];
+    for (Index r = r0; r < r1; ++r) gr[r] += g0[r] * u0;
+    for (Index r = r1; r < nr_; ++r) gr[r] += g0[r] * u0 + g1[r] * u1;
+  }
+  if (j < n_) {
     const Index r0 = first_row_[j];
     axpy(nr_ - r0, u[j], G + r0 + j * nr_, gr + r0);
   }
 }
 
-// out += A' y for y of size ni (A: the box rows and G).
+// out += A' y for y of size ni (A: the box rows and G), a group of rows at a time.
 void CondensedIpm::add_rows_transposed(const double* y, double* out) const {
   for (Index i = 0; i < nb_; ++i) out[idx_u_[i]] += y[i];
   const double* GT = g_rows_t_.data();
-  for (Index r = 0; r < nr_; ++r) axpy(prefix_[r], y[nb_ + r], GT + r * n_, out);
+  const double* yr = y + nb_;
+  for (std::size_t gi = 0; gi + 1 < group_.size(); ++gi) {
+    const Index p = prefix_[group_[gi]];
+    in_chunks(group_[gi], group_[gi + 1], [&](auto chunk, Index r) {
+      constexpr int R = decltype(chunk)::value;
+      const double* a[R];
+      for (int q = 0; q < R; ++q) a[q] = GT + (r + q) * n_;
+      add_rows<R>(p, a, yr + r, out);
+    });
+  }
 }
 
 // Residuals at the current iterate: stationarity H U + g + A'(lam_u - lam_l), slacks, and the
@@ -391,12 +503,15 @@ void CondensedIpm::assemble(double reg) {
   for (Index j = 0; j < n; ++j) std::copy(H + j * n + j, H + j * n + n, F + j * n + j);
   for (Index i = 0; i < nb_; ++i) F[idx_u_[i] * (n + 1)] += w_[i];
   const double* GT = g_rows_t_.data();
-  for (Index r = 0; r < nr_; ++r) {
-    const double wr = w_[nb_ + r];
-    if (wr == 0.0) continue;  // a row without a finite side adds nothing
-    const double* a = GT + r * n;
-    const Index p = prefix_[r];
-    for (Index j = 0; j < p; ++j) axpy(p - j, wr * a[j], a + j, F + j * n + j);
+  const double* wr = w_.data() + nb_;
+  for (std::size_t gi = 0; gi + 1 < group_.size(); ++gi) {
+    const Index p = prefix_[group_[gi]];
+    in_chunks(group_[gi], group_[gi + 1], [&](auto chunk, Index r) {
+      constexpr int R = decltype(chunk)::value;
+      const double* a[R];
+      for (int q = 0; q < R; ++q) a[q] = GT + (r + q) * n;
+      rank_update<R>(p, a, wr + r, F, n);
+    });
   }
   if (reg > 0.0) {
     for (Index j = 0; j < n; ++j) F[j * (n + 1)] += reg * std::max(1.0, std::abs(F[j * (n + 1)]));
@@ -412,13 +527,13 @@ bool CondensedIpm::factor(double& reg_used) {
   const Index ni = ni_;
   for (Index i = 0; i < ni; ++i) w_[i] = lam_[i] * tinv_[i] + lam_[ni + i] * tinv_[ni + i];
   assemble(0.0);
-  if (cholesky(n_, factor_.data())) return true;
+  if (cholesky(n_, factor_.data(), dinv_.data())) return true;
   // Not positive definite: a semidefinite H whose null space the active rows do not cover yet,
   // or rounding at large W = lam / t. The residuals stay the unshifted problem's, so convergence
   // is still to the true KKT point.
   for (double reg = options_.regularization; reg <= options_.max_regularization; reg *= 10.0) {
     assemble(reg);
-    if (cholesky(n_, factor_.data())) {
+    if (cholesky(n_, factor_.data(), dinv_.data())) {
       reg_used = std::max(reg_used, reg);
       return true;
     }
@@ -442,8 +557,8 @@ void CondensedIpm::newton_step(bool correction) {
     std::copy(res_u_.data(), res_u_.data() + n_, rhs);
     add_rows_transposed(v_.data(), rhs);
   }
-  solve_lower(n_, factor_.data(), rhs);
-  solve_lower_t(n_, factor_.data(), rhs);
+  solve_lower(n_, factor_.data(), dinv_.data(), rhs);
+  solve_lower_t(n_, factor_.data(), dinv_.data(), rhs);
   for (Index i = 0; i < n_; ++i) du_[i] = -rhs[i];
   row_values(du_.data(), dgz_.data());
   if (correction) {
@@ -464,12 +579,13 @@ void CondensedIpm::newton_step(bool correction) {
 // One step of iterative refinement on the unreduced Newton system (as RiccatiIpm::refine): its
 // stationarity row r + H dU + A'(dlam_u - dlam_l) from the unscaled data, solved for with the
 // same factor (the slack and complementarity rows hold exactly by construction of dt, dlam).
-void CondensedIpm::refine() {
+double CondensedIpm::refine() {
   const Index ni = ni_;
   symv(n_, hess_.data(), du_.data(), rho_.data());
   for (Index i = 0; i < n_; ++i) rho_[i] += res_u_[i];
   for (Index i = 0; i < ni; ++i) v_[i] = dlam_[ni + i] - dlam_[i];
   add_rows_transposed(v_.data(), rho_.data());
+  const double rho_max = sd::amax(n_, rho_.data());
   du_.swap(sdu_);
   dlam_.swap(sdlam_);
   dt_.swap(sdt_);
@@ -477,6 +593,7 @@ void CondensedIpm::refine() {
   du_ += sdu_;
   dlam_ += sdlam_;
   dt_ += sdt_;
+  return rho_max;
 }
 
 // min(cap, the largest alpha keeping t + alpha dt >= 0 and lam + alpha dlam >= 0).
@@ -784,16 +901,29 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
       std::fill(res_c_.data(), res_c_.data() + ns, 0.0);
     }
     newton_step(false);
+    // RiccatiIpm's rule: 1 + extra_refinement_steps after a regularized factor; one step when
+    // the barrier weights exceed refine_weight_ratio x the cost's scale (or always, ratio 0).
+    // The dense H + A'WA loses more digits at such weights than a stage factor of RiccatiIpm
+    // (one row's 1e13 weight reaches every input before it), so there the steps go on, up to
+    // 1 + extra_refinement_steps, while the residual they remove is above a tenth of the
+    // stationarity tolerance.
     int refinements = 0;
+    bool until_small = false;
     if (reg_now > 0.0) {
       refinements = 1 + o.extra_refinement_steps;
     } else if (o.refine_weight_ratio > 0.0) {
       const double wmax = sd::amax(ni_, w_.data());
-      if (!(wmax <= o.refine_weight_ratio * cost_scale_)) refinements = 1;
+      if (!(wmax <= o.refine_weight_ratio * cost_scale_)) {
+        refinements = 1 + o.extra_refinement_steps;
+        until_small = true;
+      }
     } else {
       refinements = 1;
     }
-    for (int r = 0; r < refinements; ++r) refine();
+    const double small = 0.1 * o.tol_stationarity * cost_scale_;
+    for (int r = 0; r < refinements; ++r) {
+      if (refine() <= small && until_small) break;
+    }
     if (stalled() && infeasibility_certificate(true)) {
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }

@@ -26,11 +26,15 @@ void expect_kkt(const OcpQp& qp, const OcpQpSolution& sol, double rel = 1e-7) {
 }
 
 // Tighter than the defaults, so that both solvers sit within 1e-6 of the same KKT point even
-// where a bound is only weakly active (lam t <= tol puts lam and t at sqrt(tol) at worst).
+// where a bound is only weakly active (lam t <= tol puts lam and t at sqrt(tol) at worst). Not
+// tighter: at a complementarity target of 1e-13 the barrier weights reach 1e13 and the dense
+// Newton matrix's factor, whose small-curvature directions then come out of cancellations of
+// 1e13-sized entries, cannot give stationarity below about 1e-9 on some instances (RiccatiIpm's
+// stage factors can).
 RiccatiIpmOptions tight() {
   RiccatiIpmOptions o;
-  o.tol_stationarity = o.tol_equality = o.tol_inequality = 1e-11;
-  o.tol_complementarity = 1e-12;
+  o.tol_stationarity = o.tol_equality = o.tol_inequality = 1e-10;
+  o.tol_complementarity = 1e-11;
   return o;
 }
 
