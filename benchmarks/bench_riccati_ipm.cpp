@@ -10,7 +10,9 @@
 //  - a horizon sweep N = 10, 30, 100, 300, 1000 at nx = 4, nu = 2 with input bounds: time grows
 //    linearly in N (benchmarks/fit_slope.py fits the log-log slope).
 //  - *Condensed: the same QPs solved by CondensedIpm (full condensing + dense IPM), and its
-//    horizon sweep N = 10 .. 100 (the dense factorization grows as N^3: the crossover in N).
+//    horizon sweep N = 10 .. 100 (the dense factorization grows as N^3: the crossover in N);
+//  - BM_Crossover / BM_CrossoverCondensed: a grid N x nx x nu (10..40 x 2..32 x 1..4) of one
+//    LTI family with input bounds, both solvers: where each one wins.
 // Each benchmark solves the same QP from a cold start; setup() is outside the timed loop.
 // NMPC_BENCH_REFINE_RATIO in the environment sets RiccatiIpmOptions::refine_weight_ratio.
 // Baseline vs the specialized kernels (medians, us): docs/qp_kernels.md.
@@ -225,6 +227,21 @@ OcpQp chain18_qp() {
   return qp;
 }
 
+// The crossover grid's family: a lightly coupled, stable chain of nx states driven by nu inputs
+// (input j pushes state j mod nx), x0 alternating +-1, inputs bounded by 0.5 (active on the first
+// stages), Q = I (10 I at the end), R = 0.1 I.
+OcpQp lti_qp(Index N, Index nx, Index nu) {
+  Matrix A = 0.95 * Matrix::Identity(nx, nx), B = Matrix::Zero(nx, nu);
+  for (Index i = 0; i + 1 < nx; ++i) {
+    A(i, i + 1) = 0.08;
+    A(i + 1, i) = -0.08;
+  }
+  for (Index j = 0; j < nu; ++j) B(j % nx, j) = 0.2;
+  Vector x0(nx);
+  for (Index i = 0; i < nx; ++i) x0[i] = i % 2 == 0 ? 1.0 : -1.0;
+  return make_qp(N, A, B, x0, -0.5, 0.5, false);
+}
+
 template <class Solver>
 void run_with(benchmark::State& state, const OcpQp& qp) {
   nmpc::RiccatiIpmOptions o;
@@ -271,6 +288,12 @@ void BM_HorizonSweepCondensed(benchmark::State& state) {
   run_condensed(state, qp);
   state.SetComplexityN(state.range(0));
 }
+void BM_Crossover(benchmark::State& state) {
+  run(state, lti_qp(state.range(0), state.range(1), state.range(2)));
+}
+void BM_CrossoverCondensed(benchmark::State& state) {
+  run_condensed(state, lti_qp(state.range(0), state.range(1), state.range(2)));
+}
 
 BENCHMARK(BM_VdpSize)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_CstrSize)->Unit(benchmark::kMicrosecond);
@@ -299,6 +322,14 @@ BENCHMARK(BM_HorizonSweepCondensed)
     ->Arg(30)
     ->Arg(50)
     ->Arg(100)
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Crossover)
+    ->ArgsProduct({{10, 20, 40}, {2, 8, 32}, {1, 4}})
+    ->ArgNames({"N", "nx", "nu"})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CrossoverCondensed)
+    ->ArgsProduct({{10, 20, 40}, {2, 8, 32}, {1, 4}})
+    ->ArgNames({"N", "nx", "nu"})
     ->Unit(benchmark::kMicrosecond);
 
 }  // namespace

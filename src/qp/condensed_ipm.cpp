@@ -49,10 +49,11 @@ inline double dot(Index n, const double* x, const double* y) {
 }
 
 // In-place Cholesky A = L L' of the lower triangle (column-major, leading dimension n), left-
-// looking, two columns at a time: each finished column updates both in one pass (half the loops
-// of a column-by-column sweep, and two independent chains). dinv gets 1 / L_jj, so that the
-// triangular solves multiply instead of divide. False at the first pivot that is not positive
-// (a NaN pivot passes, as in sd::potrf_lower; the NaN check of the residuals sees it later).
+// looking, four columns at a time: each finished column updates all four in one pass (a quarter
+// of the loads and loop overhead of a column-by-column sweep, four independent chains), then the
+// four are finished among themselves. dinv gets 1 / L_jj, so that the triangular solves multiply
+// instead of divide. False at the first pivot that is not positive (a NaN pivot passes, as in
+// sd::potrf_lower; the NaN check of the residuals sees it later).
 bool cholesky(Index n, double* A, double* dinv) {
   auto pivot = [&](Index j) {
     double* aj = A + j * n;
@@ -64,30 +65,47 @@ bool cholesky(Index n, double* A, double* dinv) {
     for (Index i = j + 1; i < n; ++i) aj[i] *= inv;
     return true;
   };
-  Index j = 0;
-  for (; j + 1 < n; j += 2) {
+  // Columns j .. j + w - 1 from the finished columns before j, then among themselves.
+  auto panel = [&](Index j, Index w) {
     double* a0 = A + j * n;
-    double* a1 = a0 + n;
     for (Index l = 0; l < j; ++l) {
       const double* al = A + l * n;
-      const double c0 = al[j], c1 = al[j + 1];
-      a0[j] -= c0 * al[j];
-      for (Index i = j + 1; i < n; ++i) {
-        a0[i] -= c0 * al[i];
-        a1[i] -= c1 * al[i];
+      if (w == 4) {
+        const double c0 = al[j], c1 = al[j + 1], c2 = al[j + 2], c3 = al[j + 3];
+        double* a1 = a0 + n;
+        double* a2 = a1 + n;
+        double* a3 = a2 + n;
+        a0[j] -= c0 * al[j];
+        a0[j + 1] -= c0 * al[j + 1];
+        a1[j + 1] -= c1 * al[j + 1];
+        a0[j + 2] -= c0 * al[j + 2];
+        a1[j + 2] -= c1 * al[j + 2];
+        a2[j + 2] -= c2 * al[j + 2];
+        for (Index i = j + 3; i < n; ++i) {
+          const double x = al[i];
+          a0[i] -= c0 * x;
+          a1[i] -= c1 * x;
+          a2[i] -= c2 * x;
+          a3[i] -= c3 * x;
+        }
+      } else {
+        for (Index q = 0; q < w; ++q) axpy(n - j - q, -al[j + q], al + j + q, a0 + q * n + j + q);
       }
     }
-    if (!pivot(j)) return false;
-    const double c = a0[j + 1];
-    for (Index i = j + 1; i < n; ++i) a1[i] -= c * a0[i];
-    if (!pivot(j + 1)) return false;
-  }
-  if (j < n) {
-    double* aj = A + j * n;
-    for (Index l = 0; l < j; ++l) aj[j] -= A[j + l * n] * A[j + l * n];
-    if (!pivot(j)) return false;
-  }
-  return true;
+    for (Index q = 0; q < w; ++q) {
+      double* aq = a0 + q * n;
+      for (Index r = 0; r < q; ++r) {
+        const double* ar = a0 + r * n;
+        axpy(n - j - q, -ar[j + q], ar + j + q, aq + j + q);
+      }
+      if (!pivot(j + q)) return false;
+    }
+    return true;
+  };
+  Index j = 0;
+  for (; j + 4 <= n; j += 4)
+    if (!panel(j, 4)) return false;
+  return j < n ? panel(j, n - j) : true;
 }
 
 // x = L^{-1} x (axpy form) and x = L^{-T} x (dot form on the columns of L), two columns / rows
