@@ -157,30 +157,41 @@ void symv(Index n, const double* H, const double* x, double* y) {
   if (j < n) axpy(n, x[j], H + j * n, y);
 }
 
-// F (lower, leading dimension n) += sum_q w_q a_q a_q' over the first p rows and columns, for
-// R rows a_q at once (one pass over the triangle instead of R).
+// F (lower, leading dimension n) += sum_q w_q a_q a_q' over rows and columns s .. p-1 (the rows'
+// nonzeros), for R rows a_q at once (one pass over the triangle instead of R).
 template <int R>
-void rank_update(Index p, const double* const* a, const double* w, double* F, Index n) {
-  for (Index j = 0; j < p; ++j) {
+void rank_update(Index s, Index p, const double* const* a, const double* w, double* F, Index n) {
+  for (Index j = s; j < p; ++j) {
     double c[R];
     for (int q = 0; q < R; ++q) c[q] = w[q] * a[q][j];
     double* f = F + j * n;
     for (Index i = j; i < p; ++i) {
-      double s = 0.0;
-      for (int q = 0; q < R; ++q) s += c[q] * a[q][i];
-      f[i] += s;
+      double sum = 0.0;
+      for (int q = 0; q < R; ++q) sum += c[q] * a[q][i];
+      f[i] += sum;
     }
   }
 }
 
-// out[0:p] += sum_q y_q a_q for R rows a_q at once.
+// out[s:p] += sum_q y_q a_q[s:p] for R rows a_q at once.
 template <int R>
-void add_rows(Index p, const double* const* a, const double* y, double* out) {
-  for (Index i = 0; i < p; ++i) {
-    double s = 0.0;
-    for (int q = 0; q < R; ++q) s += y[q] * a[q][i];
-    out[i] += s;
+void add_rows(Index s, Index p, const double* const* a, const double* y, double* out) {
+  for (Index i = s; i < p; ++i) {
+    double sum = 0.0;
+    for (int q = 0; q < R; ++q) sum += y[q] * a[q][i];
+    out[i] += sum;
   }
+}
+
+// out[q] = a_q[s:p] . u[s:p] for R rows a_q at once.
+template <int R>
+void rows_dot(Index s, Index p, const double* const* a, const double* u, double* out) {
+  double acc[R] = {};
+  for (Index j = s; j < p; ++j) {
+    const double x = u[j];
+    for (int q = 0; q < R; ++q) acc[q] += a[q][j] * x;
+  }
+  for (int q = 0; q < R; ++q) out[q] = acc[q];
 }
 
 // Calls f(chunk size, rows, first index) over [r0, r1) in chunks of 4, 2 and 1 rows.
@@ -243,18 +254,13 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   for (Index r = 0; r < nr_; ++r)
     if (r == 0 || prefix_[r] != prefix_[r - 1]) group_.push_back(r);
   group_.push_back(nr_);
-  first_row_.assign(static_cast<std::size_t>(n_), nr_);
-  for (Index j = 0, r = 0; j < n_; ++j) {
-    while (r < nr_ && prefix_[r] <= j) ++r;
-    first_row_[j] = r;
-  }
+  start_.assign(static_cast<std::size_t>(nr_), 0);
   const Index nx2 = nx_max_ * nx_max_;
   gamma_.setZero(std::max<Index>(1, og_[N + 1]));
   free_.setZero(std::max<Index>(1, ox_[N + 1]));
   hess_.setZero(std::max<Index>(1, n_ * n_));
   factor_.setZero(std::max<Index>(1, n_ * n_));
   grad_.setZero(std::max<Index>(1, n_));
-  g_rows_.setZero(std::max<Index>(1, nr_ * n_));
   g_rows_t_.setZero(std::max<Index>(1, nr_ * n_));
   for (Vector* v : {&w_next_, &w_now_, &wa_}) v->setZero(std::max<Index>(1, nx2));
   for (Vector* v : {&wb_, &kmat_}) v->setZero(std::max<Index>(1, nx_max_ * nu_max_));
@@ -400,7 +406,6 @@ void CondensedIpm::condense(const OcpQp& qp) {
     n_active_ += (has_l ? 1 : 0) + (has_u ? 1 : 0);
   };
   double* GT = g_rows_t_.data();
-  double* G = g_rows_.data();
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
     const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k];
@@ -439,32 +444,34 @@ void CondensedIpm::condense(const OcpQp& qp) {
       }
     }
   }
+  // Leading zeros of each row (a row on D u_k alone, C_k = 0, starts at u_k): the products skip
+  // them. Data, not dims: recomputed each solve.
   for (Index r = 0; r < nr_; ++r) {
     const double* row = GT + r * n;
-    for (Index j = 0; j < prefix_[r]; ++j) G[r + j * nr_] = row[j];
+    Index j = 0;
+    while (j < prefix_[r] && row[j] == 0.0) ++j;
+    start_[r] = j;
   }
 }
 
-// out = g(U): the box rows pick entries, the general rows are G U (axpys down G's columns, each
-// over the rows that the column reaches).
+// out = g(U): the box rows pick entries, the general rows are dot products over their nonzero
+// columns, a chunk of rows at a time (one accumulator per row: independent chains).
 void CondensedIpm::row_values(const double* u, double* out) const {
   for (Index i = 0; i < nb_; ++i) out[i] = u[idx_u_[i]];
+  const double* GT = g_rows_t_.data();
   double* gr = out + nb_;
-  std::fill(gr, gr + nr_, 0.0);
-  const double* G = g_rows_.data();
-  Index j = 0;
-  for (; j + 1 < n_; j += 2) {
-    // Column j reaches rows from first_row_[j], column j + 1 from first_row_[j + 1] >= that.
-    const Index r0 = first_row_[j], r1 = first_row_[j + 1];
-    const double* g0 = G + j * nr_;
-    const double* g1 = g0 + nr_;
-    const double u0 = u[j], u1 = u[j + 1];
-    for (Index r = r0; r < r1; ++r) gr[r] += g0[r] * u0;
-    for (Index r = r1; r < nr_; ++r) gr[r] += g0[r] * u0 + g1[r] * u1;
-  }
-  if (j < n_) {
-    const Index r0 = first_row_[j];
-    axpy(nr_ - r0, u[j], G + r0 + j * nr_, gr + r0);
+  for (std::size_t gi = 0; gi + 1 < group_.size(); ++gi) {
+    const Index p = prefix_[group_[gi]];
+    in_chunks(group_[gi], group_[gi + 1], [&](auto chunk, Index r) {
+      constexpr int R = decltype(chunk)::value;
+      const double* a[R];
+      Index s0 = p;
+      for (int q = 0; q < R; ++q) {
+        a[q] = GT + (r + q) * n_;
+        s0 = std::min(s0, start_[r + q]);
+      }
+      rows_dot<R>(s0, p, a, u, gr + r);
+    });
   }
 }
 
@@ -478,8 +485,12 @@ void CondensedIpm::add_rows_transposed(const double* y, double* out) const {
     in_chunks(group_[gi], group_[gi + 1], [&](auto chunk, Index r) {
       constexpr int R = decltype(chunk)::value;
       const double* a[R];
-      for (int q = 0; q < R; ++q) a[q] = GT + (r + q) * n_;
-      add_rows<R>(p, a, yr + r, out);
+      Index s0 = p;
+      for (int q = 0; q < R; ++q) {
+        a[q] = GT + (r + q) * n_;
+        s0 = std::min(s0, start_[r + q]);
+      }
+      add_rows<R>(s0, p, a, yr + r, out);
     });
   }
 }
@@ -527,8 +538,12 @@ void CondensedIpm::assemble(double reg) {
     in_chunks(group_[gi], group_[gi + 1], [&](auto chunk, Index r) {
       constexpr int R = decltype(chunk)::value;
       const double* a[R];
-      for (int q = 0; q < R; ++q) a[q] = GT + (r + q) * n;
-      rank_update<R>(p, a, wr + r, F, n);
+      Index s0 = p;
+      for (int q = 0; q < R; ++q) {
+        a[q] = GT + (r + q) * n;
+        s0 = std::min(s0, start_[r + q]);
+      }
+      rank_update<R>(s0, p, a, wr + r, F, n);
     });
   }
   if (reg > 0.0) {

@@ -105,10 +105,10 @@ class CondensedIpm {
   std::vector<Index> idx_u_;      // nb_: box row i bounds U[idx_u_[i]]
   std::vector<Index> prefix_;     // nr_: row r of G is zero from column prefix_[r] on
   std::vector<Index> group_;      // starts of the runs of rows with equal prefix, then nr_
-  std::vector<Index> first_row_;  // n_: the first row whose prefix covers column j (rows nondecreasing)
+  std::vector<Index> start_;      // nr_: row r of G is zero before column start_[r] (per solve)
   // Condensing: Gamma_k (nx[k] x ou[k], column-major, stage after stage), the free response c_k
-  // and the dense data: H (n x n, full), g, G (nr x n) and G' (n x nr), both column-major.
-  Vector gamma_, free_, hess_, grad_, g_rows_, g_rows_t_;
+  // and the dense data: H (n x n, full), g, G' (n x nr, column-major: each row of G contiguous).
+  Vector gamma_, free_, hess_, grad_, g_rows_t_;
   // Recursion scratch: W_{k+1}, W_k, W A, W B, K = S + B'W A, the adjoint of the free response.
   Vector w_next_, w_now_, wa_, wb_, kmat_, adj_, adj_next_;
   Vector factor_, dinv_;  // the Cholesky factor of H + G'WG (lower, n x n), 1 / its diagonal
