@@ -15,9 +15,11 @@
 //   lower:  g_i(U) - lb_i - t_i = 0,       upper:  ub_i - g_i(U) - t_{ni+i} = 0,      t, lam >= 0.
 // An infinite side has mask 0: lam 0, t 1, residuals 0. The general rows are ordered by stage
 // ([state boxes of stage k; general rows of stage k], k = 0..N), so that row r depends on the
-// inputs before prefix_[r] only and prefix_ is nondecreasing: G U and G'y skip the zero blocks.
-// Every inner loop is an axpy over contiguous memory (independent iterations), or a dot product
-// with four partial sums: at these sizes a single accumulator would wait on the adder each step.
+// inputs before prefix_[r] only (and, per solve, from start_[r] on: its leading zeros); rows of
+// equal prefix form a group, whose products run as one pass. G is kept as G' (each row
+// contiguous). Every inner loop is an axpy over contiguous memory (independent iterations), or
+// runs several independent sums (two to four columns or rows at once): at these sizes a single
+// accumulator would wait on the adder at each step.
 
 namespace nmpc {
 

@@ -29,8 +29,9 @@ void expect_kkt(const OcpQp& qp, const OcpQpSolution& sol, double rel = 1e-7) {
 // where a bound is only weakly active (lam t <= tol puts lam and t at sqrt(tol) at worst). Not
 // tighter: at a complementarity target of 1e-13 the barrier weights reach 1e13 and the dense
 // Newton matrix's factor, whose small-curvature directions then come out of cancellations of
-// 1e13-sized entries, cannot give stationarity below about 1e-9 on some instances (RiccatiIpm's
-// stage factors can).
+// 1e13-sized entries, can stall stationarity near 1e-9 (instance 307 at 1e-11 / 1e-12: 12
+// iterations to 6.7e-11 with these kernels, the iteration cap with another summation order;
+// RiccatiIpm's stage factors reach 1e-14).
 RiccatiIpmOptions tight() {
   RiccatiIpmOptions o;
   o.tol_stationarity = o.tol_equality = o.tol_inequality = 1e-10;
