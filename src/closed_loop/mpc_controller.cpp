@@ -122,7 +122,7 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
         options_(options),
         qp_(sl_.dims()),
         solution_(sl_.dims()),
-        ipm_(options.qp) {
+        ipm_(options.qp_solver, options.qp) {
     ipm_.setup(sl_.dims());
     if (options_.solver == SolverKind::Ipopt) {
       sl_.prepare(sl_.problem().xs, sl_.problem().us, qp_);  // the structure only (a model with sqrt(x) has no derivative at 0)
@@ -180,7 +180,7 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
   ControllerOptions options_;
   OcpQp qp_;
   OcpQpSolution solution_;
-  RiccatiIpm ipm_;
+  OcpQpSolver ipm_;
   std::unique_ptr<OcpQpNlp> nlp_;
   std::unique_ptr<IpoptSolver> ipopt_;
   NlpResult nlp_result_;

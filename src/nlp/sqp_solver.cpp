@@ -145,7 +145,7 @@ double complementarity(double m, double v, double lb, double ub) {
 
 
 SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
-    : nlp_(problem), options_(checked(options)), ipm_(qp_options(problem, options_)) {
+    : nlp_(problem), options_(checked(options)), ipm_(options_.qp_solver, qp_options(problem, options_)) {
   nx_ = nlp_.nx();
   nu_ = nlp_.nu();
   N_ = nlp_.horizon();

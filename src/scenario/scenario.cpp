@@ -52,11 +52,11 @@ const std::map<std::string, std::vector<std::string>>& schema() {
                  "bound_relax_factor"}},
       {"sweep", {"samples", "grid", "seed", "x0_min", "x0_max", "pairs", "tolerance", "plant_parameters"}},
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
-      {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift"}},
+      {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
                "newton_near_solution", "print_level", "qp"}},
-      {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max"}},
+      {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max", "solver"}},
   };
   return s;
 }
@@ -858,6 +858,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
       word("successive_linearization.linearization_point", "same-index", parse_linearization_point);
   c.qp_warm_start = in.boolean("qp.warm_start", false, c.qp_warm_start);
   c.qp_warm_start_shift = in.boolean("qp.warm_start_shift", false, c.qp_warm_start_shift);
+  c.qp_solver = word("qp.solver", to_string(c.qp_solver), parse_qp_solver);
   // [scaling]: x and u given (typical magnitudes), or mode = "auto".
   {
     const bool given = in.has("scaling.x") || in.has("scaling.u");
@@ -911,6 +912,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.qp.max_iterations = static_cast<int>(in.integer("sqp.qp.max_iterations", false, sq.qp.max_iterations));
   const double sqp_qp_tol = in.real("sqp.qp.tolerance", false, sq.qp.tol_stationarity);
   sq.qp.tol_stationarity = sq.qp.tol_equality = sq.qp.tol_inequality = sq.qp.tol_complementarity = sqp_qp_tol;
+  sq.qp_solver = word("sqp.qp.solver", to_string(sq.qp_solver), parse_qp_solver);
   sq.qp_tolerance_factor = in.real("sqp.qp.tolerance_factor", false, sq.qp_tolerance_factor);
   sq.qp_tolerance_max = in.real("sqp.qp.tolerance_max", false, sq.qp_tolerance_max);
   if (std::string err = sq.qp.validate(); !err.empty()) in.fail("sqp.qp", err, in.node("sqp.qp"));

@@ -50,6 +50,8 @@ struct ControllerOptions {
   SuccessiveLinearizationOptions successive_linearization;
   IpoptOptions ipopt;
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
+  /// Which of our QP solvers `qp` is: the Riccati recursion or full condensing (qp_solver.hpp).
+  QpSolverKind qp_solver = QpSolverKind::Riccati;
   bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
   /// Successive linearization with solver `qp`: shift that solution one stage forward
   /// (RiccatiIpm::shift) before the warm start, so that stage k starts from the previous plan's

@@ -34,6 +34,7 @@
 #pragma once
 
 #include "nmpc/qp/ocp_qp.hpp"
+#include "nmpc/qp/qp_solver.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 #include "nmpc/nlp/stage_problem.hpp"
 
@@ -175,6 +176,10 @@ struct SqpOptions {
   /// iterations on both scenarios.
   bool qp_warm_start = true;
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
+  /// Which solver the QP subproblems go to (the elastic QP always to RiccatiIpm): the Riccati
+  /// recursion, or full condensing (faster at short horizons with few inputs and at many
+  /// states; docs/qp_kernels.md).
+  QpSolverKind qp_solver = QpSolverKind::Riccati;
   /// Inexact QPs far from a solution: each QP's four tolerances are
   /// clamp(qp_tolerance_factor x the iterate's largest KKT residual, qp.tol_*, qp_tolerance_max),
   /// so the early QPs stop after fewer interior-point iterations and the last ones are solved to
@@ -332,7 +337,7 @@ class SqpSolver {
   // QP and its solver.
   OcpQp qp_;
   OcpQpSolution sol_;
-  RiccatiIpm ipm_;
+  OcpQpSolver ipm_;
   Eigen::LLT<Matrix> llt_z_, llt_n_;
   Matrix V_z_, V_n_, work_z_, work_n_;
 

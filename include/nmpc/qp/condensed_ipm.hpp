@@ -66,6 +66,13 @@ class CondensedIpm {
   const RiccatiIpmOptions& options() const { return options_; }
   const OcpQpDims& dims() const { return dims_; }
   void set_time_limit(double seconds) { options_.max_time_s = seconds; }
+  /// Sets the four KKT tolerances of the next solves (as RiccatiIpm::set_tolerances).
+  void set_tolerances(double stationarity, double equality, double inequality, double complementarity) {
+    options_.tol_stationarity = stationarity;
+    options_.tol_equality = equality;
+    options_.tol_inequality = inequality;
+    options_.tol_complementarity = complementarity;
+  }
   /// Variables of the dense QP: the sum of nu over the stages.
   Index dense_variables() const { return n_; }
   /// General rows of the dense QP: state boxes of stages 1..N plus the general rows.

@@ -322,10 +322,12 @@ TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
   for (const char* file : {"vdp.toml", "cstr.toml", "vdp_keep_out.toml", "cstr_setpoint_change.toml"}) {
     const Scenario s = scenario(file);
     for (const auto& [method, rti] : {std::pair{Method::MultipleShooting, false}, std::pair{Method::Collocation, false},
-                                      std::pair{Method::MultipleShooting, true}, std::pair{Method::Collocation, true}}) {
+                                      std::pair{Method::MultipleShooting, true}, std::pair{Method::Collocation, true}})
+    for (QpSolverKind qp_solver : {QpSolverKind::Riccati, QpSolverKind::Condensed}) {
       ControllerOptions options = s.controller;
       options.method = method;
       options.solver = SolverKind::Sqp;
+      options.sqp.qp_solver = qp_solver;
       options.initial_guess = InitialGuess::Shift;
       options.sqp.real_time_iteration = rti;  // its steps after the first are one QP each
       auto controller = make_controller(s.problem, options);
@@ -342,10 +344,10 @@ TEST(SqpController, StepAllocatesNothingAfterTheFirst) {
         test::NoAllocGuard guard;
         const ControlStep step = controller->step(x, u_prev, u);
         allocations += guard.allocations();
-        ASSERT_EQ(step.status_word, "ok") << file << " " << to_string(method) << (rti ? " rti" : "");
+        ASSERT_EQ(step.status_word, "ok") << file << " " << to_string(method) << (rti ? " rti " : " ") << to_string(qp_solver);
         EXPECT_GT(step.time_s, 0.0);
       }
-      EXPECT_EQ(allocations, 0) << file << " " << to_string(method) << (rti ? " rti" : "");
+      EXPECT_EQ(allocations, 0) << file << " " << to_string(method) << (rti ? " rti " : " ") << to_string(qp_solver);
     }
   }
 }

@@ -190,22 +190,25 @@ TEST(SuccessiveLinearization, MpcStepWithOurQpAllocatesNothingAfterTheFirst) {
     options.method = Method::SuccessiveLinearization;
     options.solver = SolverKind::Qp;
     options.successive_linearization.update = LinearizationUpdate::Shift;
-    auto controller = make_controller(p, options);
-    Vector x(2), u(1), u_prev = p.us;
-    x << 0.0, 1.0;
-    ControlStep first = controller->step(x, u_prev, u);
-    ASSERT_EQ(first.status_word, "ok");
-    std::int64_t allocations = 0;
-    for (int k = 0; k < 5; ++k) {
-      x *= 0.9;
-      u_prev = u;
-      test::NoAllocGuard guard;
-      const ControlStep s = controller->step(x, u_prev, u);
-      allocations += guard.allocations();
-      ASSERT_EQ(s.status_word, "ok");
+    for (QpSolverKind qp_solver : {QpSolverKind::Riccati, QpSolverKind::Condensed}) {
+      options.qp_solver = qp_solver;
+      auto controller = make_controller(p, options);
+      Vector x(2), u(1), u_prev = p.us;
+      x << 0.0, 1.0;
+      ControlStep first = controller->step(x, u_prev, u);
+      ASSERT_EQ(first.status_word, "ok");
+      std::int64_t allocations = 0;
+      for (int k = 0; k < 5; ++k) {
+        x *= 0.9;
+        u_prev = u;
+        test::NoAllocGuard guard;
+        const ControlStep s = controller->step(x, u_prev, u);
+        allocations += guard.allocations();
+        ASSERT_EQ(s.status_word, "ok");
+      }
+      EXPECT_EQ(allocations, 0) << (rate ? "with" : "without") << " rate bounds"
+                                << (variant == 2 ? ", with path and terminal rows " : " ") << to_string(qp_solver);
     }
-    EXPECT_EQ(allocations, 0) << (rate ? "with" : "without") << " rate bounds"
-                              << (variant == 2 ? ", with path and terminal rows" : "");
   }
 }
 

@@ -1,0 +1,59 @@
+// OcpQpSolver: the OCP QP solver a method uses, chosen by name: RiccatiIpm (the default: linear in
+// N) or CondensedIpm (full condensing: faster for short horizons with few inputs, and for many
+// states; docs/qp_kernels.md has the crossover, measured). Both solve the same problem with the
+// same options, statuses and multipliers, so a caller cannot tell them apart but by the time.
+//
+//     OcpQpSolver qp_solver(QpSolverKind::Condensed, options);
+//     qp_solver.setup(qp.dims);                        // SetupError if the kind cannot hold dims
+//     RiccatiIpmResult r = qp_solver.solve(qp, sol);   // allocates nothing
+//
+// Held by value (copyable, as RiccatiIpm): the kind not chosen is never set up and owns nothing.
+#pragma once
+
+#include "nmpc/qp/condensed_ipm.hpp"
+#include "nmpc/qp/ocp_qp.hpp"
+#include "nmpc/qp/riccati_ipm.hpp"
+
+#include <string>
+
+namespace nmpc {
+
+enum class QpSolverKind {
+  Riccati,    ///< RiccatiIpm: the stage-wise Riccati recursion
+  Condensed,  ///< CondensedIpm: the states eliminated, a dense interior point (x_0 fixed only)
+};
+/// "riccati" / "condensed"; throws SetupError naming the word otherwise.
+QpSolverKind parse_qp_solver(const std::string& word);
+const char* to_string(QpSolverKind kind);
+
+class OcpQpSolver {
+ public:
+  /// Throws SetupError if options.validate() is not empty.
+  explicit OcpQpSolver(QpSolverKind kind = QpSolverKind::Riccati, const RiccatiIpmOptions& options = {});
+
+  /// Throws SetupError on invalid dims, or dims the kind cannot solve (Condensed: x_0 free).
+  void setup(const OcpQpDims& dims);
+  RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution) {
+    return kind_ == QpSolverKind::Riccati ? riccati_.solve(qp, solution) : condensed_.solve(qp, solution);
+  }
+  RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
+    return kind_ == QpSolverKind::Riccati ? riccati_.solve_warm(qp, solution) : condensed_.solve_warm(qp, solution);
+  }
+  void set_time_limit(double seconds) {
+    riccati_.set_time_limit(seconds);
+    condensed_.set_time_limit(seconds);
+  }
+  void set_tolerances(double stationarity, double equality, double inequality, double complementarity) {
+    riccati_.set_tolerances(stationarity, equality, inequality, complementarity);
+    condensed_.set_tolerances(stationarity, equality, inequality, complementarity);
+  }
+  QpSolverKind kind() const { return kind_; }
+  const RiccatiIpmOptions& options() const { return riccati_.options(); }
+
+ private:
+  QpSolverKind kind_;
+  RiccatiIpm riccati_;
+  CondensedIpm condensed_;
+};
+
+}  // namespace nmpc

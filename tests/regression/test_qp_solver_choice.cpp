@@ -1,0 +1,52 @@
+// The QP solver is an option ([qp] solver, [sqp.qp] solver): RiccatiIpm or CondensedIpm solve the
+// same QPs, so a closed loop must not depend on the choice beyond the QPs' tolerances. Each
+// scenario runs successive linearization (qp) and both NLP methods (sqp) with either solver; every
+// step is solved by both, with inputs within 1e-6 (successive linearization) / 1e-9 (SQP) scaled. (The allocation tests of both kinds:
+// tests/unit/nlp/test_sqp_solver.cpp and tests/unit/transcribe/test_successive_linearization.cpp.)
+#include "nmpc/report/comparison_report.hpp"
+#include "support/closed_loop_runs.hpp"
+
+#include <gtest/gtest.h>
+
+#include <string>
+
+namespace nmpc {
+namespace {
+
+ClosedLoopLog run(const Scenario& s, Method method, QpSolverKind kind) {
+  Scenario t = s;
+  t.controller.qp_solver = kind;
+  t.controller.sqp.qp_solver = kind;
+  const SolverKind solver = method == Method::SuccessiveLinearization ? SolverKind::Qp : SolverKind::Sqp;
+  return test::run_closed_loop(t, method, solver, t.controller.initial_guess);
+}
+
+RunRecord record(const ClosedLoopLog& log) {
+  RunRecord r;
+  r.log = log;
+  return r;
+}
+
+TEST(QpSolverChoice, CondensedAndRiccatiGiveTheSameClosedLoops) {
+  for (const char* file : {"vdp.toml", "cstr.toml", "vdp_keep_out.toml", "chain_of_masses.toml"}) {
+    Scenario s = test::load_example(file);
+    if (s.steps > 10 && std::string(file) == "chain_of_masses.toml") s.steps = 10;
+    for (Method method : {Method::SuccessiveLinearization, Method::MultipleShooting, Method::Collocation}) {
+      const std::string name = std::string(file) + " " + to_string(method);
+      const ClosedLoopLog riccati = run(s, method, QpSolverKind::Riccati);
+      const ClosedLoopLog condensed = run(s, method, QpSolverKind::Condensed);
+      ASSERT_EQ(riccati.steps(), s.steps) << name;
+      ASSERT_EQ(condensed.steps(), s.steps) << name;
+      for (int k = 0; k < s.steps; ++k) {
+        EXPECT_EQ(condensed.status[k], riccati.status[k]) << name << " step " << k;
+      }
+      const double diff = max_scaled_input_difference({record(riccati), record(condensed)});
+      // Successive linearization's QPs are solved to 1e-8 ([qp] tolerance), the SQP's to 1e-10.
+      EXPECT_LT(diff, method == Method::SuccessiveLinearization ? 1e-6 : 1e-9) << name;
+      std::printf("%s: condensed vs riccati inputs within %.2e scaled\n", name.c_str(), diff);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace nmpc
