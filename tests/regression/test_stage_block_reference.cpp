@@ -124,6 +124,7 @@ std::string iterates_text(const IterateCase& c) {
   // it changes the steps, not how the QP is assembled from the blocks, which is what is checked).
   options.newton_near_solution = 0.0;
   options.qp_tolerance_factor = 0.0;  // and every QP to its tolerance (the inexact QPs came later)
+  options.qp_solver = QpSolverKind::Riccati;  // by the Riccati recursion (condensing came later)
   auto nlp = transcription(s, c.collocation);
   SqpSolver sqp(*nlp, options);
   CvodesIntegrator plant(s.plant_or_model(), s.plant);

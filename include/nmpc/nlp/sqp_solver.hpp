@@ -177,8 +177,10 @@ struct SqpOptions {
   bool qp_warm_start = true;
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
   /// Which solver the QP subproblems go to (the elastic QP always to RiccatiIpm): the Riccati
-  /// recursion, or full condensing (faster at short horizons with few inputs and at many
-  /// states; docs/qp_kernels.md).
+  /// recursion, full condensing, or Auto: condensing when the dense QP has at most 30 variables
+  /// (N nu), where it was faster in closed loop (the CSTR's step 26-33%; docs/qp_kernels.md).
+  /// Riccati by default: with Auto the Monte Carlo VdP starts (tests/regression/test_faults.cpp)
+  /// fell below the 99.5% of IPOPT's steps that the SQP must solve (1219 of 1226).
   QpSolverKind qp_solver = QpSolverKind::Riccati;
   /// Inexact QPs far from a solution: each QP's four tolerances are
   /// clamp(qp_tolerance_factor x the iterate's largest KKT residual, qp.tol_*, qp_tolerance_max),

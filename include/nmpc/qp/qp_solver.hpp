@@ -21,8 +21,14 @@ namespace nmpc {
 enum class QpSolverKind {
   Riccati,    ///< RiccatiIpm: the stage-wise Riccati recursion
   Condensed,  ///< CondensedIpm: the states eliminated, a dense interior point (x_0 fixed only)
+  /// Chosen at setup from the sizes: Condensed when x_0 is fixed and the dense QP has at most
+  /// kAutoCondensedVariables variables (sum of nu), else Riccati (docs/qp_kernels.md).
+  Auto,
 };
-/// "riccati" / "condensed"; throws SetupError naming the word otherwise.
+/// Auto's bound on the condensed QP's variables: measured in closed loop, condensing was faster
+/// at 10 (VdP) and 30 (CSTR) and slower at 40 (cart-pole) and 45 (chain of masses).
+constexpr Index kAutoCondensedVariables = 30;
+/// "riccati" / "condensed" / "auto"; throws SetupError naming the word otherwise.
 QpSolverKind parse_qp_solver(const std::string& word);
 const char* to_string(QpSolverKind kind);
 
@@ -32,6 +38,7 @@ class OcpQpSolver {
   explicit OcpQpSolver(QpSolverKind kind = QpSolverKind::Riccati, const RiccatiIpmOptions& options = {});
 
   /// Throws SetupError on invalid dims, or dims the kind cannot solve (Condensed: x_0 free).
+  /// Auto picks its solver here; kind() then names it.
   void setup(const OcpQpDims& dims);
   RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution) {
     return kind_ == QpSolverKind::Riccati ? riccati_.solve(qp, solution) : condensed_.solve(qp, solution);
@@ -47,6 +54,7 @@ class OcpQpSolver {
     riccati_.set_tolerances(stationarity, equality, inequality, complementarity);
     condensed_.set_tolerances(stationarity, equality, inequality, complementarity);
   }
+  /// The solver in use (Auto before setup()).
   QpSolverKind kind() const { return kind_; }
   const RiccatiIpmOptions& options() const { return riccati_.options(); }
 
