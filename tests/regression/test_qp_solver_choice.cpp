@@ -3,6 +3,7 @@
 // scenario runs successive linearization (qp) and both NLP methods (sqp) with either solver; every
 // step is solved by both, with inputs within 1e-6 (successive linearization) / 1e-9 (SQP) scaled. (The allocation tests of both kinds:
 // tests/unit/nlp/test_sqp_solver.cpp and tests/unit/transcribe/test_successive_linearization.cpp.)
+#include "nmpc/qp/qp_solver.hpp"
 #include "nmpc/report/comparison_report.hpp"
 #include "support/closed_loop_runs.hpp"
 
@@ -46,6 +47,26 @@ TEST(QpSolverChoice, CondensedAndRiccatiGiveTheSameClosedLoops) {
       std::printf("%s: condensed vs riccati inputs within %.2e scaled\n", name.c_str(), diff);
     }
   }
+}
+
+// Auto decides at setup from the dense QP's size (x_0 fixed, sum of nu <= 30); words are checked.
+TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
+  auto chosen = [](Index N, Index nu, bool x0_fixed) {
+    OcpQpSolver solver(QpSolverKind::Auto);
+    EXPECT_EQ(solver.kind(), QpSolverKind::Auto);
+    OcpQpDims dims = OcpQpDims::uniform(N, 2, nu, x0_fixed);
+    solver.setup(dims);
+    return solver.kind();
+  };
+  EXPECT_EQ(chosen(10, 1, true), QpSolverKind::Condensed);  // VdP
+  EXPECT_EQ(chosen(15, 2, true), QpSolverKind::Condensed);  // the CSTR's 30
+  EXPECT_EQ(chosen(40, 1, true), QpSolverKind::Riccati);    // the cart-pole
+  EXPECT_EQ(chosen(10, 1, false), QpSolverKind::Riccati);   // x_0 free: no condensing
+  EXPECT_EQ(parse_qp_solver("auto"), QpSolverKind::Auto);
+  EXPECT_EQ(parse_qp_solver(to_string(QpSolverKind::Condensed)), QpSolverKind::Condensed);
+  EXPECT_THROW(parse_qp_solver("dense"), SetupError);
+  OcpQpSolver condensed(QpSolverKind::Condensed);
+  EXPECT_THROW(condensed.setup(OcpQpDims::uniform(10, 2, 1, false)), SetupError);
 }
 
 }  // namespace
