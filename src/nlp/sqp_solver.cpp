@@ -348,7 +348,9 @@ void SqpSolver::set_qp_tolerances(const SqpResult* r) {
   const double factor = r != nullptr && !options_.real_time_iteration ? options_.qp_tolerance_factor : 0.0;
   const double kkt =
       r != nullptr ? std::max({r->res_stationarity, r->res_equality, r->res_inequality, r->res_complementarity}) : 0.0;
-  auto tol = [&](double floor) { return std::clamp(factor * kkt, floor, std::max(floor, options_.qp_tolerance_max)); };
+  // A forcing term that falls with the square of the residual (Dembo, Eisenstat and Steihaug:
+  // quadratic local convergence is kept), so the QPs that decide the converged point are exact.
+  auto tol = [&](double floor) { return std::clamp(factor * kkt * kkt, floor, std::max(floor, options_.qp_tolerance_max)); };
   ipm_.set_tolerances(tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity));
 }
 

@@ -244,6 +244,26 @@ TEST(HardClosedLoops, ChemostatWithIndefiniteStageBlocksAtTheSolution) {
   expect_qp_matches("chemostat", s.problem, s.controller, s.x0, s.steps);
 }
 
+// examples/fishing.toml (Lotka-Volterra with a fishing effort, unseen while the inexact QPs
+// were written): the effort ends near its bound u >= 0 with a multiplier near 1e-4, where a QP
+// solved to lam t <= 1e-9 leaves the bound's slack at 1e-5. The SQP's closed loop with its
+// default inexact QPs must stay within 1e-6 of IPOPT's solved to 1e-12 (IPOPT at its default
+// 1e-8 is 1.4e-5 off there; a forcing term linear in the residual was 1.6e-5 off).
+TEST(HardClosedLoops, InexactQpsKeepTheConvergedPointAtAWeaklyActiveBound) {
+  Scenario s = test::load_example("fishing.toml");
+  ControllerOptions tight = s.controller;
+  tight.ipopt.tolerance = 1e-12;
+  tight.ipopt.max_iterations = 500;
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    const ClosedLoopLog truth = ipopt_truth(s.problem, tight, method, s.x0, s.steps);
+    ASSERT_EQ(solved(truth), s.steps) << to_string(method);
+    const auto logs = expect_sqp_matches("fishing", s.problem, s.controller, method, s.x0, truth, 1e-6);
+    const double du = test::scaled_difference(truth.U, logs[0].U);  // the exact Hessian's inputs
+    std::printf("fishing %s: exact-Hessian SQP inputs within %.2e of IPOPT's at 1e-12\n", to_string(method), du);
+    EXPECT_LT(du, 1e-6) << to_string(method);
+  }
+}
+
 // The badly scaled reactor: the Van de Vusse CSTR in mol/m3, K and kJ/h
 // (examples/van_de_vusse.toml, automatic scaling on). Every method x solver, both SQP Hessians
 // and real-time iteration, fails no step that IPOPT solves, with and without the scaling; our SQP

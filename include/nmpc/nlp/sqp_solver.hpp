@@ -182,11 +182,12 @@ struct SqpOptions {
   /// Riccati by default: with Auto the Monte Carlo VdP starts (tests/regression/test_faults.cpp)
   /// fell below the 99.5% of IPOPT's steps that the SQP must solve (1219 of 1226).
   QpSolverKind qp_solver = QpSolverKind::Riccati;
-  /// Inexact QPs far from a solution: each QP's four tolerances are
-  /// clamp(qp_tolerance_factor x the iterate's largest KKT residual, qp.tol_*, qp_tolerance_max),
-  /// so the early QPs stop after fewer interior-point iterations and the last ones are solved to
-  /// qp.tol_* (an inexact Newton step; Dembo, Eisenstat and Steihaug). 0: every QP to qp.tol_*.
-  double qp_tolerance_factor = 1e-4;
+  /// Inexact QPs far from a solution: with r the iterate's largest KKT residual, each QP's four
+  /// tolerances are clamp(qp_tolerance_factor x r^2, qp.tol_*, qp_tolerance_max), so the early
+  /// QPs stop after fewer interior-point iterations and those near a solution (r <= 3e-4 with the
+  /// defaults) are solved to qp.tol_* (an inexact Newton step; Dembo, Eisenstat and Steihaug).
+  /// 0: every QP to qp.tol_*.
+  double qp_tolerance_factor = 1e-3;
   double qp_tolerance_max = 1e-6;
 
   /// 0: silent. 1: one line per iteration on stderr (iteration, f, the l1 violation theta, the
