@@ -141,7 +141,7 @@ install(TARGETS nmpc EXPORT nmpcTargets
 install(TARGETS nmpc_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES examples/vdp.toml examples/cstr.toml examples/vdp_text.toml examples/cstr_text.toml
   examples/quadrotor.toml examples/quadruple_tank.toml examples/vdp_sweep.toml examples/cstr_k0_sweep.toml
-  examples/cartpole.toml examples/chain_of_masses.toml
+  examples/cartpole.toml examples/chain_of_masses.toml examples/fishing.toml
   DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/examples)
 install(PROGRAMS scripts/plot_runs.py scripts/plot_sweep.py DESTINATION ${CMAKE_INSTALL_DATADIR}/nmpc/scripts)
 install(EXPORT nmpcTargets NAMESPACE nmpc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmpc)
