@@ -1,5 +1,6 @@
 #include "nmpc/qp/condensed_ipm.hpp"
 
+#include "qp/detail/ipm_steps.hpp"
 #include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
@@ -631,51 +632,13 @@ double CondensedIpm::refine() {
   return rho_max;
 }
 
-// min(cap, the largest alpha keeping t + alpha dt >= 0 and lam + alpha dlam >= 0).
 double CondensedIpm::max_step(double cap) const {
-  double alpha = cap;
-  for (Index i = 0; i < 2 * ni_; ++i) {
-    if (t_[i] + alpha * dt_[i] < 0.0) alpha = std::min(alpha, -t_[i] / dt_[i]);
-    if (lam_[i] + alpha * dlam_[i] < 0.0) alpha = std::min(alpha, -lam_[i] / dlam_[i]);
-  }
-  return alpha;
+  return detail::ipm::max_step(2 * ni_, lam_.data(), t_.data(), dlam_.data(), dt_.data(), cap);
 }
 
-// RiccatiIpm::centred_step: backtrack alpha until every pair keeps lam_i t_i >= centrality x
-// mean at the new point; a current point that already breaks the rule must only not lose more
-// than half its centrality.
 double CondensedIpm::centred_step(double alpha) const {
-  const double m = static_cast<double>(n_active_);
-  const Index ns = 2 * ni_;
-  auto search = [&](double gamma, double a, bool& found) {
-    found = false;
-    for (int trial = 0; trial < 40; ++trial) {
-      double gap = 0.0, min_pair = kBig;
-      for (Index i = 0; i < ns; ++i) {
-        const double pair = (lam_[i] + a * dlam_[i]) * (t_[i] + a * dt_[i]);
-        const bool on = mask_[i] != 0.0;
-        gap += on ? pair : 0.0;
-        min_pair = std::min(min_pair, on ? pair : kBig);
-      }
-      if (min_pair >= gamma * gap / m) {
-        found = true;
-        return a;
-      }
-      a *= 0.8;
-    }
-    return a;
-  };
-  bool found = false;
-  const double a = search(options_.centrality, alpha, found);
-  if (found) return a;
-  double gap0 = 0.0, min0 = kBig;
-  for (Index i = 0; i < ns; ++i) {
-    if (mask_[i] == 0.0) continue;
-    gap0 += lam_[i] * t_[i];
-    min0 = std::min(min0, lam_[i] * t_[i]);
-  }
-  if (!(gap0 > 0.0) || min0 * m >= options_.centrality * gap0) return a;
-  return search(0.5 * min0 * m / gap0, alpha, found);
+  return detail::ipm::centred_step(2 * ni_, n_active_, lam_.data(), t_.data(), dlam_.data(), dt_.data(), mask_.data(),
+                                   options_.centrality, alpha);
 }
 
 // Farkas on the dense QP: lam >= 0 with A'(lam_l - lam_u) = 0 and lam_l'lb - lam_u'ub > 0 (the

@@ -1,5 +1,6 @@
 #include "nmpc/qp/riccati_ipm.hpp"
 
+#include "qp/detail/ipm_steps.hpp"
 #include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
@@ -791,57 +792,11 @@ void RiccatiIpm::refine() {
   }
 }
 
-// Backtracks alpha until every pair keeps lam_i t_i >= centrality * mean(lam t) at the new point
-// (the wide neighbourhood of the central path). Without it Mehrotra's aggressive steps drive a few
-// slacks to 1e-20 while mu is still 1e-8; W = lam / t then exceeds 1e20 and the Newton step loses
-// every digit of stationarity.
 double RiccatiIpm::centred_step(double alpha) const {
-  const double m = static_cast<double>(n_active_);
-  auto search = [&](double gamma, double a, bool& found) {
-    found = false;
-    for (int trial = 0; trial < 40; ++trial) {
-      double gap = 0.0, min_pair = kBig;
-      for (Index i = 0; i < ni_all_; ++i) {
-        const double pair = (lam_[i] + a * dlam_[i]) * (t_[i] + a * dt_[i]);
-        const bool on = mask_[i] != 0.0;
-        gap += on ? pair : 0.0;
-        min_pair = std::min(min_pair, on ? pair : kBig);
-      }
-      if (min_pair >= gamma * gap / m) {
-        found = true;
-        return a;
-      }
-      a *= 0.8;
-    }
-    return a;
-  };
-  bool found = false;
-  const double a = search(options_.centrality, alpha, found);
-  if (found) return a;
-  // The rule asks min lam_i t_i >= gamma x mean. A current point that breaks it already (a cold
-  // start far outside large bounds: the badly scaled reactor's temperatures, 1e2..1e3 from
-  // x = 0) can make every alpha fail: 40 cuts to 0.8^40 = 1.3e-4 at every iteration, and the
-  // solve crept to its cap. Such a point must then only not lose more than half its centrality.
-  double gap0 = 0.0, min0 = kBig;
-  for (Index i = 0; i < ni_all_; ++i) {
-    if (mask_[i] == 0.0) continue;
-    gap0 += lam_[i] * t_[i];
-    min0 = std::min(min0, lam_[i] * t_[i]);
-  }
-  if (!(gap0 > 0.0) || min0 * m >= options_.centrality * gap0) return a;
-  return search(0.5 * min0 * m / gap0, alpha, found);
+  return detail::ipm::centred_step(ni_all_, n_active_, lam_, t_, dlam_, dt_, mask_, options_.centrality, alpha);
 }
 
-// min(cap, the largest alpha keeping t + alpha dt >= 0 and lam + alpha dlam >= 0). A side is
-// divided only when it cuts the current alpha (a few times per call, not twice per side).
-double RiccatiIpm::max_step(double cap) const {
-  double alpha = cap;
-  for (Index i = 0; i < ni_all_; ++i) {
-    if (t_[i] + alpha * dt_[i] < 0.0) alpha = std::min(alpha, -t_[i] / dt_[i]);
-    if (lam_[i] + alpha * dlam_[i] < 0.0) alpha = std::min(alpha, -lam_[i] / dlam_[i]);
-  }
-  return alpha;
-}
+double RiccatiIpm::max_step(double cap) const { return detail::ipm::max_step(ni_all_, lam_, t_, dlam_, dt_, cap); }
 
 // Farkas: with y = (pi, lam) >= 0 on the inequalities, if E'pi - G'(lam_l - lam_u) = 0 on the free
 // variables and pi'c + lam_l'lb - lam_u'ub > 0 (c the constant of the dynamics, x0's terms moved
