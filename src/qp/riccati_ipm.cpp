@@ -43,30 +43,47 @@ struct Sz {
   static constexpr int nx = NX, nu = NU, nx1 = NX1;
 };
 
-// The specialized sizes: (nx, nu, nx_next) of an inner stage with nx in {2, 3, 4}, nu in {1, 2}
-// and the same nx at the next stage, and the terminal stage (nu = 0, no next stage).
+// The specialized sizes: (nx, nu, nx_next) of an inner stage with nx in {2, ..., 6}, nu in
+// {1, 2, 3} and the same nx at the next stage, and the terminal stage (nu = 0, no next stage).
+// That covers the paper's plants (VdP 2 x 1; the CSTR with its rate rows 5 x 2), the cart-pole
+// (4 x 1) and the other examples; every other size takes the general kernel (kind 0).
+constexpr int kMinNx = 2, kMaxNx = 6, kMaxNu = 3;
+constexpr int kTerminalKinds = kMaxNx - kMinNx + 1;
+
 int kind_of(Index nx, Index nu, Index nx1) {
-  if (nx < 2 || nx > 4) return 0;
-  if (nu == 0 && nx1 == 0) return 6 + static_cast<int>(nx) - 1;  // 7, 8, 9
-  if (nx1 != nx || nu < 1 || nu > 2) return 0;
-  return static_cast<int>(2 * (nx - 2) + nu);  // 1 .. 6
+  if (nx < kMinNx || nx > kMaxNx) return 0;
+  const int x = static_cast<int>(nx) - kMinNx;
+  if (nu == 0 && nx1 == 0) return 1 + x;  // 1 .. 5
+  if (nx1 != nx || nu < 1 || nu > kMaxNu) return 0;
+  return 1 + kTerminalKinds + x * kMaxNu + static_cast<int>(nu) - 1;  // 6 .. 20
+}
+
+template <int Kind, class F>
+inline void dispatch_kind(F& f) {
+  if constexpr (Kind <= kTerminalKinds) {
+    constexpr int nx = Kind - 1 + kMinNx;
+    f(Sz<nx, 0, 0>{});
+  } else {
+    constexpr int inner = Kind - 1 - kTerminalKinds;
+    constexpr int nx = inner / kMaxNu + kMinNx, nu = inner % kMaxNu + 1;
+    f(Sz<nx, nu, nx>{});
+  }
 }
 
 template <class F>
 inline void dispatch(int kind, F&& f) {
   switch (kind) {
-    case 1: f(Sz<2, 1, 2>{}); return;
-    case 2: f(Sz<2, 2, 2>{}); return;
-    case 3: f(Sz<3, 1, 3>{}); return;
-    case 4: f(Sz<3, 2, 3>{}); return;
-    case 5: f(Sz<4, 1, 4>{}); return;
-    case 6: f(Sz<4, 2, 4>{}); return;
-    case 7: f(Sz<2, 0, 0>{}); return;
-    case 8: f(Sz<3, 0, 0>{}); return;
-    case 9: f(Sz<4, 0, 0>{}); return;
+#define NMPC_KIND(K) \
+  case K: dispatch_kind<K>(f); return;
+    NMPC_KIND(1) NMPC_KIND(2) NMPC_KIND(3) NMPC_KIND(4) NMPC_KIND(5)
+    NMPC_KIND(6) NMPC_KIND(7) NMPC_KIND(8) NMPC_KIND(9) NMPC_KIND(10)
+    NMPC_KIND(11) NMPC_KIND(12) NMPC_KIND(13) NMPC_KIND(14) NMPC_KIND(15)
+    NMPC_KIND(16) NMPC_KIND(17) NMPC_KIND(18) NMPC_KIND(19) NMPC_KIND(20)
+#undef NMPC_KIND
     default: f(Sz<-1, -1, -1>{}); return;
   }
 }
+static_assert(1 + kTerminalKinds + kTerminalKinds * kMaxNu - 1 == 20, "one case per kind");
 
 // The stage's sizes, compile-time when the kernel is specialized.
 template <class S>

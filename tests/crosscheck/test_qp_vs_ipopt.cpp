@@ -148,7 +148,8 @@ TEST(QpVsIpopt, SmallUniformDims) {
   run_family("small", 101, count(5000), [](std::mt19937& rng, int n) {
     RandomQpSpec s;
     s.N = test::uniform_index(rng, 1, 20);
-    s.nx_min = s.nx_max = test::uniform_index(rng, 1, 4);
+    // nx 1..7 with nu 1..3: every size-specialized Riccati kernel (nx 2..6) and the general one.
+    s.nx_min = s.nx_max = test::uniform_index(rng, 1, 7);
     s.nu_min = s.nu_max = test::uniform_index(rng, 1, 3);
     s.ng_max = test::uniform_index(rng, 0, 2);
     s.x0_fixed = n % 2 == 0;

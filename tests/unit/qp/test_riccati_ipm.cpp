@@ -555,10 +555,11 @@ TEST(RiccatiIpm, SolveAfterSetupAllocatesNothing) {
     bool fixed;
     bool semidefinite = false;
   };
-  // Every kernel: the specialized sizes (nx 2..4, nu 1..2), the general one below and above
+  // Every kernel: the specialized sizes (nx 2..6, nu 1..3), the general one below and above
   // kEigenBlock, and semidefinite Hessians (regularized factors: the refinement path).
   for (const Case c : {Case{10, 2, 1, 0, true}, Case{15, 3, 2, 2, true}, Case{12, 4, 1, 1, true},
                        Case{12, 3, 1, 1, false, true}, Case{30, 6, 3, 3, false},
+                       Case{15, 5, 2, 2, true}, Case{10, 7, 2, 1, true},
                        Case{40, 20, 8, 6, true}, Case{20, 12, 5, 4, false},
                        Case{15, 18, 3, 0, true, true}}) {
     RandomQpSpec sp;
