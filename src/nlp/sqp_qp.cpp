@@ -158,13 +158,14 @@ void SqpSolver::setup_elastic() {
   elastic_ready_ = true;
 }
 
-RiccatiIpmResult SqpSolver::solve_qp(bool warm, SqpResult& r) {
-  RiccatiIpmResult qr = warm ? ipm_.solve_warm(qp_, sol_) : ipm_.solve(qp_, sol_);
+RiccatiIpmResult SqpSolver::solve_qp(bool warm, SqpResult& r, bool prepared) {
+  RiccatiIpmResult qr = prepared ? ipm_.solve_prepared(qp_, sol_, warm)
+                                 : (warm ? ipm_.solve_warm(qp_, sol_) : ipm_.solve(qp_, sol_));
   r.qp_iterations += qr.iterations;
   if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
     // A warm start far from the QP's central path can stall the interior point (multipliers of
     // 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
-    qr = ipm_.solve(qp_, sol_);
+    qr = prepared ? ipm_.solve_prepared(qp_, sol_, false) : ipm_.solve(qp_, sol_);
     r.qp_iterations += qr.iterations;
   }
   return qr;

@@ -30,6 +30,7 @@ SqpResult SqpSolver::prepare_feedback(const Vector& w, const Vector& lambda, con
   // lam t <= 1e-6 leaves a slack of 1e-4 on a bound whose multiplier is 1e-2.
   set_qp_tolerances(nullptr);
   build_qp(w);
+  ipm_.prepare(qp_);  // full condensing: H and G do not depend on the state measured next
   prepared_warm_ = options_.qp_warm_start && (lambda.any() || z.any());
   if (prepared_warm_) qp_guess_from(lambda, z);
   prepared_ = true;
@@ -54,7 +55,8 @@ SqpResult SqpSolver::feedback(Vector& w, Vector& lambda, Vector& z) {
   // x_0 is fixed at lb = ub = the measured state: the QP's dx_0 moves the prepared point onto it.
   qp_.x0.head(nx_) = nlp_.variable_lower().head(nx_) - w.head(nx_);
   if (std::isfinite(options_.max_time_s)) ipm_.set_time_limit(std::min(options_.max_time_s, options_.qp.max_time_s));
-  RiccatiIpmResult qr = solve_qp(prepared_warm_, r);  // the guess was loaded by the preparation
+  // The guess was loaded by the preparation, the QP's matrices condensed there.
+  RiccatiIpmResult qr = solve_qp(prepared_warm_, r, /*prepared=*/true);
   elastic_fallback(qr, lambda, z, r);
   if (qr.status != SolveStatus::Solved) {
     r.status = qr.status;

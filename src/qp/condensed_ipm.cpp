@@ -245,6 +245,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   nr_ = orow_[N + 1];
   ni_ = nb_ + nr_;
   idx_u_.assign(static_cast<std::size_t>(nb_), 0);
+  condensed_ = false;
   prefix_.assign(static_cast<std::size_t>(nr_), 0);
   for (Index k = 0; k <= N; ++k) {
     const Index nbx = k > 0 ? dims.nbx[k] : 0;
@@ -283,11 +284,22 @@ bool CondensedIpm::same_dims(const OcpQpDims& d) const {
 }
 
 RiccatiIpmResult CondensedIpm::solve(const OcpQp& qp, OcpQpSolution& solution) {
-  return run(qp, solution, false);
+  return run(qp, solution, false, false);
 }
 
 RiccatiIpmResult CondensedIpm::solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
-  return run(qp, solution, true);
+  return run(qp, solution, true, false);
+}
+
+bool CondensedIpm::prepare(const OcpQp& qp) {
+  condensed_ = false;
+  if (!same_dims(qp.dims)) return false;
+  condense_matrices(qp);
+  return true;
+}
+
+RiccatiIpmResult CondensedIpm::solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
+  return run(qp, solution, warm, true);
 }
 
 // Full condensing (docs/qp_kernels.md, "Full condensing"). Forward: Gamma_{k+1} = [A_k Gamma_k,
@@ -299,23 +311,23 @@ RiccatiIpmResult CondensedIpm::solve_warm(const OcpQp& qp, OcpQpSolution& soluti
 // Gamma' Q Gamma as a product of the big matrices. Then the rows of G from Gamma and the bounds less
 // the free response; mask and d as in RiccatiIpm.
 void CondensedIpm::condense(const OcpQp& qp) {
+  condense_matrices(qp);
+  condense_vectors(qp);
+}
+
+// The part that does not read x0, b, q, r or the bounds: Gamma, H, the rows of G and their
+// leading zeros, and the matrices' share of the cost scale.
+void CondensedIpm::condense_matrices(const OcpQp& qp) {
   const Index N = dims_.N, n = n_;
-  cost_scale_ = 1.0;
+  matrix_scale_ = 1.0;
   auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
-  auto amax_v = [](const Vector& v) { return sd::amax(v.size(), v.data()); };
   for (Index k = 0; k <= N; ++k) {
-    cost_scale_ = std::max({cost_scale_, amax_v(qp.q[k]), amax_v(qp.r[k]), amax_m(qp.Q[k]),
-                            amax_m(qp.R[k]), amax_m(qp.S[k])});
+    matrix_scale_ = std::max({matrix_scale_, amax_m(qp.Q[k]), amax_m(qp.R[k]), amax_m(qp.S[k])});
   }
-  double* c = free_.data();
   double* gam = gamma_.data();
-  std::copy(qp.x0.data(), qp.x0.data() + dims_.nx[0], c);
   for (Index k = 0; k < N; ++k) {
     const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1], nu = dims_.nu[k], m = ou_[k];
     const double* A = qp.A[k].data();
-    double* c1 = c + ox_[k + 1];
-    std::copy(qp.b[k].data(), qp.b[k].data() + nx1, c1);
-    sd::gemv_n(nx1, nx, 1.0, A, nx1, c + ox_[k], c1);
     double* g1 = gam + og_[k + 1];  // nx1 x (m + nu)
     std::fill(g1, g1 + nx1 * m, 0.0);
     sd::gemm_nn(nx1, m, nx, A, nx1, gam + og_[k], nx, g1, nx1);
@@ -323,27 +335,19 @@ void CondensedIpm::condense(const OcpQp& qp) {
   }
 
   double* H = hess_.data();
-  double* g = grad_.data();
   double* Wn = w_next_.data();
   double* Wk = w_now_.data();
-  double* a1 = adj_next_.data();
-  double* ak = adj_.data();
   for (Index k = N; k >= 0; --k) {
     const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k], m = ou_[k];
     const Matrix& Q = qp.Q[k];
     const Matrix& R = qp.R[k];
     const double* S = qp.S[k].data();
-    const double* ck = c + ox_[k];
     double* K = kmat_.data();  // nu x nx: S_k + B_k' W_{k+1} A_k
     std::copy(S, S + nu * nx, K);
     for (Index j = 0; j < nu; ++j) {
       for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] = 0.5 * (R(i, j) + R(j, i));
     }
-    double* gk = g + o;
-    std::copy(qp.r[k].data(), qp.r[k].data() + nu, gk);
-    sd::gemv_n(nu, nx, 1.0, S, nu, ck, gk);
-    const bool last = k == N;
-    if (!last) {
+    if (k < N) {
       const Index nx1 = dims_.nx[k + 1];
       const double* A = qp.A[k].data();
       const double* B = qp.B[k].data();
@@ -353,16 +357,15 @@ void CondensedIpm::condense(const OcpQp& qp) {
       std::fill(WB, WB + nx1 * nu, 0.0);
       sd::gemm_nn(nx1, nx, nx1, Wn, nx1, A, nx1, WA, nx1);
       sd::gemm_nn(nx1, nu, nx1, Wn, nx1, B, nx1, WB, nx1);
-      // H_kk += B' W B (lower), K += B' W A, g_k += B' a_{k+1}.
+      // H_kk += B' W B (lower), K += B' W A.
       for (Index j = 0; j < nu; ++j) {
         for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] += dot(nx1, B + i * nx1, WB + j * nx1);
       }
       for (Index j = 0; j < nx; ++j) {
         for (Index i = 0; i < nu; ++i) K[i + j * nu] += dot(nx1, B + i * nx1, WA + j * nx1);
       }
-      sd::gemv_t(nx1, nu, 1.0, B, nx1, a1, gk);
       if (k > 0) {
-        // W_k = sym(Q_k) + A' W A and a_k = Q_k c_k + q_k + A' a_{k+1}, for the next stage down.
+        // W_k = sym(Q_k) + A' W A, for the next stage down.
         for (Index j = 0; j < nx; ++j) {
           for (Index i = j; i < nx; ++i) {
             const double v = 0.5 * (Q(i, j) + Q(j, i)) + dot(nx1, A + i * nx1, WA + j * nx1);
@@ -370,9 +373,6 @@ void CondensedIpm::condense(const OcpQp& qp) {
             Wk[j + i * nx] = v;
           }
         }
-        std::copy(qp.q[k].data(), qp.q[k].data() + nx, ak);
-        sd::gemv_n(nx, nx, 1.0, Q.data(), nx, ck, ak);
-        sd::gemv_t(nx1, nx, 1.0, A, nx1, a1, ak);
       }
     } else if (k > 0) {
       for (Index j = 0; j < nx; ++j) {
@@ -382,8 +382,6 @@ void CondensedIpm::condense(const OcpQp& qp) {
           Wk[j + i * nx] = v;
         }
       }
-      std::copy(qp.q[k].data(), qp.q[k].data() + nx, ak);
-      sd::gemv_n(nx, nx, 1.0, Q.data(), nx, ck, ak);
     }
     // Row block k left of the diagonal: H[o + i, j] = (K Gamma_k)(i, j), j < o.
     const double* Gk = gam + og_[k];
@@ -393,67 +391,107 @@ void CondensedIpm::condense(const OcpQp& qp) {
       sd::gemv_n(nu, nx, 1.0, K, nu, Gk + j * nx, h);
     }
     std::swap(Wn, Wk);
-    std::swap(a1, ak);
   }
   sd::mirror_lower(n, H, n);
 
-  // Rows and bounds.
+  // The rows of G: state boxes of stages 1..N from Gamma, general rows [C Gamma, D].
+  double* GT = g_rows_t_.data();
+  for (Index k = 0; k <= N; ++k) {
+    const auto ku = static_cast<std::size_t>(k);
+    const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k];
+    for (Index i = 0; i < dims_.nbu[k]; ++i) idx_u_[ob_[k] + i] = o + qp.idxbu[ku][static_cast<std::size_t>(i)];
+    const double* Gk = gam + og_[k];
+    const Index nbx = k > 0 ? dims_.nbx[k] : 0;
+    for (Index i = 0; i < nbx; ++i) {
+      const Index ix = qp.idxbx[ku][static_cast<std::size_t>(i)];
+      double* row = GT + (orow_[k] + i) * n;
+      for (Index j = 0; j < o; ++j) row[j] = Gk[ix + j * nx];
+    }
+    const Matrix& Cm = qp.C[k];
+    const Matrix& Dm = qp.D[k];
+    for (Index i = 0; i < dims_.ng[k]; ++i) {
+      double* row = GT + (orow_[k] + nbx + i) * n;
+      for (Index j = 0; j < o; ++j) {
+        double s = 0.0;
+        for (Index l = 0; l < nx; ++l) s += Cm(i, l) * Gk[l + j * nx];
+        row[j] = s;
+      }
+      for (Index j = 0; j < nu; ++j) row[o + j] = Dm(i, j);
+    }
+  }
+  // Leading zeros of each row (a row on D u_k alone, C_k = 0, starts at u_k): the products skip
+  // them. Data, not dims: recomputed with the matrices.
+  for (Index r = 0; r < nr_; ++r) {
+    const double* row = GT + r * n;
+    Index j = 0;
+    while (j < prefix_[r] && row[j] == 0.0) ++j;
+    start_[r] = j;
+  }
+  condensed_ = true;
+}
+
+// The part that reads x0, b, q, r and the bounds: the free response c, the gradient g (by the
+// adjoint recursion), the rows' bounds less the free response, masks, and the cost scale.
+// O(N nx^2): what the feedback phase of a real-time iteration redoes for a new x0.
+void CondensedIpm::condense_vectors(const OcpQp& qp) {
+  const Index N = dims_.N;
+  cost_scale_ = matrix_scale_;
+  auto amax_v = [](const Vector& v) { return sd::amax(v.size(), v.data()); };
+  for (Index k = 0; k <= N; ++k) cost_scale_ = std::max({cost_scale_, amax_v(qp.q[k]), amax_v(qp.r[k])});
+  double* c = free_.data();
+  std::copy(qp.x0.data(), qp.x0.data() + dims_.nx[0], c);
+  for (Index k = 0; k < N; ++k) {
+    const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1];
+    double* c1 = c + ox_[k + 1];
+    std::copy(qp.b[k].data(), qp.b[k].data() + nx1, c1);
+    sd::gemv_n(nx1, nx, 1.0, qp.A[k].data(), nx1, c + ox_[k], c1);
+  }
+  double* g = grad_.data();
+  double* a1 = adj_next_.data();
+  double* ak = adj_.data();
+  for (Index k = N; k >= 0; --k) {
+    const Index nx = dims_.nx[k], nu = dims_.nu[k];
+    const double* ck = c + ox_[k];
+    double* gk = g + ou_[k];
+    std::copy(qp.r[k].data(), qp.r[k].data() + nu, gk);
+    sd::gemv_n(nu, nx, 1.0, qp.S[k].data(), nu, ck, gk);
+    if (k < N) sd::gemv_t(dims_.nx[k + 1], nu, 1.0, qp.B[k].data(), dims_.nx[k + 1], a1, gk);
+    if (k > 0) {
+      // a_k = Q_k c_k + q_k + A' a_{k+1}, for the next stage down.
+      std::copy(qp.q[k].data(), qp.q[k].data() + nx, ak);
+      sd::gemv_n(nx, nx, 1.0, qp.Q[k].data(), nx, ck, ak);
+      if (k < N) sd::gemv_t(dims_.nx[k + 1], nx, 1.0, qp.A[k].data(), dims_.nx[k + 1], a1, ak);
+    }
+    std::swap(a1, ak);
+  }
+
   n_active_ = 0;
-  auto set_side = [&](Index i, double lb, double ub, bool use) {
-    const bool has_l = use && std::isfinite(lb);
-    const bool has_u = use && std::isfinite(ub);
+  auto set_side = [&](Index i, double lb, double ub) {
+    const bool has_l = std::isfinite(lb);
+    const bool has_u = std::isfinite(ub);
     mask_[i] = has_l ? 1.0 : 0.0;
     d_[i] = has_l ? lb : 0.0;
     mask_[ni_ + i] = has_u ? 1.0 : 0.0;
     d_[ni_ + i] = has_u ? ub : 0.0;
     n_active_ += (has_l ? 1 : 0) + (has_u ? 1 : 0);
   };
-  double* GT = g_rows_t_.data();
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
-    const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k];
-    for (Index i = 0; i < dims_.nbu[k]; ++i) {
-      const Index r = ob_[k] + i;
-      idx_u_[r] = o + qp.idxbu[ku][static_cast<std::size_t>(i)];
-      set_side(r, qp.lbu[ku][i], qp.ubu[ku][i], true);
-    }
-    const double* Gk = gam + og_[k];
+    const Index nx = dims_.nx[k];
+    for (Index i = 0; i < dims_.nbu[k]; ++i) set_side(ob_[k] + i, qp.lbu[ku][i], qp.ubu[ku][i]);
     const double* ck = c + ox_[k];
     const Index nbx = k > 0 ? dims_.nbx[k] : 0;
     for (Index i = 0; i < nbx; ++i) {
-      const Index r = orow_[k] + i, ix = qp.idxbx[ku][static_cast<std::size_t>(i)];
-      double* row = GT + r * n;
-      for (Index j = 0; j < o; ++j) row[j] = Gk[ix + j * nx];
-      const double off = ck[ix];
-      set_side(nb_ + r, qp.lbx[ku][i] - off, qp.ubx[ku][i] - off, true);
+      const double off = ck[qp.idxbx[ku][static_cast<std::size_t>(i)]];
+      set_side(nb_ + orow_[k] + i, qp.lbx[ku][i] - off, qp.ubx[ku][i] - off);
     }
-    const Index ng = dims_.ng[k];
-    if (ng > 0) {
-      const Matrix& Cm = qp.C[k];
-      const Matrix& Dm = qp.D[k];
-      for (Index i = 0; i < ng; ++i) {
-        const Index r = orow_[k] + nbx + i;
-        double* row = GT + r * n;
-        for (Index j = 0; j < o; ++j) {
-          double s = 0.0;
-          for (Index l = 0; l < nx; ++l) s += Cm(i, l) * Gk[l + j * nx];
-          row[j] = s;
-        }
-        for (Index j = 0; j < nu; ++j) row[o + j] = Dm(i, j);
-        double off = 0.0;
-        for (Index l = 0; l < nx; ++l) off += Cm(i, l) * ck[l];
-        // An infinite side stays infinite: inf - off.
-        set_side(nb_ + r, qp.lg[ku][i] - off, qp.ug[ku][i] - off, true);
-      }
+    const Matrix& Cm = qp.C[k];
+    for (Index i = 0; i < dims_.ng[k]; ++i) {
+      double off = 0.0;
+      for (Index l = 0; l < nx; ++l) off += Cm(i, l) * ck[l];
+      // An infinite side stays infinite: inf - off.
+      set_side(nb_ + orow_[k] + nbx + i, qp.lg[ku][i] - off, qp.ug[ku][i] - off);
     }
-  }
-  // Leading zeros of each row (a row on D u_k alone, C_k = 0, starts at u_k): the products skip
-  // them. Data, not dims: recomputed each solve.
-  for (Index r = 0; r < nr_; ++r) {
-    const double* row = GT + r * n;
-    Index j = 0;
-    while (j < prefix_[r] && row[j] == 0.0) ++j;
-    start_[r] = j;
   }
 }
 
@@ -815,7 +853,7 @@ double CondensedIpm::objective_of(const OcpQp& qp, const OcpQpSolution& sol) {
 
 // RiccatiIpm::run's loop on the dense QP: the same stopping test, Mehrotra predictor-corrector,
 // step rules, refinement rule and certificates.
-RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
+RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool warm, bool prepared) {
   const auto start = std::isfinite(options_.max_time_s) ? std::chrono::steady_clock::now()
                                                         : std::chrono::steady_clock::time_point{};
   RiccatiIpmResult res;
@@ -824,7 +862,16 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     res.message = "dims differ from setup";
     return res;
   }
-  condense(qp);
+  if (prepared) {
+    if (!condensed_) {
+      res.status = SolveStatus::Failed;
+      res.message = "solve_prepared without prepare";
+      return res;
+    }
+    condense_vectors(qp);
+  } else {
+    condense(qp);
+  }
   if (warm) {
     init_warm(solution);
   } else {

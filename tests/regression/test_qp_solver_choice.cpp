@@ -49,6 +49,33 @@ TEST(QpSolverChoice, CondensedAndRiccatiGiveTheSameClosedLoops) {
   }
 }
 
+// The real-time iteration with the condensed solver condenses its QP in the preparation phase and
+// only the x0-dependent vectors in the feedback (CondensedIpm::prepare / solve_prepared): the
+// closed loop must be the Riccati one's, whose feedback solves the whole QP.
+TEST(QpSolverChoice, RealTimeIterationCondensedInThePreparationMatchesRiccati) {
+  for (const char* file : {"vdp.toml", "cstr.toml", "vdp_keep_out.toml"}) {
+    Scenario s = test::load_example(file);
+    s.controller.sqp.real_time_iteration = true;
+    s.controller.initial_guess = InitialGuess::Shift;
+    for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+      const std::string name = std::string(file) + " " + to_string(method) + " rti";
+      const ClosedLoopLog riccati = run(s, method, QpSolverKind::Riccati);
+      const ClosedLoopLog condensed = run(s, method, QpSolverKind::Condensed);
+      ASSERT_EQ(riccati.steps(), s.steps) << name;
+      ASSERT_EQ(condensed.steps(), s.steps) << name;
+      int ok = 0;
+      for (int k = 0; k < s.steps; ++k) {
+        EXPECT_EQ(condensed.status[k], riccati.status[k]) << name << " step " << k;
+        ok += riccati.status[k] == "ok" ? 1 : 0;
+      }
+      EXPECT_EQ(ok, s.steps) << name;
+      const double diff = max_scaled_input_difference({record(riccati), record(condensed)});
+      EXPECT_LT(diff, 1e-8) << name;
+      std::printf("%s: condensed vs riccati inputs within %.2e scaled\n", name.c_str(), diff);
+    }
+  }
+}
+
 // Auto decides at setup from the dense QP's size (x_0 fixed, sum of nu <= 30); words are checked.
 TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
   auto chosen = [](Index N, Index nu, bool x0_fixed) {

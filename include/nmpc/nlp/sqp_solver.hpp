@@ -280,7 +280,7 @@ class SqpSolver {
   void set_qp_tolerances(const SqpResult* r);
   /// Solves qp_ into sol_, from sol_ as the guess when `warm`; a warm start that fails (other
   /// than by the time budget) is retried cold. Adds the QP iterations to r.
-  RiccatiIpmResult solve_qp(bool warm, SqpResult& r);
+  RiccatiIpmResult solve_qp(bool warm, SqpResult& r, bool prepared = false);  // prepared: RTI feedback
   /// An infeasible or capped QP (an inconsistent linearization) in elastic mode: solves the
   /// elastic QP and, if it is solved, replaces qr by its result (true). Counts into r.
   bool elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, const Vector& z, SqpResult& r);

@@ -63,6 +63,17 @@ class CondensedIpm {
   /// interior as in RiccatiIpm); the answer overwrites it.
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
 
+  /// The real-time iteration's split: prepare() condenses what does not depend on x0, b, q, r or
+  /// the bounds (Gamma, H, the rows of G: the O(N^2) part) while the plant moves; then
+  /// solve_prepared() reads only those vectors of `qp` (x0 measured meanwhile), condenses them
+  /// (O(N nx^2)) and solves. The matrices A, B, Q, S, R, C, D must not change in between (they
+  /// may for the next prepare()); a solve() condenses everything again and also leaves the
+  /// matrices prepared. prepare() returns false when qp.dims differ from setup's; solve_prepared()
+  /// before any prepare() or solve() gives Failed, "solve_prepared without prepare". Neither
+  /// allocates. The answer equals solve()'s / solve_warm()'s on the same data, to rounding.
+  bool prepare(const OcpQp& qp);
+  RiccatiIpmResult solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm);
+
   const RiccatiIpmOptions& options() const { return options_; }
   const OcpQpDims& dims() const { return dims_; }
   void set_time_limit(double seconds) { options_.max_time_s = seconds; }
@@ -79,9 +90,11 @@ class CondensedIpm {
   Index dense_rows() const { return nr_; }
 
  private:
-  RiccatiIpmResult run(const OcpQp& qp, OcpQpSolution& solution, bool warm);
+  RiccatiIpmResult run(const OcpQp& qp, OcpQpSolution& solution, bool warm, bool prepared);
   bool same_dims(const OcpQpDims& d) const;
-  void condense(const OcpQp& qp);
+  void condense(const OcpQp& qp);           // condense_matrices + condense_vectors
+  void condense_matrices(const OcpQp& qp);  // Gamma, H, rows of G (x0-independent)
+  void condense_vectors(const OcpQp& qp);   // free response, g, row bounds
   void init_cold();
   void init_warm(const OcpQpSolution& guess);
   void row_values(const double* u, double* out) const;
@@ -127,7 +140,9 @@ class CondensedIpm {
   Vector lam_, t_, tinv_, dlam_, dt_, sdlam_, sdt_, mask_, d_, res_t_, res_c_;
   Vector gz_, dgz_, w_, v_;
   Index n_active_ = 0;
-  double cost_scale_ = 1.0;
+  double matrix_scale_ = 1.0;  // max(1, largest |entry| of Q, S, R): condense_matrices' share
+  double cost_scale_ = 1.0;    // and of q, r too
+  bool condensed_ = false;     // the matrices of the last prepare() / solve() are condensed
   double mu_ = 0.0;
   double res_stat_ = 0.0, res_ineq_ = 0.0, res_comp_ = 0.0;
 };

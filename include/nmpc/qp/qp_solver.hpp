@@ -46,6 +46,17 @@ class OcpQpSolver {
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
     return kind_ == QpSolverKind::Riccati ? riccati_.solve_warm(qp, solution) : condensed_.solve_warm(qp, solution);
   }
+  /// The real-time iteration's preparation: condenses what does not depend on x0 (CondensedIpm::
+  /// prepare); nothing for Riccati, whose factors depend on the interior point's iterates.
+  void prepare(const OcpQp& qp) {
+    if (kind_ == QpSolverKind::Condensed) (void)condensed_.prepare(qp);
+  }
+  /// The feedback: solve (warm or cold) the QP whose matrices prepare() saw, for its current
+  /// x0 and vectors. Riccati: solve() / solve_warm().
+  RiccatiIpmResult solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
+    if (kind_ == QpSolverKind::Condensed) return condensed_.solve_prepared(qp, solution, warm);
+    return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
+  }
   void set_time_limit(double seconds) {
     riccati_.set_time_limit(seconds);
     condensed_.set_time_limit(seconds);

@@ -1,6 +1,7 @@
 // CondensedIpm against RiccatiIpm on seeded random OCP QPs with x0 fixed (primal point and every
 // multiplier), the KKT conditions by the independent checker, the statuses of infeasible, capped
-// and unbounded problems, and zero heap allocation in solve() / solve_warm().
+// and unbounded problems, the prepared (real-time iteration) solve against the full one, and zero
+// heap allocation in solve() / solve_warm() / prepare() + solve_prepared().
 #include "nmpc/qp/condensed_ipm.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 #include "support/no_alloc_guard.hpp"
@@ -431,11 +432,103 @@ TEST(CondensedIpm, SolveAfterSetupAllocatesNothing) {
       rw = ipm.solve_warm(qp, sol);
       warm_allocs = guard.allocations();
     }
+    std::int64_t prepared_allocs = 0;
+    RiccatiIpmResult rp;
+    {
+      test::NoAllocGuard guard;
+      (void)ipm.prepare(qp);
+      rp = ipm.solve_prepared(qp, sol, /*warm=*/true);
+      prepared_allocs = guard.allocations();
+    }
     EXPECT_EQ(rc.status, SolveStatus::Solved) << "nx = " << c.nx;
     EXPECT_EQ(rw.status, SolveStatus::Solved) << "nx = " << c.nx;
+    EXPECT_EQ(rp.status, SolveStatus::Solved) << "nx = " << c.nx;
     EXPECT_EQ(cold_allocs, 0) << "nx = " << c.nx;
     EXPECT_EQ(warm_allocs, 0) << "nx = " << c.nx;
+    EXPECT_EQ(prepared_allocs, 0) << "nx = " << c.nx;
   }
+}
+
+// The real-time iteration's split: prepare() on one QP, then x0, b, q, r and every bound changed
+// (the matrices kept), solve_prepared() must give solve()'s answer on the changed QP. The same
+// arithmetic in the same order: equal to the last bit, cold and warm.
+TEST(CondensedIpm, PreparedSolveEqualsFullSolveForNewVectors) {
+  std::mt19937 rng(57);
+  int solved = 0, solved_warm = 0;
+  for (int n = 0; n < 40; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 1, 20);
+    sp.nx_min = test::uniform_index(rng, 1, 4);
+    sp.nx_max = sp.nx_min + (n % 3 == 0 ? 2 : 0);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    OcpQp next = qp;
+    next.x0 += test::random_vector(rng, next.x0.size(), 0.05);
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      next.q[k] += test::random_vector(rng, next.q[k].size(), 0.1);
+      next.r[k] += test::random_vector(rng, next.r[k].size(), 0.1);
+      if (k < qp.dims.N) next.b[k] += test::random_vector(rng, next.b[k].size(), 0.01);
+      // Bounds move apart (the changed QP stays feasible); infinite sides stay infinite.
+      next.lbx[k].array() -= 0.05;
+      next.ubx[k].array() += 0.05;
+      next.lbu[k].array() -= 0.05;
+      next.ubu[k].array() += 0.05;
+      next.lg[k].array() -= 0.05;
+      next.ug[k].array() += 0.05;
+    }
+    CondensedIpm full, split;
+    full.setup(qp.dims);
+    split.setup(qp.dims);
+    ASSERT_TRUE(split.prepare(qp));
+    OcpQpSolution a(qp.dims), b(qp.dims);
+    const RiccatiIpmResult ra = full.solve(next, a);
+    const RiccatiIpmResult rb = split.solve_prepared(next, b, /*warm=*/false);
+    // A moved x0 can leave a state bound out of reach: then both must say so alike.
+    ASSERT_EQ(ra.status, rb.status) << "instance " << n;
+    EXPECT_EQ(ra.iterations, rb.iterations) << "instance " << n;
+    if (ra.status != SolveStatus::Solved) continue;
+    ++solved;
+    EXPECT_EQ(test::primal_difference(a, b), 0.0) << "instance " << n;
+    EXPECT_EQ(test::dual_difference(a, b), 0.0) << "instance " << n;
+    // Warm, from the first answer, with x0 moved again: still solve_warm()'s answer.
+    next.x0 += test::random_vector(rng, next.x0.size(), 0.02);
+    OcpQpSolution wa = a, wb = a;
+    const RiccatiIpmResult rwa = full.solve_warm(next, wa);
+    const RiccatiIpmResult rwb = split.solve_prepared(next, wb, /*warm=*/true);
+    ASSERT_EQ(rwa.status, rwb.status) << "instance " << n;
+    if (rwa.status != SolveStatus::Solved) continue;
+    ++solved_warm;
+    EXPECT_EQ(rwa.iterations, rwb.iterations) << "instance " << n;
+    EXPECT_EQ(test::primal_difference(wa, wb), 0.0) << "instance " << n;
+    EXPECT_EQ(test::dual_difference(wa, wb), 0.0) << "instance " << n;
+    expect_kkt(next, wb);
+  }
+  EXPECT_GE(solved, 30);
+  EXPECT_GE(solved_warm, 30);
+}
+
+TEST(CondensedIpm, SolvePreparedNeedsPrepare) {
+  std::mt19937 rng(58);
+  RandomQpSpec sp;
+  sp.N = 6;
+  const OcpQp qp = test::random_feasible_qp(rng, sp);
+  CondensedIpm ipm;
+  ipm.setup(qp.dims);
+  OcpQpSolution sol(qp.dims);
+  const RiccatiIpmResult r = ipm.solve_prepared(qp, sol, false);
+  EXPECT_EQ(r.status, SolveStatus::Failed);
+  EXPECT_STREQ(r.message, "solve_prepared without prepare");
+  // A QP of other dims is not prepared, and leaves the solver unprepared.
+  RandomQpSpec other = sp;
+  other.N = 7;
+  EXPECT_FALSE(ipm.prepare(test::random_feasible_qp(rng, other)));
+  EXPECT_EQ(ipm.solve_prepared(qp, sol, false).status, SolveStatus::Failed);
+  ASSERT_TRUE(ipm.prepare(qp));
+  EXPECT_EQ(ipm.solve_prepared(qp, sol, false).status, SolveStatus::Solved);
+  // setup() forgets the prepared matrices.
+  ipm.setup(qp.dims);
+  EXPECT_EQ(ipm.solve_prepared(qp, sol, false).status, SolveStatus::Failed);
 }
 
 }  // namespace
