@@ -7,7 +7,8 @@
 // own ControlStep::time_s (the whole step: guess, solve, fallback), set as manual time, so neither
 // the plant nor the controller's construction is counted. Counters: `iters_per_step` (solver
 // iterations), and for sqp `ipopt_over_sqp`, the mean ms/ipopt step of the same scenario (measured
-// earlier in this run) over this one.
+// earlier in this run) over this one, and `us_per_iteration`. SqpHorizonSweep/N: the VdP ms/sqp
+// closed loop at horizons N = 10 .. 1000 (the N-scaling; benchmarks/fit_slope.py fits it).
 //
 //     build-sqp/benchmarks/bench_sqp --benchmark_min_time=2
 //
@@ -19,6 +20,7 @@
 
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -46,9 +48,10 @@ Scenario load(const std::string& file) {
 enum class Variant { ScenarioGuess, Shift, RealTimeIteration };
 
 void closed_loop_step(benchmark::State& state, const std::string& file, Method method, SolverKind solver,
-                      Variant variant) {
+                      Variant variant, int horizon) {
   const bool shift = variant != Variant::ScenarioGuess;
-  const Scenario s = load(file);
+  Scenario s = load(file);
+  if (horizon > 0) s.problem.N = horizon;  // 0: the scenario's own
   ControllerOptions options = s.controller;
   options.method = method;
   options.solver = solver;
@@ -87,6 +90,7 @@ void closed_loop_step(benchmark::State& state, const std::string& file, Method m
   if (steps == 0) return;
   const double mean = total_time / static_cast<double>(steps);
   state.counters["iters_per_step"] = total_iterations / static_cast<double>(steps);
+  state.counters["us_per_iteration"] = 1e6 * total_time / std::max(1.0, total_iterations);
   state.counters["mean_step_us"] = 1e6 * mean;
   if (solver == SolverKind::Ipopt && !shift) {
     ipopt_mean_step()[file] = mean;
@@ -97,7 +101,7 @@ void closed_loop_step(benchmark::State& state, const std::string& file, Method m
 }
 
 void add(const std::string& name, const std::string& file, Method method, SolverKind solver, Variant variant) {
-  benchmark::RegisterBenchmark(name.c_str(), closed_loop_step, file, method, solver, variant)
+  benchmark::RegisterBenchmark(name.c_str(), closed_loop_step, file, method, solver, variant, 0)
       ->UseManualTime()
       ->Unit(benchmark::kMicrosecond);
 }
@@ -116,12 +120,27 @@ void register_scenario(const std::string& file, const std::string& tag) {
   add(base + "dc_sqp_rti", file, Method::Collocation, SolverKind::Sqp, Variant::RealTimeIteration);
 }
 
+// The SQP's cost growth in N (issue 11: linear, slope 1.0 +- 0.1): the VdP closed loop with
+// multiple shooting and the shift guess at N = 10 .. 1000 (Ts, cost and bounds of vdp.toml).
+// benchmarks/fit_slope.py --family SqpHorizonSweep/ --iterations iters_per_step fits the log-log
+// slope of the step time and of the time per SQP iteration.
+void register_horizon_sweep() {
+  for (int N : {10, 30, 100, 300, 1000}) {
+    benchmark::RegisterBenchmark(("SqpHorizonSweep/" + std::to_string(N)).c_str(), closed_loop_step,
+                                 std::string("vdp.toml"), Method::MultipleShooting, SolverKind::Sqp,
+                                 Variant::Shift, N)
+        ->UseManualTime()
+        ->Unit(benchmark::kMicrosecond);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   nmpc::keep_heap_mapped();  // IPOPT's fair time (see process_tuning.hpp); our SQP does not allocate
   register_scenario("vdp.toml", "vdp");
   register_scenario("cstr.toml", "cstr");
+  register_horizon_sweep();
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();
