@@ -39,26 +39,34 @@ struct SecondOrder {
 
   SecondOrder& operator+=(const SecondOrder& o) {
     v += o.v;
+    NMPC_DUAL_UNROLL
     for (int i = 0; i < N; ++i) g[i] += o.g[i];
+    NMPC_DUAL_UNROLL
     for (int t = 0; t < kTriangle; ++t) h[t] += o.h[t];
     return *this;
   }
   SecondOrder& operator-=(const SecondOrder& o) {
     v -= o.v;
+    NMPC_DUAL_UNROLL
     for (int i = 0; i < N; ++i) g[i] -= o.g[i];
+    NMPC_DUAL_UNROLL
     for (int t = 0; t < kTriangle; ++t) h[t] -= o.h[t];
     return *this;
   }
   SecondOrder& operator*=(const SecondOrder& o) {
+    NMPC_DUAL_UNROLL
     for (int i = 0, t = 0; i < N; ++i)
       for (int j = 0; j <= i; ++j, ++t) h[t] = v * o.h[t] + o.v * h[t] + g[i] * o.g[j] + g[j] * o.g[i];
+    NMPC_DUAL_UNROLL
     for (int i = 0; i < N; ++i) g[i] = v * o.g[i] + o.v * g[i];
     v *= o.v;
     return *this;
   }
   SecondOrder& operator*=(double b) {
     v *= b;
+    NMPC_DUAL_UNROLL
     for (int i = 0; i < N; ++i) g[i] *= b;
+    NMPC_DUAL_UNROLL
     for (int t = 0; t < kTriangle; ++t) h[t] *= b;
     return *this;
   }
@@ -74,8 +82,10 @@ template <int N>
 SecondOrder<N> chain(const SecondOrder<N>& a, double f0, double f1, double f2) {
   SecondOrder<N> r;
   r.v = f0;
+  NMPC_DUAL_UNROLL
   for (int i = 0, t = 0; i < N; ++i)
     for (int j = 0; j <= i; ++j, ++t) r.h[t] = f1 * a.h[t] + f2 * a.g[i] * a.g[j];
+  NMPC_DUAL_UNROLL
   for (int i = 0; i < N; ++i) r.g[i] = f1 * a.g[i];
   return r;
 }
@@ -200,10 +210,12 @@ SecondOrder<N> chain2(const SecondOrder<N>& a, const SecondOrder<N>& b, double f
                       double faa, double fab, double fbb) {
   SecondOrder<N> r;
   r.v = f0;
+  NMPC_DUAL_UNROLL
   for (int i = 0, t = 0; i < N; ++i)
     for (int j = 0; j <= i; ++j, ++t)
       r.h[t] = fa * a.h[t] + fb * b.h[t] + faa * a.g[i] * a.g[j] + fbb * b.g[i] * b.g[j] +
                fab * (a.g[i] * b.g[j] + b.g[i] * a.g[j]);
+  NMPC_DUAL_UNROLL
   for (int i = 0; i < N; ++i) r.g[i] = fa * a.g[i] + fb * b.g[i];
   return r;
 }
