@@ -4,7 +4,8 @@
 // (Id = int_0^Ts expm(A s) ds). This is what successive linearization does at every stage.
 //
 // The matrix exponential is computed by scaling and squaring with a [6/6] Pade approximant, in
-// workspaces sized at construction: discretize() allocates nothing.
+// workspaces sized at construction: discretize() allocates nothing. discretize() runs it on the
+// nx x nx blocks of the 2 nx matrix (its powers keep the block structure): 8 times fewer flops.
 //
 //     ZohDiscretization zoh(nx, nu);
 //     zoh.discretize(A, B, e, Ts, Ad, Bd, fd);
@@ -36,9 +37,13 @@ class ZohDiscretization {
   bool expm(const Matrix& M, Matrix& E);
 
  private:
+  /// expm(Ts [[A, I], [0, 0]]) by blocks into E11_ (Ad) and E12_ (Id); false if not finite.
+  bool zoh_exponential(const Eigen::Ref<const Matrix>& A, double Ts);
+
   int nx_, nu_;
-  Matrix M_, X_, P_, Q_, T_, E_, R_;  ///< 2nx x 2nx workspaces (R_: discretize's exponential)
-  Eigen::PartialPivLU<Matrix> lu_;
+  Matrix M_, X_, P_, Q_, T_, E_, R_;  ///< 2nx x 2nx workspaces of expm()
+  Matrix Xs_, Ts_, P11_, P12_, Q11_, Q12_, E11_, E12_, W_;  ///< nx x nx, discretize()'s blocks
+  Eigen::PartialPivLU<Matrix> lu_, lu_x_;
 };
 
 }  // namespace nmpc

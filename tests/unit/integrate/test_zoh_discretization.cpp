@@ -79,6 +79,34 @@ TEST(ZohDiscretization, RandomAffineModelsMatchAFineSimulation) {
   }
 }
 
+// discretize() runs the exponential on the nx x nx blocks; expm() on the whole 2 nx matrix is the
+// reference: the same algorithm, so the two agree to rounding, also where the norm of Ts A needs
+// many squarings (scales up to 1e3: up to 12 of them).
+TEST(ZohDiscretization, BlockExponentialEqualsTheFullOne) {
+  std::mt19937 rng(17);
+  std::normal_distribution<double> n01;
+  for (int nx : {1, 2, 3, 5, 8}) {
+    const int nu = 2;
+    ZohDiscretization zoh(nx, nu);
+    for (double size : {1e-3, 0.3, 3.0, 30.0, 1e3}) {
+      Matrix A(nx, nx), B = Matrix::Identity(nx, nu), Ad(nx, nx), Bd(nx, nu);
+      Vector e = Vector::Zero(nx), fd(nx);
+      for (Index i = 0; i < A.size(); ++i) A.data()[i] = size * n01(rng);
+      A.diagonal().array() -= size;  // stable at large sizes (finite exponentials)
+      const double T = 0.25;
+      ASSERT_TRUE(zoh.discretize(A, B, e, T, Ad, Bd, fd));
+      Matrix M = Matrix::Zero(2 * nx, 2 * nx), E(2 * nx, 2 * nx);
+      M.topLeftCorner(nx, nx) = T * A;
+      M.topRightCorner(nx, nx) = T * Matrix::Identity(nx, nx);
+      ASSERT_TRUE(zoh.expm(M, E));
+      const Matrix Id = E.topRightCorner(nx, nx);
+      const double scale = std::max(1.0, E.cwiseAbs().maxCoeff());
+      EXPECT_LT((Ad - E.topLeftCorner(nx, nx)).cwiseAbs().maxCoeff(), 1e-12 * scale) << nx << " " << size;
+      EXPECT_LT((Bd - Id * B).cwiseAbs().maxCoeff(), 1e-12 * scale) << nx << " " << size;
+    }
+  }
+}
+
 TEST(ZohDiscretization, NonFiniteInputIsReported) {
   ZohDiscretization zoh(1, 1);
   Matrix A(1, 1), B(1, 1), Ad(1, 1), Bd(1, 1);
