@@ -199,6 +199,7 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
       RunRecord record;
       std::vector<double> step_s, feedback_s;  // every closed loop's steps, whole and feedback phase
       std::vector<int> iterations;             // every closed loop's steps
+      int failures = 0;                        // failed steps over every closed loop
     };
     std::vector<Timed> results;
     auto pairs = available_pairs();
@@ -211,6 +212,7 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
         t.feedback_s.insert(t.feedback_s.end(), t.record.log.feedback_time_s.begin(),
                             t.record.log.feedback_time_s.end());
         t.iterations.insert(t.iterations.end(), t.record.log.iterations.begin(), t.record.log.iterations.end());
+        t.failures += t.record.metrics.failures;
       }
       if (solver_name != nullptr) t.record.solver = solver_name;
       if (solver == SolverKind::Ipopt) {
@@ -258,7 +260,7 @@ std::string run_bench(const std::vector<Scenario>& scenarios, int repeats, const
                       {"u_diff_vs_ipopt", diff},
                       {"speedup_vs_ipopt", speedup},
                       {"mean_iterations", mean_iterations},
-                      {"failures", r.metrics.failures},
+                      {"failures", t.failures},  // of `steps`: every closed loop's
                       {"text_model", s.text_model.has_value()}});
       if (!verbose) continue;
       const TimeBaseline b = paper_baseline(s.problem.model->info().name, r.method);

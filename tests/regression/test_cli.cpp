@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <set>
 #include <string>
@@ -227,6 +228,41 @@ TEST(Cli, BenchWritesEveryMethodAndSolverWithTheSpecifiedFields) {
                           "cstr/collocation/sqp-rti"})
     EXPECT_TRUE(seen.count(key)) << key;
   fs::remove_all(out);
+}
+
+// `failures` counts the failed steps of every repeated closed loop, as `steps` counts all steps:
+// IPOPT capped at one iteration fails each of the 2 x 3 steps (until session 7 only the last
+// closed loop's 3 were counted).
+TEST(Cli, BenchCountsTheFailuresOfEveryRepeat) {
+  // examples/vdp.toml with its IPOPT cap (max_iterations = 100, the file's only one) at 1.
+  std::ifstream in(example("vdp.toml"));
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string cap = "max_iterations = 100";
+  const std::size_t at = text.find(cap);
+  ASSERT_NE(at, std::string::npos);
+  ASSERT_EQ(text.find(cap, at + 1), std::string::npos);
+  text.replace(at, cap.size(), "max_iterations = 1");
+  const fs::path scenario = fs::temp_directory_path() / ("nmpc_capped_" + std::to_string(::getpid()) + ".toml");
+  std::ofstream(scenario) << text;
+  const fs::path out = fresh_dir("bench_failures");
+  const Outcome o = nmpc("bench " + scenario.string() + " --repeat 2 --steps 3 --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  std::ifstream js(out / "bench.json");
+  const nlohmann::json rows = nlohmann::json::parse(js);
+  int ipopt_rows = 0;
+  for (const auto& r : rows) {
+    ASSERT_TRUE(r.contains("failures")) << r.dump();
+    EXPECT_EQ(r.at("steps"), 6) << r.dump();
+    if (r.at("solver") == "ipopt") {
+      ++ipopt_rows;
+      EXPECT_EQ(r.at("failures"), 6) << r.dump();
+    } else {
+      EXPECT_EQ(r.at("failures"), 0) << r.dump();
+    }
+  }
+  EXPECT_EQ(ipopt_rows, 3);
+  fs::remove_all(out);
+  fs::remove(scenario);
 }
 
 }  // namespace
