@@ -4,7 +4,6 @@
 #include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <type_traits>
@@ -26,8 +25,6 @@ namespace nmpc {
 
 namespace {
 
-constexpr double kBig = 1e300;
-constexpr std::size_t kStallWindow = 4;  // iterations over which the primal residual must stall
 
 namespace sd = detail::small;
 
@@ -891,23 +888,15 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     res.objective = objective_of(qp, solution);
     return res;
   };
-  std::array<double, kStallWindow> primal_hist{}, dual_hist{};
-  primal_hist.fill(kBig);
-  dual_hist.fill(kBig);
-  auto dual_stalled = [&]() {
-    return res_stat_ > o.tol_stationarity * cost_scale_ && res_stat_ > 0.1 * dual_hist.front();
-  };
-  // The dense QP has no equality rows: its primal residual is the slack residual.
-  auto stalled = [&]() {
-    return res_ineq_ > o.tol_inequality && res_ineq_ > 0.1 * primal_hist.front();
-  };
+  // The certificates are trusted only while their residual stalls (detail::ipm::StallMonitor). The
+  // dense QP has no equality rows: its primal residual is the slack residual.
+  detail::ipm::StallMonitor stall;
+  auto dual_stalled = [&]() { return stall.dual_stalled(res_stat_, o.tol_stationarity * cost_scale_); };
+  auto stalled = [&]() { return stall.primal_stalled(res_ineq_, o.tol_inequality); };
   for (int it = 0;; ++it) {
     residuals();
     res.iterations = it;
-    std::rotate(primal_hist.begin(), primal_hist.begin() + 1, primal_hist.end());
-    primal_hist.back() = res_ineq_;
-    std::rotate(dual_hist.begin(), dual_hist.begin() + 1, dual_hist.end());
-    dual_hist.back() = res_stat_;
+    stall.record(res_ineq_, res_stat_);
     if (!(std::isfinite(res_stat_) && std::isfinite(res_ineq_) && std::isfinite(res_comp_))) {
       return finish(SolveStatus::NumericalFailure, "non-finite iterate");
     }

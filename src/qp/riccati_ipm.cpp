@@ -4,7 +4,6 @@
 #include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <utility>
@@ -30,8 +29,6 @@ namespace nmpc {
 
 namespace {
 
-constexpr double kBig = 1e300;
-constexpr std::size_t kStallWindow = 4;  // iterations over which the primal residual must stall
 // From this next-stage state size on, the general kernel's Riccati products go to Eigen's
 // blocked kernels (below it, the plain loops of small_dense.hpp are faster).
 constexpr Index kEigenBlock = 8;
@@ -973,19 +970,11 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     res.objective = objective_value();
     return res;
   };
-  // Primal residual of the last iterations: a Farkas certificate is only trusted while the primal
-  // residual stalls (it cannot reach zero on an infeasible problem, and it falls by orders of
-  // magnitude within a few iterations on a feasible one). This guards against rounding-made
-  // "certificates" on badly scaled feasible problems.
-  std::array<double, kStallWindow> primal_hist{}, dual_hist{};
-  primal_hist.fill(kBig);
-  dual_hist.fill(kBig);
-  auto dual_stalled = [&]() {
-    return res_stat_ > o.tol_stationarity * cost_scale_ && res_stat_ > 0.1 * dual_hist.front();
-  };
+  // The certificates are trusted only while their residual stalls (detail::ipm::StallMonitor).
+  detail::ipm::StallMonitor stall;
+  auto dual_stalled = [&]() { return stall.dual_stalled(res_stat_, o.tol_stationarity * cost_scale_); };
   auto stalled = [&]() {
-    const double now = std::max(res_eq_, res_ineq_);
-    return now > std::max(o.tol_equality, o.tol_inequality) && now > 0.1 * primal_hist.front();
+    return stall.primal_stalled(std::max(res_eq_, res_ineq_), std::max(o.tol_equality, o.tol_inequality));
   };
   for (int it = 0;; ++it) {
     // Sweep 1: residuals, factorization and the predictor's recursion. On the last iteration the
@@ -994,10 +983,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     double reg_now = 0.0;
     const bool factored = backward(true, true, reg_now);
     res.iterations = it;
-    std::rotate(primal_hist.begin(), primal_hist.begin() + 1, primal_hist.end());
-    primal_hist.back() = std::max(res_eq_, res_ineq_);
-    std::rotate(dual_hist.begin(), dual_hist.begin() + 1, dual_hist.end());
-    dual_hist.back() = res_stat_;
+    stall.record(std::max(res_eq_, res_ineq_), res_stat_);
     if (!(std::isfinite(res_stat_) && std::isfinite(res_eq_) && std::isfinite(res_ineq_) &&
           std::isfinite(res_comp_))) {
       return finish(SolveStatus::NumericalFailure, "non-finite iterate");

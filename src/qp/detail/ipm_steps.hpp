@@ -64,4 +64,33 @@ inline double centred_step(Index n, Index n_active, const double* lam, const dou
   return search(0.5 * min0 * m / gap0, alpha, found);
 }
 
+/// The primal and dual residuals of the last kWindow iterations. A certificate is trusted only
+/// while its residual stalls: a Farkas certificate while the primal residual does (it cannot reach
+/// zero on an infeasible problem, and it falls by orders of magnitude within a few iterations on a
+/// feasible one), a recession direction while stationarity does. This guards against
+/// rounding-made certificates on badly scaled problems.
+class StallMonitor {
+ public:
+  static constexpr std::size_t kWindow = 4;
+
+  StallMonitor() {
+    primal_.fill(kNone);
+    dual_.fill(kNone);
+  }
+  /// The residuals of the current iterate (once per iteration, before the tests).
+  void record(double primal, double dual) {
+    std::rotate(primal_.begin(), primal_.begin() + 1, primal_.end());
+    primal_.back() = primal;
+    std::rotate(dual_.begin(), dual_.begin() + 1, dual_.end());
+    dual_.back() = dual;
+  }
+  /// `now` is above `tol` and above a tenth of the residual recorded kWindow - 1 iterations ago.
+  bool primal_stalled(double now, double tol) const { return now > tol && now > 0.1 * primal_.front(); }
+  bool dual_stalled(double now, double tol) const { return now > tol && now > 0.1 * dual_.front(); }
+
+ private:
+  static constexpr double kNone = 1e300;  // before kWindow iterations: nothing stalls
+  std::array<double, kWindow> primal_{}, dual_{};
+};
+
 }  // namespace nmpc::detail::ipm
