@@ -57,7 +57,8 @@ double SqpSolver::rounding_noise_theta(const Vector& w) const {
   return 10.0 * std::numeric_limits<double>::epsilon() * static_cast<double>(ng_ + nw_) * std::max(1.0, detail::inf_norm(w));
 }
 
-bool SqpSolver::merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial) {
+SqpSolver::Search SqpSolver::merit_search(const Vector& w, double f, double& mu, bool full_step_only, double& alpha,
+                                          double& f_trial) {
   const double largest = std::max(detail::inf_norm(lambda_qp_), detail::inf_norm(z_qp_));
   mu = std::max(mu, (1.0 + options_.penalty_margin) * largest);
   const double violation = violation_l1(w, g_);
@@ -72,15 +73,19 @@ bool SqpSolver::merit_search(const Vector& w, double f, double& mu, double& alph
   // Merit differences below rounding level are noise, not an increase (near the solution,
   // rejecting them stalls a converging iteration).
   const double noise = rounding_noise_f(f) + mu * rounding_noise_theta(w);
+  merit_now_ = merit;
+  slope_now_ = slope;
+  noise_now_ = noise;
   alpha = 1.0;
   for (;;) {
     w_trial_ = w + alpha * p_;
     if (evaluate_point(w_trial_, f_trial)) {
       const double merit_trial = f_trial + mu * violation_l1(w_trial_, g_trial_);
-      if (merit_trial <= merit + options_.armijo * alpha * slope + noise) return true;
+      if (merit_trial <= merit + options_.armijo * alpha * slope + noise) return Search::Accepted;
     }
+    if (full_step_only) return Search::FullStepRefused;
     alpha *= options_.backtracking;
-    if (alpha < options_.min_step) return false;
+    if (alpha < options_.min_step) return Search::Failed;
   }
 }
 

@@ -573,7 +573,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
         if (s == Search::Failed) {
           // No acceptable point along p: IPOPT would restore feasibility here. The l1 merit with a
           // penalty above the multipliers weighs the violation up; its step restarts the filter.
-          if (!merit_search(w, f, mu, alpha, f_trial)) {
+          if (merit_search(w, f, mu, false, alpha, f_trial) != Search::Accepted) {
             line_search_failed(r.elastic_qps > 0, alpha, r);
             return r;
           }
@@ -582,9 +582,54 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
         }
       }
     } else if (options_.globalization == SqpGlobalization::MeritLineSearch) {
-      if (!merit_search(w, f, mu, alpha, f_trial)) {
-        line_search_failed(r.elastic_qps > 0, alpha, r);
-        return r;
+      // The filter's watchdog on the merit (Chamberlain et al.'s original): after refused full
+      // steps, up to watchdog_iterations full steps on trial, the first whose merit is below the
+      // saved point's (with that point's penalty and slope) ends it; else back to the saved point.
+      bool taken = false;
+      if (watchdog_left > 0) {
+        w_trial_ = w + p_;
+        const bool finite = evaluate_point(w_trial_, f_trial);
+        const double merit_trial = finite ? f_trial + mu_wd_ * violation_l1(w_trial_, g_trial_) : kInf;
+        if (finite && merit_trial <= merit_wd_ + options_.armijo * slope_wd_ + noise_wd_) {
+          watchdog_left = 0;
+          refused = 0;
+          step_kind = "watchdog accepted";
+          taken = true;
+        } else if (finite && --watchdog_left > 0) {
+          taken = true;
+          step_kind = "watchdog trial";
+        } else {
+          watchdog_left = 0;
+          refused = -10;
+          restore_watchdog_point(w, lambda, z, f);
+        }
+      }
+      if (!taken) {
+        const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
+        Search s = merit_search(w, f, mu, watch, alpha, f_trial);
+        step_kind = "merit";
+        if (s == Search::FullStepRefused) {
+          save_watchdog_point(w, lambda, z, f);
+          merit_wd_ = merit_now_;
+          slope_wd_ = slope_now_;
+          noise_wd_ = noise_now_;
+          mu_wd_ = mu;
+          watchdog_left = options_.watchdog_iterations;
+          step_kind = "watchdog start";
+          w_trial_ = w + p_;
+          alpha = 1.0;
+          if (!evaluate_point(w_trial_, f_trial)) {
+            watchdog_left = 0;
+            refused = -10;
+            s = merit_search(w, f, mu, false, alpha, f_trial);
+          }
+        } else if (s == Search::Accepted) {
+          refused = alpha < 1.0 ? refused + 1 : 0;
+        }
+        if (s == Search::Failed) {
+          line_search_failed(r.elastic_qps > 0, alpha, r);
+          return r;
+        }
       }
     } else {
       w_trial_ = w + p_;

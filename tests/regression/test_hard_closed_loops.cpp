@@ -124,6 +124,23 @@ TEST(HardClosedLoops, CartPoleSwingUpFromHanging) {
   expect_qp_matches("cart-pole", p, {}, x0, steps);
 }
 
+// The same swing-up with the l1-merit line search instead of the filter: with the watchdog (full
+// steps on trial, accepted when the merit falls below the saved point's) it solves every step as
+// the filter does; without it, it failed every step (the pole stayed down, until session 7).
+TEST(HardClosedLoops, CartPoleSwingUpWithTheMeritLineSearch) {
+  const OcpProblem p = test::cart_pole_swing_up();
+  const Vector x0 = test::cart_pole_hanging();
+  constexpr int steps = 100;
+  ControllerOptions merit;
+  merit.sqp.globalization = SqpGlobalization::MeritLineSearch;
+  for (Method method : {Method::MultipleShooting, Method::Collocation}) {
+    const ClosedLoopLog truth = ipopt_truth(p, {}, method, x0, steps);
+    ASSERT_EQ(solved(truth), steps) << to_string(method);
+    for (const ClosedLoopLog& log : expect_sqp_matches("cart-pole, merit", p, merit, method, x0, truth, 1e-5))
+      EXPECT_LT(std::abs(log.X(log.steps(), 1)), 1e-2) << "the pole is up";
+  }
+}
+
 // The paper's VdP with a hard bound x1 >= -0.2 that the unconstrained closed loop crosses (its x1
 // reaches about -0.65): the bound is active during the transient. (With the zeros guess of
 // vdp.toml instead of the shift, the second step's first linearization, at x = 0, is inconsistent

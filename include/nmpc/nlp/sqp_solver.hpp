@@ -132,10 +132,12 @@ struct SqpOptions {
   double filter_s_f = 2.3;            ///< switching condition: the exponent of the slope (>= 1)
   double filter_theta_max = 1e4;      ///< points with theta > this x max(1, theta_0) are refused
   double filter_theta_min = 1e-4;     ///< the switching rule applies at theta <= this x max(1, theta_0)
-  /// Watchdog (Chamberlain et al. 1982; IPOPT's watchdog on its filter): after this many
-  /// consecutive iterations whose full step the filter refused (0: never), the point is saved and
-  /// up to watchdog_iterations full steps are taken without a test. The first that the filter
-  /// accepts against the saved point ends the watchdog; if none does, the solve returns to the
+  /// Watchdog (Chamberlain et al. 1982; IPOPT's watchdog on its filter; also on the merit line
+  /// search): after this many consecutive iterations whose full step the filter (the merit's
+  /// Armijo test) refused (0: never), the point is saved and up to watchdog_iterations full steps
+  /// are taken without a test. The first that the filter accepts against the saved point (whose
+  /// merit, with the saved penalty, lies below the saved point's by Armijo's rule on the saved
+  /// step's slope) ends the watchdog; if none does, the solve returns to the
   /// saved point and backtracks along its step, and the next watchdog waits for 10 more refused
   /// full steps (IPOPT's trigger). Far from a solution the linearization's full step can worsen
   /// both f and the violation and still lead to the solution in a few iterations (the cart-pole
@@ -378,14 +380,19 @@ class SqpSolver {
   // The watchdog's saved point and its step.
   Vector w_wd_, lambda_wd_, z_wd_, g_wd_, grad_wd_, p_wd_, lambda_qp_wd_, z_qp_wd_;
   double f_wd_ = 0.0;
-  /// Back to the watchdog's saved point: w, the multipliers, f, the constraints, the gradient, the
-  /// step and the QP's multipliers.
+  /// The merit line search's watchdog: the saved point's merit, the slope of its step and the
+  /// merit's rounding noise, for the penalty mu_wd_ of that step.
+  double merit_wd_ = 0.0, slope_wd_ = 0.0, noise_wd_ = 0.0, mu_wd_ = 0.0;
   /// The watchdog's saved point: the iterate, its multipliers, evaluations and QP step.
   void save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f);
+  /// Back to the watchdog's saved point: w, the multipliers, f, the constraints, the gradient, the
+  /// step and the QP's multipliers.
   void restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f);
-  /// The l1-merit Armijo backtracking along p_ (mu is raised as needed). False when alpha fell
-  /// below min_step.
-  bool merit_search(const Vector& w, double f, double& mu, double& alpha, double& f_trial);
+  /// The l1-merit Armijo backtracking along p_ (mu is raised as needed; the merit at w, its slope
+  /// along p_ and its noise left in merit_now_, slope_now_, noise_now_). Failed when alpha fell
+  /// below min_step; FullStepRefused (only with full_step_only) when alpha = 1 was not acceptable.
+  Search merit_search(const Vector& w, double f, double& mu, bool full_step_only, double& alpha, double& f_trial);
+  double merit_now_ = 0.0, slope_now_ = 0.0, noise_now_ = 0.0;
   /// The outcome of a failed line search: Infeasible when the solve needed an elastic QP, else
   /// NumericalFailure.
   void line_search_failed(bool after_elastic, double alpha, SqpResult& r) const;
