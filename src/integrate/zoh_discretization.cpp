@@ -8,14 +8,12 @@ namespace nmpc {
 ZohDiscretization::ZohDiscretization(int nx, int nu) : nx_(nx), nu_(nu), lu_(2 * nx), lu_x_(nx) {
   if (nx < 1 || nu < 0) throw SetupError("ZohDiscretization: nx must be >= 1 and nu >= 0");
   const int n = 2 * nx;
-  M_.setZero(n, n);
   X_.setZero(n, n);
   P_.setZero(n, n);
   Q_.setZero(n, n);
   T_.setZero(n, n);
   E_.setZero(n, n);
-  R_.setZero(n, n);
-  for (Matrix* m : {&Xs_, &Ts_, &P11_, &P12_, &Q11_, &Q12_, &E11_, &E12_, &W_}) m->setZero(nx, nx);
+  for (Matrix* m : {&Xs_, &Xpow_, &P11_, &P12_, &Q11_, &Q12_, &E11_, &E12_, &W_}) m->setZero(nx, nx);
 }
 
 bool ZohDiscretization::expm(const Matrix& M, Matrix& E) {
@@ -69,7 +67,7 @@ bool ZohDiscretization::zoh_exponential(const Eigen::Ref<const Matrix>& A, doubl
   constexpr int p = 6;
   const double tau = scale * Ts;
   Xs_.noalias() = tau * A;
-  Ts_.setIdentity();  // X^(k-1)
+  Xpow_.setIdentity();  // X^(k-1)
   P11_.setIdentity();
   Q11_.setIdentity();
   P12_.setZero();
@@ -79,12 +77,12 @@ bool ZohDiscretization::zoh_exponential(const Eigen::Ref<const Matrix>& A, doubl
     c *= static_cast<double>(p - k + 1) / static_cast<double>(k * (2 * p - k + 1));
     const double sign = k % 2 == 0 ? 1.0 : -1.0;
     // Block (1,2) of the k-th power: tau X^(k-1); block (1,1): X^k = X^(k-1) X.
-    P12_.noalias() += (c * tau) * Ts_;
-    Q12_.noalias() += (sign * c * tau) * Ts_;
-    W_.noalias() = Ts_ * Xs_;
-    Ts_.swap(W_);
-    P11_.noalias() += c * Ts_;
-    Q11_.noalias() += (sign * c) * Ts_;
+    P12_.noalias() += (c * tau) * Xpow_;
+    Q12_.noalias() += (sign * c * tau) * Xpow_;
+    W_.noalias() = Xpow_ * Xs_;
+    Xpow_.swap(W_);
+    P11_.noalias() += c * Xpow_;
+    Q11_.noalias() += (sign * c) * Xpow_;
   }
   lu_x_.compute(Q11_);
   E11_.noalias() = lu_x_.solve(P11_);

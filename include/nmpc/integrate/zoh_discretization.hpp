@@ -41,8 +41,9 @@ class ZohDiscretization {
   bool zoh_exponential(const Eigen::Ref<const Matrix>& A, double Ts);
 
   int nx_, nu_;
-  Matrix M_, X_, P_, Q_, T_, E_, R_;  ///< 2nx x 2nx workspaces of expm()
-  Matrix Xs_, Ts_, P11_, P12_, Q11_, Q12_, E11_, E12_, W_;  ///< nx x nx, discretize()'s blocks
+  Matrix X_, P_, Q_, T_, E_;  ///< 2nx x 2nx workspaces of expm()
+  /// nx x nx, discretize()'s blocks: X = 2^-s Ts A, its powers, P and Q's blocks, the result's.
+  Matrix Xs_, Xpow_, P11_, P12_, Q11_, Q12_, E11_, E12_, W_;
   Eigen::PartialPivLU<Matrix> lu_, lu_x_;
 };
 
