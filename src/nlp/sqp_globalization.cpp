@@ -24,7 +24,11 @@ void SqpSolver::line_search_failed(bool after_elastic, double alpha, SqpResult& 
   r.message = "line search failed";
 }
 
-void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f) {
+void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f, double mu) {
+  merit_wd_ = merit_now_;
+  slope_wd_ = slope_now_;
+  noise_wd_ = noise_now_;
+  mu_wd_ = mu;
   w_wd_ = w;
   lambda_wd_ = lambda;
   z_wd_ = z;
@@ -46,6 +50,85 @@ void SqpSolver::restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, dou
   p_ = p_wd_;
   lambda_qp_ = lambda_qp_wd_;
   z_qp_ = z_qp_wd_;
+}
+
+bool SqpSolver::watchdog_full_step(const Vector& w, double& f_trial) {
+  w_trial_ = w + p_;
+  if (!evaluate_point(w_trial_, f_trial)) return false;
+  // A point beyond the filter's bound on theta ends the watchdog (the model blown up, say).
+  return options_.globalization != SqpGlobalization::FilterLineSearch ||
+         violation_l1(w_trial_, g_trial_) <= theta_max_;
+}
+
+bool SqpSolver::watchdog_accepts(double f_trial) {
+  const double theta_trial = violation_l1(w_trial_, g_trial_);
+  if (options_.globalization == SqpGlobalization::MeritLineSearch)
+    return f_trial + mu_wd_ * theta_trial <= merit_wd_ + options_.armijo * slope_wd_ + noise_wd_;
+  const double theta_wd = violation_l1(w_wd_, g_wd_);
+  bool f_type = false;
+  if (!filter_accepts(theta_trial, f_trial, theta_wd, f_wd_, grad_wd_.dot(p_wd_), 1.0, rounding_noise_f(f_wd_),
+                      rounding_noise_theta(w_wd_), f_type))
+    return false;
+  if (!f_type && filter_.size() < filter_.capacity())
+    filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta_wd, f_wd_ - options_.filter_gamma_f * theta_wd});
+  return true;
+}
+
+bool SqpSolver::line_search_step(Vector& w, Vector& lambda, Vector& z, double& f, double& mu, int& refused,
+                                 int& watchdog_left, double& alpha, double& f_trial, const char*& step_kind,
+                                 SqpResult& r) {
+  // The watchdog (Chamberlain et al.): after watchdog_trigger refused full steps in a row, up to
+  // watchdog_iterations full steps on trial; the first that the globalization accepts against the
+  // saved point ends it, else the solve goes back to the saved point and backtracks along its step.
+  const bool filter = options_.globalization == SqpGlobalization::FilterLineSearch;
+  alpha = 1.0;
+  if (watchdog_left > 0) {
+    const bool finite = watchdog_full_step(w, f_trial);
+    if (finite && watchdog_accepts(f_trial)) {
+      watchdog_left = 0;
+      refused = 0;
+      step_kind = "watchdog accepted";
+      return true;
+    }
+    if (finite && --watchdog_left > 0) {
+      step_kind = "watchdog trial";
+      return true;
+    }
+    watchdog_left = 0;
+    refused = -10;  // a failed watchdog waits longer before the next
+    restore_watchdog_point(w, lambda, z, f);
+  }
+  auto search = [&](bool full_step_only) {
+    return filter ? filter_search(w, f, full_step_only, alpha, f_trial, r)
+                  : merit_search(w, f, mu, full_step_only, alpha, f_trial);
+  };
+  const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
+  Search s = search(watch);
+  step_kind = filter ? "filter" : "merit";
+  if (s == Search::FullStepRefused) {
+    // Start the watchdog: save the point and its step, take the full step on trial.
+    save_watchdog_point(w, lambda, z, f, mu);
+    watchdog_left = options_.watchdog_iterations;
+    step_kind = "watchdog start";
+    alpha = 1.0;
+    if (!watchdog_full_step(w, f_trial)) {
+      watchdog_left = 0;
+      refused = -10;
+      s = search(false);
+    }
+  } else if (s == Search::Accepted) {
+    refused = alpha < 1.0 ? refused + 1 : 0;
+  }
+  if (s != Search::Failed) return true;
+  // No acceptable point along p: IPOPT would restore feasibility here. After the filter, the l1
+  // merit with a penalty above the multipliers weighs the violation up; its step restarts the filter.
+  if (filter && merit_search(w, f, mu, false, alpha, f_trial) == Search::Accepted) {
+    step_kind = "filter failed: merit";
+    filter_.clear();
+    return true;
+  }
+  line_search_failed(r.elastic_qps > 0, alpha, r);
+  return false;
 }
 
 double SqpSolver::rounding_noise_f(double f) const {

@@ -412,6 +412,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
   const double qp_time_cap = options_.qp.max_time_s;
   int qp_iterations_before = 0;
   const char* step_kind = "";  // how the last step was taken, for print_level
+  bool step_elastic = false;    // ... and whether its QP was the elastic one
   for (int it = 0;; ++it) {
     kkt_residuals(w, lambda, z, r);
     r.objective = f;
@@ -420,9 +421,9 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     if (options_.print_level > 0) {
       if (it == 0 && gauss_newton_fallback_) std::fprintf(stderr, "sqp  restart with the Gauss-Newton Hessian\n");
       if (it == 0) std::fprintf(stderr, "sqp  it  objective      theta      stationarity complement  | qp_it  alpha     elastic  step\n");
-      std::fprintf(stderr, "sqp %3d  %-13.6e  %-9.3e  %-11.3e  %-10.3e | %5d  %-8.2e  %7d  %s\n", it, f,
+      std::fprintf(stderr, "sqp %3d  %-13.6e  %-9.3e  %-11.3e  %-10.3e | %5d  %-8.2e  %7d  %s%s\n", it, f,
                    r.violation, r.res_stationarity, r.res_complementarity, r.qp_iterations - qp_iterations_before,
-                   r.last_step, r.elastic_qps, step_kind);
+                   r.last_step, r.elastic_qps, step_elastic ? "elastic, " : "", step_kind);
       qp_iterations_before = r.qp_iterations;
     }
     if (r.res_stationarity <= options_.tol_stationarity && r.res_equality <= options_.tol_equality &&
@@ -523,115 +524,11 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       r.message = "one real-time iteration";
       return r;
     }
-    if (options_.globalization == SqpGlobalization::FilterLineSearch) {
-      bool taken = false;
-      if (watchdog_left > 0) {
-        // A watchdog iteration: the full step, kept if the filter accepts it against the saved point.
-        w_trial_ = w + p_;
-        // A point beyond the filter's bound on theta ends the watchdog (the model blown up, say).
-        const bool finite = evaluate_point(w_trial_, f_trial) && violation_l1(w_trial_, g_trial_) <= theta_max_;
-        bool f_type = false;
-        const double noise_f = rounding_noise_f(f_wd_), noise_theta = rounding_noise_theta(w_wd_);
-        const double theta_wd = violation_l1(w_wd_, g_wd_);
-        if (finite && filter_accepts(violation_l1(w_trial_, g_trial_), f_trial, theta_wd, f_wd_, grad_wd_.dot(p_wd_),
-                                     1.0, noise_f, noise_theta, f_type)) {
-          watchdog_left = 0;
-          refused = 0;
-          step_kind = elastic ? "elastic, watchdog accepted" : "watchdog accepted";
-          if (!f_type && filter_.size() < filter_.capacity())
-            filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta_wd, f_wd_ - options_.filter_gamma_f * theta_wd});
-          taken = true;
-        } else if (finite && --watchdog_left > 0) {
-          taken = true;  // on trial
-          step_kind = elastic ? "elastic, watchdog trial" : "watchdog trial";
-        } else {
-          // The watchdog failed: back to the saved point, to backtrack along its step.
-          watchdog_left = 0;
-          refused = -10;
-          restore_watchdog_point(w, lambda, z, f);
-        }
-      }
-      if (!taken) {
-        const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
-        Search s = filter_search(w, f, watch, alpha, f_trial, r);
-        step_kind = elastic ? "elastic, filter" : "filter";
-        if (s == Search::FullStepRefused) {
-          // Start the watchdog: save the point and its step, take the full step on trial.
-          save_watchdog_point(w, lambda, z, f);
-          watchdog_left = options_.watchdog_iterations;
-          step_kind = elastic ? "elastic, watchdog start" : "watchdog start";
-          w_trial_ = w + p_;
-          alpha = 1.0;
-          if (!evaluate_point(w_trial_, f_trial) || !(violation_l1(w_trial_, g_trial_) <= theta_max_)) {
-            watchdog_left = 0;
-            refused = -10;
-            s = filter_search(w, f, false, alpha, f_trial, r);
-          }
-        } else if (s == Search::Accepted) {
-          refused = alpha < 1.0 ? refused + 1 : 0;
-        }
-        if (s == Search::Failed) {
-          // No acceptable point along p: IPOPT would restore feasibility here. The l1 merit with a
-          // penalty above the multipliers weighs the violation up; its step restarts the filter.
-          if (merit_search(w, f, mu, false, alpha, f_trial) != Search::Accepted) {
-            line_search_failed(r.elastic_qps > 0, alpha, r);
-            return r;
-          }
-          step_kind = elastic ? "elastic, filter failed: merit" : "filter failed: merit";
-          filter_.clear();
-        }
-      }
-    } else if (options_.globalization == SqpGlobalization::MeritLineSearch) {
-      // The filter's watchdog on the merit (Chamberlain et al.'s original): after refused full
-      // steps, up to watchdog_iterations full steps on trial, the first whose merit is below the
-      // saved point's (with that point's penalty and slope) ends it; else back to the saved point.
-      bool taken = false;
-      if (watchdog_left > 0) {
-        w_trial_ = w + p_;
-        const bool finite = evaluate_point(w_trial_, f_trial);
-        const double merit_trial = finite ? f_trial + mu_wd_ * violation_l1(w_trial_, g_trial_) : kInf;
-        if (finite && merit_trial <= merit_wd_ + options_.armijo * slope_wd_ + noise_wd_) {
-          watchdog_left = 0;
-          refused = 0;
-          step_kind = "watchdog accepted";
-          taken = true;
-        } else if (finite && --watchdog_left > 0) {
-          taken = true;
-          step_kind = "watchdog trial";
-        } else {
-          watchdog_left = 0;
-          refused = -10;
-          restore_watchdog_point(w, lambda, z, f);
-        }
-      }
-      if (!taken) {
-        const bool watch = options_.watchdog_trigger > 0 && refused + 1 >= options_.watchdog_trigger;
-        Search s = merit_search(w, f, mu, watch, alpha, f_trial);
-        step_kind = "merit";
-        if (s == Search::FullStepRefused) {
-          save_watchdog_point(w, lambda, z, f);
-          merit_wd_ = merit_now_;
-          slope_wd_ = slope_now_;
-          noise_wd_ = noise_now_;
-          mu_wd_ = mu;
-          watchdog_left = options_.watchdog_iterations;
-          step_kind = "watchdog start";
-          w_trial_ = w + p_;
-          alpha = 1.0;
-          if (!evaluate_point(w_trial_, f_trial)) {
-            watchdog_left = 0;
-            refused = -10;
-            s = merit_search(w, f, mu, false, alpha, f_trial);
-          }
-        } else if (s == Search::Accepted) {
-          refused = alpha < 1.0 ? refused + 1 : 0;
-        }
-        if (s == Search::Failed) {
-          line_search_failed(r.elastic_qps > 0, alpha, r);
-          return r;
-        }
-      }
+    step_elastic = elastic;
+    if (options_.globalization != SqpGlobalization::FullStep) {
+      if (!line_search_step(w, lambda, z, f, mu, refused, watchdog_left, alpha, f_trial, step_kind, r)) return r;
     } else {
+      step_kind = "full";
       w_trial_ = w + p_;
       if (!evaluate_point(w_trial_, f_trial)) {
         r.status = SolveStatus::EvaluationFailed;

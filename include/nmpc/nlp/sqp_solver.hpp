@@ -383,8 +383,9 @@ class SqpSolver {
   /// The merit line search's watchdog: the saved point's merit, the slope of its step and the
   /// merit's rounding noise, for the penalty mu_wd_ of that step.
   double merit_wd_ = 0.0, slope_wd_ = 0.0, noise_wd_ = 0.0, mu_wd_ = 0.0;
-  /// The watchdog's saved point: the iterate, its multipliers, evaluations and QP step.
-  void save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f);
+  /// The watchdog's saved point: the iterate, its multipliers, evaluations and QP step (and, for
+  /// the merit search, merit_now_, slope_now_, noise_now_ with the penalty mu).
+  void save_watchdog_point(const Vector& w, const Vector& lambda, const Vector& z, double f, double mu);
   /// Back to the watchdog's saved point: w, the multipliers, f, the constraints, the gradient, the
   /// step and the QP's multipliers.
   void restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f);
@@ -393,6 +394,17 @@ class SqpSolver {
   /// below min_step; FullStepRefused (only with full_step_only) when alpha = 1 was not acceptable.
   Search merit_search(const Vector& w, double f, double& mu, bool full_step_only, double& alpha, double& f_trial);
   double merit_now_ = 0.0, slope_now_ = 0.0, noise_now_ = 0.0;
+  /// The watchdog's full step w + p_ into w_trial_, f_trial: false where the model is not finite
+  /// there or (filter) the violation is beyond the filter's bound, which ends the watchdog.
+  bool watchdog_full_step(const Vector& w, double& f_trial);
+  /// The globalization's test of the watchdog's full step against the saved point: the filter's
+  /// (a theta-type point puts the saved one in the filter) or Armijo's on the saved merit.
+  bool watchdog_accepts(double f_trial);
+  /// One line-search step from w along p_ with the watchdog (filter or merit): alpha, f_trial and
+  /// w_trial_, g_trial_ on return true; false with r's failure set. refused and watchdog_left are
+  /// the watchdog's state across iterations; step_kind names the step for print_level.
+  bool line_search_step(Vector& w, Vector& lambda, Vector& z, double& f, double& mu, int& refused,
+                        int& watchdog_left, double& alpha, double& f_trial, const char*& step_kind, SqpResult& r);
   /// The outcome of a failed line search: Infeasible when the solve needed an elastic QP, else
   /// NumericalFailure.
   void line_search_failed(bool after_elastic, double alpha, SqpResult& r) const;
