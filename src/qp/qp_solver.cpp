@@ -26,12 +26,11 @@ void OcpQpSolver::setup(const OcpQpDims& dims) {
     Index dense_variables = 0;
     for (Index nu : dims.nu) dense_variables += nu;
     kind_ = dims.x0_fixed && dense_variables <= kAutoCondensedVariables ? QpSolverKind::Condensed : QpSolverKind::Riccati;
+    fallback_ = kind_ == QpSolverKind::Condensed;
   }
-  if (kind_ == QpSolverKind::Riccati) {
-    riccati_.setup(dims);
-  } else {
-    condensed_.setup(dims);
-  }
+  fallback_solves_ = 0;
+  if (kind_ == QpSolverKind::Riccati || fallback_) riccati_.setup(dims);
+  if (kind_ == QpSolverKind::Condensed) condensed_.setup(dims);
 }
 
 }  // namespace nmpc

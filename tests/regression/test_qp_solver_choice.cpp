@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
 #include <string>
 
 namespace nmpc {
@@ -74,6 +75,39 @@ TEST(QpSolverChoice, RealTimeIterationCondensedInThePreparationMatchesRiccati) {
       std::printf("%s: condensed vs riccati inputs within %.2e scaled\n", name.c_str(), diff);
     }
   }
+}
+
+// Condensing an unstable linearization can leave a dense QP that the condensed interior point does
+// not solve in its iteration cap, where the Riccati recursion does: the Monte Carlo VdP start 143
+// (tests/regression/test_faults.cpp, x0 = (1.55, -5.09)) fails its first step with condensing
+// alone. Auto, which condenses here (N nu = 10), falls back to the Riccati recursion on such a QP:
+// its closed loop solves every step, as Riccati's does, with the same inputs up to the SQP's
+// tolerance.
+TEST(QpSolverChoice, AutoFallsBackToRiccatiWhereACondensedQpFails) {
+  Scenario s = test::load_example("vdp.toml");
+  s.steps = 3;
+  s.controller.initial_guess = InitialGuess::Shift;
+  std::mt19937 rng(2026);  // the Monte Carlo's draws, up to its trial 143
+  std::uniform_real_distribution<double> U(-6.0, 6.0);
+  for (int trial = 0; trial <= 143; ++trial) {
+    const double x1 = U(rng), x2 = U(rng);
+    s.x0 << x1, x2;
+  }
+  const ClosedLoopLog riccati = run(s, Method::MultipleShooting, QpSolverKind::Riccati);
+  const ClosedLoopLog condensed = run(s, Method::MultipleShooting, QpSolverKind::Condensed);
+  const ClosedLoopLog automatic = run(s, Method::MultipleShooting, QpSolverKind::Auto);
+  ASSERT_EQ(riccati.steps(), s.steps);
+  ASSERT_EQ(automatic.steps(), s.steps);
+  ASSERT_FALSE(condensed.status.empty());
+  EXPECT_NE(condensed.status[0], "ok");  // the QP that needs the fallback is still there
+  for (int k = 0; k < s.steps; ++k) {
+    EXPECT_EQ(riccati.status[k], "ok") << "step " << k;
+    EXPECT_EQ(automatic.status[k], "ok") << "step " << k;
+  }
+  const double diff = max_scaled_input_difference({record(riccati), record(automatic)});
+  EXPECT_LT(diff, 1e-9);
+  std::printf("far VdP start: auto vs riccati inputs within %.2e scaled; condensed alone: %s\n", diff,
+              condensed.status[0].c_str());
 }
 
 // Auto decides at setup from the dense QP's size (x_0 fixed, sum of nu <= 30); words are checked.

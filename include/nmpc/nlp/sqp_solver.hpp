@@ -179,11 +179,11 @@ struct SqpOptions {
   bool qp_warm_start = true;
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
   /// Which solver the QP subproblems go to (the elastic QP always to RiccatiIpm): the Riccati
-  /// recursion, full condensing, or Auto: condensing when the dense QP has at most 30 variables
-  /// (N nu), where it was faster in closed loop (the CSTR's step 26-33%; docs/qp_kernels.md).
-  /// Riccati by default: with Auto the Monte Carlo VdP starts (tests/regression/test_faults.cpp)
-  /// fell below the 99.5% of IPOPT's steps that the SQP must solve (1219 of 1226).
-  QpSolverKind qp_solver = QpSolverKind::Riccati;
+  /// recursion, full condensing, or Auto (the default): condensing when the dense QP has at most
+  /// 30 variables (N nu), where it was faster in closed loop (VdP ms/sqp 14%, CSTR 18%;
+  /// docs/qp_kernels.md), with the Riccati recursion where a condensed solve fails (the Monte
+  /// Carlo VdP starts of tests/regression/test_faults.cpp: the same statuses as Riccati alone).
+  QpSolverKind qp_solver = QpSolverKind::Auto;
   /// Inexact QPs far from a solution: with r the iterate's largest KKT residual, each QP's four
   /// tolerances are clamp(qp_tolerance_factor x r^2, qp.tol_*, qp_tolerance_max), so the early
   /// QPs stop after fewer interior-point iterations and those near a solution (r <= 3e-4 with the

@@ -22,7 +22,10 @@ enum class QpSolverKind {
   Riccati,    ///< RiccatiIpm: the stage-wise Riccati recursion
   Condensed,  ///< CondensedIpm: the states eliminated, a dense interior point (x_0 fixed only)
   /// Chosen at setup from the sizes: Condensed when x_0 is fixed and the dense QP has at most
-  /// kAutoCondensedVariables variables (sum of nu), else Riccati (docs/qp_kernels.md).
+  /// kAutoCondensedVariables variables (sum of nu), else Riccati (docs/qp_kernels.md). Where it
+  /// condenses, a solve that ends without an answer or a certificate (MaxIterations,
+  /// NumericalFailure, Failed: a dense QP made ill-conditioned by condensing an unstable
+  /// linearization) is solved again, cold, by the Riccati recursion, set up beside it.
   Auto,
 };
 /// Auto's bound on the condensed QP's variables: measured in closed loop, condensing was faster
@@ -41,10 +44,12 @@ class OcpQpSolver {
   /// Auto picks its solver here; kind() then names it.
   void setup(const OcpQpDims& dims);
   RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution) {
-    return kind_ == QpSolverKind::Riccati ? riccati_.solve(qp, solution) : condensed_.solve(qp, solution);
+    if (kind_ == QpSolverKind::Riccati) return riccati_.solve(qp, solution);
+    return or_riccati(condensed_.solve(qp, solution), qp, solution);
   }
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
-    return kind_ == QpSolverKind::Riccati ? riccati_.solve_warm(qp, solution) : condensed_.solve_warm(qp, solution);
+    if (kind_ == QpSolverKind::Riccati) return riccati_.solve_warm(qp, solution);
+    return or_riccati(condensed_.solve_warm(qp, solution), qp, solution);
   }
   /// The real-time iteration's preparation: condenses what does not depend on x0 (CondensedIpm::
   /// prepare); nothing for Riccati, whose factors depend on the interior point's iterates.
@@ -54,7 +59,7 @@ class OcpQpSolver {
   /// The feedback: solve (warm or cold) the QP whose matrices prepare() saw, for its current
   /// x0 and vectors. Riccati: solve() / solve_warm().
   RiccatiIpmResult solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
-    if (kind_ == QpSolverKind::Condensed) return condensed_.solve_prepared(qp, solution, warm);
+    if (kind_ == QpSolverKind::Condensed) return or_riccati(condensed_.solve_prepared(qp, solution, warm), qp, solution);
     return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
   }
   void set_time_limit(double seconds) {
@@ -67,10 +72,27 @@ class OcpQpSolver {
   }
   /// The solver in use (Auto before setup()).
   QpSolverKind kind() const { return kind_; }
+  /// Whether Auto condensed with the Riccati recursion as its fallback.
+  bool riccati_fallback() const { return fallback_; }
+  /// How many solves the fallback took over since setup().
+  long fallback_solves() const { return fallback_solves_; }
   const RiccatiIpmOptions& options() const { return riccati_.options(); }
 
  private:
+  /// Auto's fallback: the Riccati recursion's cold solve where the condensed one ended short of
+  /// an answer, a certificate or the time limit; its iterations are added to the condensed ones.
+  RiccatiIpmResult or_riccati(const RiccatiIpmResult& condensed, const OcpQp& qp, OcpQpSolution& solution) {
+    if (!fallback_ || (condensed.status != SolveStatus::MaxIterations &&
+                       condensed.status != SolveStatus::NumericalFailure && condensed.status != SolveStatus::Failed))
+      return condensed;
+    ++fallback_solves_;
+    RiccatiIpmResult r = riccati_.solve(qp, solution);
+    r.iterations += condensed.iterations;
+    return r;
+  }
   QpSolverKind kind_;
+  bool fallback_ = false;
+  long fallback_solves_ = 0;
   RiccatiIpm riccati_;
   CondensedIpm condensed_;
 };
