@@ -87,6 +87,26 @@ std::string SqpOptions::validate() const {
   if (!positive(qp_tolerance_max)) return "SqpOptions: qp_tolerance_max must be > 0";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
+  // A QP's residuals become the NLP's at the next iterate: QPs solved more loosely than the SQP's
+  // own tolerance leave it stalled above that tolerance until the iteration cap (seen: VdP with
+  // QPs to 1e-6, every step 50 iterations and max_iterations).
+  const struct {
+    const char* name;
+    double qp_tol, sqp_tol;
+  } pairs[] = {{"stationarity", qp.tol_stationarity, tol_stationarity},
+               {"equality", qp.tol_equality, tol_equality},
+               {"inequality", qp.tol_inequality, tol_inequality},
+               {"complementarity", qp.tol_complementarity, tol_complementarity}};
+  for (const auto& p : pairs) {
+    if (p.qp_tol > p.sqp_tol) {
+      char text[200];
+      std::snprintf(text, sizeof text,
+                    "SqpOptions: qp.tol_%s (%.3g) must not exceed tol_%s (%.3g): the SQP cannot converge past its "
+                    "QPs' tolerance",
+                    p.name, p.qp_tol, p.name, p.sqp_tol);
+      return text;
+    }
+  }
   return {};
 }
 

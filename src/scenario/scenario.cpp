@@ -907,10 +907,11 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.gauss_newton_restart = in.boolean("sqp.gauss_newton_restart", false, sq.gauss_newton_restart);
   sq.newton_near_solution = in.real("sqp.newton_near_solution", false, sq.newton_near_solution);
   sq.print_level = static_cast<int>(in.integer("sqp.print_level", false, sq.print_level));
-  // The SQP's QP subproblems: RiccatiIpm with tolerances below the SQP's (1e-10 by default).
+  // The SQP's QP subproblems: tolerances at most the SQP's (SqpOptions::validate), 1e-10 by
+  // default or the SQP's own where that is tighter.
   sq.qp_warm_start = in.boolean("sqp.qp.warm_start", false, sq.qp_warm_start);
   sq.qp.max_iterations = static_cast<int>(in.integer("sqp.qp.max_iterations", false, sq.qp.max_iterations));
-  const double sqp_qp_tol = in.real("sqp.qp.tolerance", false, sq.qp.tol_stationarity);
+  const double sqp_qp_tol = in.real("sqp.qp.tolerance", false, std::min(sq.qp.tol_stationarity, sqp_tol));
   sq.qp.tol_stationarity = sq.qp.tol_equality = sq.qp.tol_inequality = sq.qp.tol_complementarity = sqp_qp_tol;
   sq.qp_solver = word("sqp.qp.solver", to_string(sq.qp_solver), parse_qp_solver);
   sq.qp_tolerance_factor = in.real("sqp.qp.tolerance_factor", false, sq.qp_tolerance_factor);

@@ -104,6 +104,11 @@ TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
       {"soc_decrease", [](SqpOptions& o) { o.soc_decrease = 1.0; }},
       {"min_eigenvalue_relative", [](SqpOptions& o) { o.min_eigenvalue_relative = -1e-8; }},
       {"qp: RiccatiIpmOptions: step_fraction", [](SqpOptions& o) { o.qp.step_fraction = 1.0; }},
+      // QPs looser than the SQP: it would stall above its tolerance.
+      {"qp.tol_stationarity (1e-06) must not exceed tol_stationarity (1e-08)",
+       [](SqpOptions& o) { o.qp.tol_stationarity = 1e-6; }},
+      {"qp.tol_complementarity (1e-10) must not exceed tol_complementarity (1e-11)",
+       [](SqpOptions& o) { o.tol_complementarity = 1e-11; }},
   };
   for (const auto& [field, spoil] : cases) {
     SqpOptions o;
