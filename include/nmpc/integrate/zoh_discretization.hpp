@@ -5,7 +5,9 @@
 //
 // The matrix exponential is computed by scaling and squaring with a [6/6] Pade approximant, in
 // workspaces sized at construction: discretize() allocates nothing. discretize() runs it on the
-// nx x nx blocks of the 2 nx matrix (its powers keep the block structure): 8 times fewer flops.
+// nx x nx blocks of the 2 nx matrix (its powers keep the block structure): 8 times fewer flops;
+// for nx 2 .. 6 on fixed-size blocks with an unrolled LU (the CSTR's successive linearization
+// 62.4 -> 54.5 us per step, VdP 9.1 -> 8.7).
 //
 //     ZohDiscretization zoh(nx, nu);
 //     zoh.discretize(A, B, e, Ts, Ad, Bd, fd);

@@ -51,7 +51,7 @@ TEST(ZohDiscretization, IntegratorChainAndRotationMatchClosedForms) {
 TEST(ZohDiscretization, RandomAffineModelsMatchAFineSimulation) {
   std::mt19937 rng(5);
   std::normal_distribution<double> n01;
-  for (int nx : {1, 3, 5}) {
+  for (int nx : {1, 2, 3, 4, 5, 6, 7}) {  // the fixed-size blocks (2 .. 6) and the general ones
     const int nu = 2;
     ZohDiscretization zoh(nx, nu);
     for (int trial = 0; trial < 5; ++trial) {
@@ -85,7 +85,7 @@ TEST(ZohDiscretization, RandomAffineModelsMatchAFineSimulation) {
 TEST(ZohDiscretization, BlockExponentialEqualsTheFullOne) {
   std::mt19937 rng(17);
   std::normal_distribution<double> n01;
-  for (int nx : {1, 2, 3, 5, 8}) {
+  for (int nx : {1, 2, 3, 4, 5, 6, 8}) {
     const int nu = 2;
     ZohDiscretization zoh(nx, nu);
     for (double size : {1e-3, 0.3, 3.0, 30.0, 1e3}) {
