@@ -74,7 +74,7 @@ void SqpSolver::build_qp(const Vector& w) {
       Hz_.noalias() = T_[k].transpose() * HT_;
       gz_.noalias() = T_[k].transpose() * gy_;
     }
-    clip(Hz_, V_z_, work_z_, llt_z_);
+    clip(Hz_, V_z_, work_z_);
     qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
     qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nv_, nx_);
     qp_.R[k] = Hz_.bottomRightCorner(nv_, nv_);
@@ -131,7 +131,7 @@ void SqpSolver::build_qp(const Vector& w) {
   }
   const Index soN = nlp_.state_offset(N_);
   Hn_ = nlp_.hessian_block(N_);
-  clip(Hn_, V_n_, work_n_, llt_n_);
+  clip(Hn_, V_n_, work_n_);
   qp_.Q[N_].topLeftCorner(nx_, nx_) = Hn_;
   qp_.q[N_].head(nx_) = grad_.segment(soN, nx_);
   for (std::size_t i = 0; i < bx_[N_].size(); ++i) {
@@ -263,11 +263,13 @@ void SqpSolver::expand_step() {
   }
   for (int k = 0; k < N_; ++k) {
     const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
-    zz_.head(nx_) = sol_.x[k].head(nx_);
-    zz_.tail(nv_) = sol_.u[k];
-    dy_ = t_[k];
-    dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k, ds_k)
-    p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
+    if (nc_ > 0) {  // collocation states: dy = T (dx, dv) + t
+      zz_.head(nx_) = sol_.x[k].head(nx_);
+      zz_.tail(nv_) = sol_.u[k];
+      dy_ = t_[k];
+      dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k, ds_k)
+      p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
+    }
     p_.segment(co, nv_) = sol_.u[k];
     for (std::size_t i = 0; i < bu_[k].size(); ++i)
       z_qp_[co + bu_[k][i]] = sol_.lam_ubu[k][static_cast<Index>(i)] - sol_.lam_lbu[k][static_cast<Index>(i)];
@@ -277,10 +279,12 @@ void SqpSolver::expand_step() {
       z_qp_[so + nx_ + bc_[k][j]] = sol_.lam_ug[k][row] - sol_.lam_lg[k][row];
     }
     // Multipliers of the eliminated rows: K' lambda_k = [-(H_y dy + grad_y + z)_c; -pi_k].
-    const auto Hy = nlp_.hessian_block(k);
-    gy_ = grad_.segment(so, ns_);
-    gy_.noalias() += Hy * dy_;
-    rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
+    if (nc_ > 0) {
+      const auto Hy = nlp_.hessian_block(k);
+      gy_ = grad_.segment(so, ns_);
+      gy_.noalias() += Hy * dy_;
+      rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
+    }
     rc_.tail(nx_) = -sol_.pi[k].head(nx_);
     // General rows act on the eliminated unknowns too: rc -= [J_c, J_next]' m.
     const int ngk = general_rows(k);

@@ -1,5 +1,7 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
+#include "qp/detail/small_dense.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -67,12 +69,12 @@ void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work, double r
 
 }  // namespace detail
 
-void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt) {
-  // Cheap test first: H - e I positive definite means every eigenvalue is above e already.
+void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work) {
+  // Cheap test first: H - e I positive definite means every eigenvalue is above e already. A
+  // plain-loop Cholesky: Eigen's LLT on a dynamic 3 x 3 block cost 8 times the arithmetic.
   work = H;
   work.diagonal().array() -= options_.min_eigenvalue;
-  llt.compute(work);
-  if (llt.info() == Eigen::Success) return;
+  if (detail::small::potrf_lower(work.rows(), work.rows(), work.data(), work.rows())) return;
   blocks_indefinite_ = true;
   if (!regularize_blocks_) return;
   detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);

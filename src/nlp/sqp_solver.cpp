@@ -1,7 +1,6 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
 #include "detail/sqp_internal.hpp"
-#include "core/detail/initialized_llt.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -248,8 +247,6 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   gy_.setZero(ns_);
   gz_.setZero(nz_);
   zz_.setZero(nz_);
-  llt_z_ = detail::initialized_llt(nz_);
-  llt_n_ = detail::initialized_llt(nx_);
   V_z_.setZero(nz_, nz_);
   work_z_.setZero(nz_, nz_);
   V_n_.setZero(nx_, nx_);

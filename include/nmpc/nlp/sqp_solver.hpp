@@ -275,7 +275,9 @@ class SqpSolver {
   void kkt_residuals(const Vector& w, const Vector& lambda, const Vector& z, SqpResult& r);
   double violation_l1(const Vector& w, const Vector& g) const;
   void build_qp(const Vector& w);
-  void clip(Matrix& H, Matrix& V, Matrix& work, Eigen::LLT<Matrix>& llt);
+  /// H made positive definite in place (eigenvalues below min_eigenvalue raised), V and work
+  /// workspaces of H's size; sets blocks_indefinite_ where it had to.
+  void clip(Matrix& H, Matrix& V, Matrix& work);
   void expand_step();
   /// The QP's tolerances for the iterate whose KKT residuals r holds (qp_tolerance_factor);
   /// nullptr, or a real-time iteration: qp.tol_*.
@@ -343,7 +345,6 @@ class SqpSolver {
   OcpQp qp_;
   OcpQpSolution sol_;
   OcpQpSolver ipm_;
-  Eigen::LLT<Matrix> llt_z_, llt_n_;
   Matrix V_z_, V_n_, work_z_, work_n_;
 
   // Elastic mode: the relaxed QP (stage k's inputs [v_k; e+; e-], one slack pair per general row
