@@ -35,7 +35,47 @@ inline void axpy(Index n, double a, const double* x, double* y) {
   for (Index i = 0; i < n; ++i) y[i] += a * x[i];
 }
 
+// Stage sizes for the condensing recursions: NX, NU >= 0 fix every stage's nx and the inner
+// stages' nu (the terminal stage has none), so that the loops over them have constant trip
+// counts and unroll; -1 reads them from the dims. As RiccatiIpm's size-specialized kernels: at
+// the paper's sizes the run-time loops cost several times their arithmetic.
+template <int NX, int NU>
+struct CondenseSizes {
+  static constexpr int nx = NX, nu = NU;
+};
+constexpr int kCondenseMinNx = 2, kCondenseMaxNx = 6, kCondenseMaxNu = 3;
+
+// The kind of uniform dims (every nx equal, nu equal on stages 0..N-1, none at N) in the
+// specialized range: 1 + (nx - 2) * 3 + (nu - 1); 0 for any other dims (the run-time sizes).
+int condense_kind(const OcpQpDims& d) {
+  const Index nx = d.nx[0], nu = d.N > 0 ? d.nu[0] : 0;
+  if (nx < kCondenseMinNx || nx > kCondenseMaxNx || nu < 1 || nu > kCondenseMaxNu || d.nu[d.N] != 0) return 0;
+  for (Index k = 0; k <= d.N; ++k)
+    if (d.nx[k] != nx || (k < d.N && d.nu[k] != nu)) return 0;
+  return 1 + static_cast<int>((nx - kCondenseMinNx) * kCondenseMaxNu + (nu - 1));
+}
+
+// Calls f(CondenseSizes<NX, NU>{}) for the kind (CondenseSizes<-1, -1> for kind 0).
+template <int Kind = 1, class F>
+void dispatch_condense(int kind, F&& f) {
+  if constexpr (Kind > (kCondenseMaxNx - kCondenseMinNx + 1) * kCondenseMaxNu) {
+    f(CondenseSizes<-1, -1>{});
+  } else {
+    if (kind == Kind) {
+      f(CondenseSizes<kCondenseMinNx + (Kind - 1) / kCondenseMaxNu, 1 + (Kind - 1) % kCondenseMaxNu>{});
+      return;
+    }
+    dispatch_condense<Kind + 1>(kind, std::forward<F>(f));
+  }
+}
+
 inline double dot(Index n, const double* x, const double* y) {
+  if (n <= 8) {  // stage sizes: one chain, unrolled where n is a compile-time constant
+    double s = 0.0;
+    NMPC_UNROLL
+    for (Index i = 0; i < n; ++i) s += x[i] * y[i];
+    return s;
+  }
   double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
   Index i = 0;
   for (; i + 4 <= n; i += 4) {
@@ -238,6 +278,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
     nu_max_ = std::max(nu_max_, dims.nu[k]);
   }
   n_ = ou_[N + 1];
+  size_kind_ = condense_kind(dims);
   nb_ = ob_[N + 1];
   nr_ = orow_[N + 1];
   ni_ = nb_ + nr_;
@@ -315,7 +356,28 @@ void CondensedIpm::condense(const OcpQp& qp) {
 // The part that does not read x0, b, q, r or the bounds: Gamma, H, the rows of G and their
 // leading zeros, and the matrices' share of the cost scale.
 void CondensedIpm::condense_matrices(const OcpQp& qp) {
+  dispatch_condense(size_kind_, [&](auto sizes) { condense_matrices_sized<decltype(sizes)>(qp); });
+}
+
+template <class Sizes>
+void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
   const Index N = dims_.N, n = n_;
+  // Stage k's sizes: compile-time constants where Sizes fixes them.
+  auto nx_of = [&](Index k) -> Index {
+    if constexpr (Sizes::nx >= 0) {
+      (void)k;
+      return Sizes::nx;
+    } else {
+      return dims_.nx[k];
+    }
+  };
+  auto nu_of = [&](Index k) -> Index {
+    if constexpr (Sizes::nu >= 0) {
+      return k < N ? Sizes::nu : 0;
+    } else {
+      return dims_.nu[k];
+    }
+  };
   matrix_scale_ = 1.0;
   auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
   for (Index k = 0; k <= N; ++k) {
@@ -323,7 +385,7 @@ void CondensedIpm::condense_matrices(const OcpQp& qp) {
   }
   double* gam = gamma_.data();
   for (Index k = 0; k < N; ++k) {
-    const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1], nu = dims_.nu[k], m = ou_[k];
+    const Index nx = nx_of(k), nx1 = nx_of(k + 1), nu = nu_of(k), m = ou_[k];
     const double* A = qp.A[k].data();
     double* g1 = gam + og_[k + 1];  // nx1 x (m + nu)
     std::fill(g1, g1 + nx1 * m, 0.0);
@@ -335,7 +397,7 @@ void CondensedIpm::condense_matrices(const OcpQp& qp) {
   double* Wn = w_next_.data();
   double* Wk = w_now_.data();
   for (Index k = N; k >= 0; --k) {
-    const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k], m = ou_[k];
+    const Index nx = nx_of(k), nu = nu_of(k), o = ou_[k], m = ou_[k];
     const Matrix& Q = qp.Q[k];
     const Matrix& R = qp.R[k];
     const double* S = qp.S[k].data();
@@ -345,7 +407,7 @@ void CondensedIpm::condense_matrices(const OcpQp& qp) {
       for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] = 0.5 * (R(i, j) + R(j, i));
     }
     if (k < N) {
-      const Index nx1 = dims_.nx[k + 1];
+      const Index nx1 = nx_of(k + 1);
       const double* A = qp.A[k].data();
       const double* B = qp.B[k].data();
       double* WA = wa_.data();
@@ -395,7 +457,7 @@ void CondensedIpm::condense_matrices(const OcpQp& qp) {
   double* GT = g_rows_t_.data();
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
-    const Index nx = dims_.nx[k], nu = dims_.nu[k], o = ou_[k];
+    const Index nx = nx_of(k), nu = nu_of(k), o = ou_[k];
     for (Index i = 0; i < dims_.nbu[k]; ++i) idx_u_[ob_[k] + i] = o + qp.idxbu[ku][static_cast<std::size_t>(i)];
     const double* Gk = gam + og_[k];
     const Index nbx = k > 0 ? dims_.nbx[k] : 0;

@@ -94,6 +94,8 @@ class CondensedIpm {
   bool same_dims(const OcpQpDims& d) const;
   void condense(const OcpQp& qp);           // condense_matrices + condense_vectors
   void condense_matrices(const OcpQp& qp);  // Gamma, H, rows of G (x0-independent)
+  template <class Sizes>
+  void condense_matrices_sized(const OcpQp& qp);  // at compile-time (nx, nu) where Sizes fixes them
   void condense_vectors(const OcpQp& qp);   // free response, g, row bounds
   void init_cold();
   void init_warm(const OcpQpSolution& guess);
@@ -119,6 +121,7 @@ class CondensedIpm {
   Index nr_ = 0;  // general rows of the dense QP
   Index ni_ = 0;  // nb_ + nr_
   Index nx_max_ = 0, nu_max_ = 0;
+  int size_kind_ = 0;  // 0: stage sizes at run time; else the compile-time (nx, nu) of uniform dims
   // Per stage: offset of u_k in U (N + 2 entries, the last is n_), of x_k in the state arrays,
   // of Gamma_k in gamma_, of stage k's box rows and of its general rows (state boxes first).
   std::vector<Index> ou_, ox_, og_, ob_, orow_;

@@ -129,7 +129,7 @@ TEST(CondensedIpm, UnconstrainedLqIsOneStepAndMatchesRiccati) {
 // Hessians with every variable boxed.
 TEST(CondensedIpm, AgreesWithRiccatiOnRandomFamilies) {
   std::mt19937 rng(21);
-  int compared = 0, semidefinite = 0, state_bounded = 0;
+  int compared = 0, semidefinite = 0, state_bounded = 0, fixed_sizes = 0;
   long it_riccati = 0, it_condensed = 0;
   for (int n = 0; n < 450; ++n) {
     RandomQpSpec sp;
@@ -163,16 +163,25 @@ TEST(CondensedIpm, AgreesWithRiccatiOnRandomFamilies) {
     Index nbx = 0;
     for (Index k = 1; k <= qp.dims.N; ++k) nbx += qp.dims.nbx[k];
     state_bounded += nbx > 0 ? 1 : 0;
+    // Uniform dims with nx 2..6, nu 1..3 and no terminal input take the condensing at
+    // compile-time sizes; the others the run-time sizes: both must be compared.
+    bool uniform = qp.dims.nu[qp.dims.N] == 0 && qp.dims.nx[0] >= 2 && qp.dims.nx[0] <= 6 && qp.dims.nu[0] >= 1 &&
+                   qp.dims.nu[0] <= 3;
+    for (Index k = 0; k <= qp.dims.N; ++k)
+      uniform = uniform && qp.dims.nx[k] == qp.dims.nx[0] && (k == qp.dims.N || qp.dims.nu[k] == qp.dims.nu[0]);
+    fixed_sizes += uniform ? 1 : 0;
     it_riccati += p.riccati.iterations;
     it_condensed += p.condensed.iterations;
   }
-  std::printf("[ cond    ] %d compared (%d semidefinite, %d state-bounded); mean iterations "
-              "riccati %.2f condensed %.2f\n",
-              compared, semidefinite, state_bounded, static_cast<double>(it_riccati) / compared,
+  std::printf("[ cond    ] %d compared (%d semidefinite, %d state-bounded, %d at compile-time sizes); mean "
+              "iterations riccati %.2f condensed %.2f\n",
+              compared, semidefinite, state_bounded, fixed_sizes, static_cast<double>(it_riccati) / compared,
               static_cast<double>(it_condensed) / compared);
   EXPECT_GE(compared, 430);
   EXPECT_GE(semidefinite, 140);
   EXPECT_GE(state_bounded, 350);
+  EXPECT_GE(fixed_sizes, 40);
+  EXPECT_GE(compared - fixed_sizes, 200);
   EXPECT_LT(it_condensed, 2 * it_riccati);  // the same method: comparable iteration counts
 }
 
