@@ -163,7 +163,7 @@ bool zoh_blocks_fixed(const Eigen::Ref<const Matrix>& A, double Ts, Matrix& E11,
 
 bool ZohDiscretization::zoh_exponential(const Eigen::Ref<const Matrix>& A, double Ts) {
   // Dynamic-size Eigen products of 2 x 2 blocks cost more in dispatch than in flops: the small
-  // sizes take fixed-size blocks (the CSTR's successive linearization, nx = 2: see the header).
+  // sizes take fixed-size blocks (the CSTR's successive linearization, nx = 3: see the header).
   switch (nx_) {
     case 2: return zoh_blocks_fixed<2>(A, Ts, E11_, E12_);
     case 3: return zoh_blocks_fixed<3>(A, Ts, E11_, E12_);

@@ -28,7 +28,6 @@ void OcpQpSolver::setup(const OcpQpDims& dims) {
     kind_ = dims.x0_fixed && dense_variables <= kAutoCondensedVariables ? QpSolverKind::Condensed : QpSolverKind::Riccati;
     fallback_ = kind_ == QpSolverKind::Condensed;
   }
-  fallback_solves_ = 0;
   if (kind_ == QpSolverKind::Riccati || fallback_) riccati_.setup(dims);
   if (kind_ == QpSolverKind::Condensed) condensed_.setup(dims);
 }

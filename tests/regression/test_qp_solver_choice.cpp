@@ -117,6 +117,8 @@ TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
     EXPECT_EQ(solver.kind(), QpSolverKind::Auto);
     OcpQpDims dims = OcpQpDims::uniform(N, 2, nu, x0_fixed);
     solver.setup(dims);
+    // Auto's condensing keeps the Riccati recursion as its fallback; a chosen Riccati needs none.
+    EXPECT_EQ(solver.riccati_fallback(), solver.kind() == QpSolverKind::Condensed);
     return solver.kind();
   };
   EXPECT_EQ(chosen(10, 1, true), QpSolverKind::Condensed);  // VdP
@@ -127,6 +129,8 @@ TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
   EXPECT_EQ(parse_qp_solver(to_string(QpSolverKind::Condensed)), QpSolverKind::Condensed);
   EXPECT_THROW(parse_qp_solver("dense"), SetupError);
   OcpQpSolver condensed(QpSolverKind::Condensed);
+  condensed.setup(OcpQpDims::uniform(10, 2, 1, true));
+  EXPECT_FALSE(condensed.riccati_fallback());  // condensing by request: no fallback
   EXPECT_THROW(condensed.setup(OcpQpDims::uniform(10, 2, 1, false)), SetupError);
 }
 

@@ -74,8 +74,6 @@ class OcpQpSolver {
   QpSolverKind kind() const { return kind_; }
   /// Whether Auto condensed with the Riccati recursion as its fallback.
   bool riccati_fallback() const { return fallback_; }
-  /// How many solves the fallback took over since setup().
-  long fallback_solves() const { return fallback_solves_; }
   const RiccatiIpmOptions& options() const { return riccati_.options(); }
 
  private:
@@ -85,14 +83,12 @@ class OcpQpSolver {
     if (!fallback_ || (condensed.status != SolveStatus::MaxIterations &&
                        condensed.status != SolveStatus::NumericalFailure && condensed.status != SolveStatus::Failed))
       return condensed;
-    ++fallback_solves_;
     RiccatiIpmResult r = riccati_.solve(qp, solution);
     r.iterations += condensed.iterations;
     return r;
   }
   QpSolverKind kind_;
   bool fallback_ = false;
-  long fallback_solves_ = 0;
   RiccatiIpm riccati_;
   CondensedIpm condensed_;
 };
