@@ -90,7 +90,16 @@ class NlpIpoptController final : public detail::ControllerBase {
 
   void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) override {
     nlp_->set_initial_state(x, u_prev);
-    nlp_->initial_guess(options_.initial_guess, have_solution() ? &result_.w : nullptr, w0_);
+    solve_from(options_.initial_guess, out);
+    if (worth_a_rollout(options_, out)) {
+      const int first_iterations = out.iterations;
+      solve_from(InitialGuess::Rollout, out);
+      out.iterations += first_iterations;
+    }
+  }
+
+  void solve_from(InitialGuess guess, ControlStep& out) {
+    nlp_->initial_guess(guess, have_solution() ? &result_.w : nullptr, w0_);
     ipopt_.solve(*nlp_, w0_, result_);
     out.status = result_.status;
     out.iterations = result_.iterations;

@@ -31,15 +31,25 @@ class SqpController final : public detail::ControllerBase {
 
   void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) override {
     nlp_->set_initial_state(x, u_prev);
-    nlp_->initial_guess(options_.initial_guess, have_solution() ? &w_prev_ : nullptr, w_);
-    if (options_.initial_guess == InitialGuess::Shift && have_solution()) {
+    solve_from(options_.initial_guess, out);
+    if (worth_a_rollout(options_, out)) {
+      const int first_iterations = out.iterations;
+      solve_from(InitialGuess::Rollout, out);
+      out.iterations += first_iterations;
+    }
+  }
+
+  void solve_from(InitialGuess guess, ControlStep& out) {
+    const bool shifted = guess == InitialGuess::Shift && have_solution();
+    nlp_->initial_guess(guess, have_solution() ? &w_prev_ : nullptr, w_);
+    if (shifted) {
       sqp_.shift_multipliers(lambda_prev_, z_prev_, lambda_, z_);
     } else {
       lambda_.setZero();
       z_.setZero();
     }
     // A real-time iteration tracks the last solution; without one, converge first.
-    sqp_.set_real_time_iteration(options_.sqp.real_time_iteration && have_solution());
+    sqp_.set_real_time_iteration(options_.sqp.real_time_iteration && shifted);
     result_ = sqp_.solve(w_, lambda_, z_);
     out.status = result_.status;
     out.iterations = result_.iterations;

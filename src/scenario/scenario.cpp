@@ -39,7 +39,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference", "scaling"}},
+            "retry_from_rollout", "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference", "scaling"}},
       {"scaling", {"mode", "x", "u"}},
       {"reference", {"changes", "file"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
@@ -841,6 +841,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   c.method = word("method", "multiple-shooting", parse_method);
   c.solver = word("solver", to_string(default_solver(c.method)), parse_solver);
   c.initial_guess = word("initial_guess", "shift", parse_initial_guess);
+  // The retry can double a failing step's time: off under a time budget unless asked for.
+  c.retry_from_rollout = in.boolean("retry_from_rollout", false, !in.has("time_budget"));
 
   const long long rk4 = in.integer("multiple_shooting.rk4_steps", false, 1);
   if (rk4 < 1 || rk4 > 1000)

@@ -28,6 +28,8 @@ double DirectCollocation::cost_weight(int j) const {
   return scheme_.B[j];
 }
 
+double DirectCollocation::extra_state_time(int j) const { return scheme_.tau[j + 1]; }
+
 void DirectCollocation::dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const {
   (void)k;  // every interval alike
   const int d = scheme_.d;

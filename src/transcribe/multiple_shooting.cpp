@@ -36,6 +36,10 @@ bool MultipleShooting::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap
   return ok;
 }
 
+bool MultipleShooting::rollout(ConstVectorRef x, ConstVectorRef u, double fraction, VectorRef x_end) const {
+  return problem_.model->rk4(x, u, fraction * problem_.Ts, options_.rk4_steps, x_end) && x_end.allFinite();
+}
+
 void MultipleShooting::dynamics_hessian_structure(int k) {
   hess_vars_ = point_and_control(0);  // (x_k, u_k): adjacent
   declare_hessian_block(k, hess_vars_);

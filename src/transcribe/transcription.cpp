@@ -1,5 +1,6 @@
 #include "nmpc/transcribe/transcription.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace nmpc {
@@ -8,7 +9,8 @@ InitialGuess parse_initial_guess(const std::string& word) {
   if (word == "shift") return InitialGuess::Shift;
   if (word == "zeros") return InitialGuess::Zeros;
   if (word == "reference") return InitialGuess::Reference;
-  throw SetupError("initial guess must be \"shift\", \"zeros\" or \"reference\", got \"" + word + "\"");
+  if (word == "rollout") return InitialGuess::Rollout;
+  throw SetupError("initial guess must be \"shift\", \"zeros\", \"reference\" or \"rollout\", got \"" + word + "\"");
 }
 
 const char* to_string(InitialGuess guess) {
@@ -16,6 +18,7 @@ const char* to_string(InitialGuess guess) {
     case InitialGuess::Shift: return "shift";
     case InitialGuess::Zeros: return "zeros";
     case InitialGuess::Reference: return "reference";
+    case InitialGuess::Rollout: return "rollout";
   }
   return "shift";
 }
@@ -252,6 +255,8 @@ void Transcription::initial_guess(InitialGuess guess, const Vector* previous, Ve
         previous->segment(state_offset(N_ - 1), stage_size_ + nx_);
   } else if (guess == InitialGuess::Zeros) {
     w0.setZero();
+  } else if (guess == InitialGuess::Rollout) {
+    rollout_guess(w0);
   } else {
     const int points = 1 + extra_ / nx_;
     for (int k = 0; k <= N_; ++k) {
@@ -264,6 +269,50 @@ void Transcription::initial_guess(InitialGuess guess, const Vector* previous, Ve
     }
   }
   w0.head(nx_) = w_lb_.head(nx_);
+}
+
+bool Transcription::rollout(ConstVectorRef x, ConstVectorRef u, double fraction, VectorRef x_end) const {
+  const int steps = std::max(1, static_cast<int>(std::ceil(4.0 * fraction)));
+  return problem_.model->rk4(x, u, fraction * problem_.Ts, steps, x_end) && x_end.allFinite();
+}
+
+void Transcription::rollout_guess(Vector& w0) const {
+  roll_x_.resize(nx_);
+  roll_u_.resize(nu_);
+  roll_next_.resize(nx_);
+  roll_x_ = w_lb_.head(nx_);
+  const auto clip_state = [&](Vector& x) { x = x.cwiseMax(problem_.x_min).cwiseMin(problem_.x_max); };
+  for (int k = 0; k < N_; ++k) {
+    // u_k: the reference, within the rate window around u_{k-1} (u_0's: around the previous
+    // input, as set_initial_state bounds it), then within the input bounds, which win.
+    for (int i = 0; i < nu_; ++i) {
+      double v = reference_control(k)[i];
+      if (rate_rows_ > 0) {
+        const double lo = k == 0 ? g_lb_[dyn_rows_ + i] : roll_u_[i] + problem_.du_min[i];
+        const double hi = k == 0 ? g_ub_[dyn_rows_ + i] : roll_u_[i] + problem_.du_max[i];
+        if (lo <= hi) v = std::clamp(v, lo, hi);
+      }
+      roll_u_[i] = std::clamp(v, problem_.u_min[i], problem_.u_max[i]);
+    }
+    w0.segment(state_offset(k), nx_) = roll_x_;
+    w0.segment(control_offset(k), nu_) = roll_u_;
+    w0.segment(slack_offset(k), nsl_).setZero();
+    for (int j = 0; j < extra_states(); ++j) {
+      auto point = w0.segment(extra_state_offset(k, j), nx_);
+      if (rollout(roll_x_, roll_u_, extra_state_time(j), roll_next_)) {
+        clip_state(roll_next_);
+        point = roll_next_;
+      } else {
+        point = roll_x_;
+      }
+    }
+    // A rollout that leaves the finite numbers holds its last state.
+    if (rollout(roll_x_, roll_u_, 1.0, roll_next_)) {
+      roll_x_ = roll_next_;
+      clip_state(roll_x_);
+    }
+  }
+  w0.segment(state_offset(N_), nx_) = roll_x_;
 }
 
 void Transcription::trajectory(const Vector& w, Matrix& X, Matrix& U) const {

@@ -246,6 +246,7 @@ min = 0.0225
     SCOPED_TRACE(to_string(method));
     Scenario rigid = s;
     rigid.controller.sqp.elastic_mode = false;
+    rigid.controller.retry_from_rollout = false;  // the rollout guess would rescue the step: not what is tested
     const ClosedLoopLog without = test::run_closed_loop(rigid, method, SolverKind::Sqp, InitialGuess::Shift);
     EXPECT_EQ(without.status[0], "infeasible");
     const ClosedLoopLog with = test::run_closed_loop(s, method, SolverKind::Sqp, InitialGuess::Shift);

@@ -45,6 +45,13 @@ struct ControllerOptions {
   Method method = Method::MultipleShooting;
   SolverKind solver = SolverKind::Ipopt;
   InitialGuess initial_guess = InitialGuess::Shift;
+  /// Multiple shooting and collocation: a solve that fails from a guess that is not a previous
+  /// solution (the first step, the step after a failure, every step of `zeros` or `reference`) is
+  /// run once more from InitialGuess::Rollout, whose dynamics hold; the step's time and
+  /// iterations count both solves. Not for a solve stopped by its time limit, nor when the guess
+  /// is the rollout already. Can double a failing step's time: scenarios with a time_budget
+  /// turn it off unless they set it.
+  bool retry_from_rollout = true;
   MultipleShootingOptions multiple_shooting;
   DirectCollocationOptions collocation;
   SuccessiveLinearizationOptions successive_linearization;

@@ -46,6 +46,7 @@ class DirectCollocation final : public Transcription {
   void dynamics_hessian_structure(int k) override;
   bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) override;
   double cost_weight(int j) const override;
+  double extra_state_time(int j) const override;
 
  private:
   DirectCollocationOptions options_;

@@ -29,6 +29,8 @@ class MultipleShooting final : public Transcription {
   bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) override;
   void dynamics_hessian_structure(int k) override;
   bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) override;
+  /// Phi itself (rk4_steps over fraction x Ts): the rollout guess has zero defects.
+  bool rollout(ConstVectorRef x, ConstVectorRef u, double fraction, VectorRef x_end) const override;
 
  private:
   MultipleShootingOptions options_;

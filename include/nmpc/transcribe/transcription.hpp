@@ -38,6 +38,9 @@ enum class InitialGuess {
   Shift,      ///< the previous solution shifted by one stage (the reference guess at the first step)
   Zeros,      ///< zero except x_0 (the authors' VdP scripts)
   Reference,  ///< the stage references (xs_k, us_k) everywhere except x_0
+  /// The reference inputs, clipped to the input and rate bounds, simulated from x_0 with the
+  /// method's integrator (states clipped to their bounds): a guess whose dynamics hold
+  Rollout,
 };
 InitialGuess parse_initial_guess(const std::string& word);
 const char* to_string(InitialGuess guess);
@@ -63,7 +66,8 @@ class Transcription : public StageStructuredNlp {
   const Vector& reference_control(int k) const { return us_ref_[static_cast<std::size_t>(k)]; }
 
   /// Writes the initial point for the next solve into w0 (resized on first use).
-  /// `previous` is the last step's solution, or nullptr when there is none.
+  /// `previous` is the last step's solution, or nullptr when there is none. Allocates nothing
+  /// once w0 has its size.
   void initial_guess(InitialGuess guess, const Vector* previous, Vector& w0) const;
 
   // Stage structure beyond StageStructuredNlp's layout (offsets, sizes, row kinds).
@@ -149,6 +153,14 @@ class Transcription : public StageStructuredNlp {
   /// The objective's stage weights on interval k: weight of each of its point states (j = 0 is
   /// x_k, j >= 1 the extra states). Multiple shooting and mesh-point costs return {1}.
   virtual double cost_weight(int j) const { return j == 0 ? 1.0 : 0.0; }
+  /// Where extra state j (0-based) of an interval sits, as a fraction of Ts (collocation: tau_{j+1}).
+  virtual double extra_state_time(int j) const {
+    (void)j;
+    return 0.0;
+  }
+  /// The rollout guess's integrator: x_end = the state reached from x after fraction x Ts with u
+  /// held (default: RK4, 4 steps per interval). False when it is not finite.
+  virtual bool rollout(ConstVectorRef x, ConstVectorRef u, double fraction, VectorRef x_end) const;
 
   /// Point j's state in the interval's columns (0: x_k, j >= 1: extra state j - 1).
   Index local_point(int j) const { return j == 0 ? 0 : nx_ + static_cast<Index>(j - 1) * nx_; }
@@ -179,6 +191,8 @@ class Transcription : public StageStructuredNlp {
   std::vector<Vector> xs_ref_, us_ref_;  ///< the reference per stage (N+1 states, N inputs)
   Matrix cost_H_;  ///< workspace
   Vector dx_, qx_, du_, ru_;  ///< workspaces
+  mutable Vector roll_x_, roll_u_, roll_next_;  ///< the rollout guess's workspaces
+  void rollout_guess(Vector& w0) const;
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
   Matrix h_J_, h_H_;
   /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g.

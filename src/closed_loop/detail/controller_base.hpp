@@ -7,6 +7,7 @@
 // naming the failure), all inside one wall-time measurement. A controller supplies the hooks:
 //
 //     solve()            set the initial state, the guess, run the solver; fill status, iterations
+//                        (a failed solve may run once more from the rollout guess: worth_a_rollout)
 //     prepare_next() / solve_prepared()  the real-time iteration's two phases (SQP only)
 //     usable()           the answer is a solution to apply
 //     improved()         not usable, yet better than the fallback (the SQP's time-budget iterate):
@@ -80,6 +81,13 @@ class ControllerBase : public MpcController {
     us0_ = Us.row(0).transpose();
   }
   bool have_solution() const { return have_solution_; }
+  /// The solve just run (out) failed from a guess that was no previous solution: worth one more
+  /// from the rollout guess (ControllerOptions::retry_from_rollout).
+  bool worth_a_rollout(const ControllerOptions& options, const ControlStep& out) const {
+    const bool from_solution = options.initial_guess == InitialGuess::Shift && have_solution_;
+    return options.retry_from_rollout && !from_solution && options.initial_guess != InitialGuess::Rollout &&
+           out.status != SolveStatus::TimeLimit && !usable(out);
+  }
 
   virtual const OcpProblem& problem() const = 0;
   virtual void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) = 0;

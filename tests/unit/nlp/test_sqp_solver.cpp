@@ -361,12 +361,15 @@ TEST(SqpSolver, MaxIterationsIsReportedAndTheControllerFallsBack) {
   // The SQP's own iteration cap, and a QP subproblem's: trajectory.csv's word tells which option
   // to raise (sqp.max_iterations or the QP's).
   const Scenario s = scenario("vdp.toml");
+  for (const bool retry : {false, true})
   for (const bool qp_cap : {false, true}) {
     for (Method method : {Method::MultipleShooting, Method::Collocation}) {
-      SCOPED_TRACE(std::string(to_string(method)) + (qp_cap ? ", QP cap" : ", SQP cap"));
+      SCOPED_TRACE(std::string(to_string(method)) + (qp_cap ? ", QP cap" : ", SQP cap") +
+                   (retry ? ", retried from the rollout" : ""));
       ControllerOptions options = s.controller;
       options.method = method;
       options.solver = SolverKind::Sqp;
+      options.retry_from_rollout = retry;
       if (qp_cap) options.sqp.qp.max_iterations = 1;
       else options.sqp.max_iterations = 1;
       auto controller = make_controller(s.problem, options);
@@ -375,8 +378,9 @@ TEST(SqpSolver, MaxIterationsIsReportedAndTheControllerFallsBack) {
       EXPECT_EQ(step.status, SolveStatus::MaxIterations);
       EXPECT_EQ(step.status_word, qp_cap ? "qp_max_iterations" : "max_iterations");
       EXPECT_TRUE(step.fallback);
-      // With the SQP cap: the exact Hessian's iteration and its Gauss-Newton restart's.
-      EXPECT_EQ(step.iterations, qp_cap ? 0 : 2);
+      // With the SQP cap: the exact Hessian's iteration and its Gauss-Newton restart's, per solve
+      // (the retry's solve fails the same way and its iterations are added).
+      EXPECT_EQ(step.iterations, qp_cap ? 0 : (retry ? 4 : 2));
       // No plan yet: the fallback is us clipped to the bounds.
       Vector expected(1);
       fallback_input(s.problem, Vector(), s.problem.us, expected);

@@ -195,6 +195,7 @@ std::vector<BadCase> bad_cases() {
       {"indefinite_R", with("R = [1.0]", "R = [-1.0]"), "cost.R: must be positive definite"},
       {"bad_method", with("steps = 5", "steps = 5\nmethod = \"single-shooting\""), "method: unknown method"},
       {"bad_guess", with("steps = 5", "steps = 5\ninitial_guess = \"random\""), "initial_guess: initial guess must be"},
+      {"bad_retry", with("steps = 5", "steps = 5\nretry_from_rollout = \"yes\""), "retry_from_rollout: must be true or false"},
       {"bad_degree", kValid + std::string("[collocation]\ndegree = 12\n"), "collocation.degree: must be in 1..9"},
       {"bad_points", kValid + std::string("[collocation]\npoints = \"chebyshev\"\n"), "collocation.points"},
       {"bad_parameter", with("steps = 5", "steps = 5\n[parameters]\nmu = 1.0"), "parameters.mu: model 'van-der-pol' has no parameter"},
@@ -205,6 +206,21 @@ std::vector<BadCase> bad_cases() {
       {"table_as_value", with("steps = 5", "steps = 5\nplant = 3"), "plant: must be a table"},
       {"redefined_table", with("steps = 5", "steps = 5\ncost = 3"), "not valid TOML"},
   };
+}
+
+TEST(Scenario, RolloutGuessAndItsRetryAreRead) {
+  const Scenario d = parse_scenario(kValid, "mini.toml");
+  EXPECT_TRUE(d.controller.retry_from_rollout);
+  const Scenario r = parse_scenario(with("steps = 5", "steps = 5\ninitial_guess = \"rollout\"\nretry_from_rollout = false"),
+                                    "rollout.toml");
+  EXPECT_EQ(r.controller.initial_guess, InitialGuess::Rollout);
+  EXPECT_FALSE(r.controller.retry_from_rollout);
+  // A time budget turns the retry off (it can double a failing step's time) unless it is asked for.
+  const Scenario b = parse_scenario(with("steps = 5", "steps = 5\ntime_budget = 0.01"), "budget.toml");
+  EXPECT_FALSE(b.controller.retry_from_rollout);
+  const Scenario a = parse_scenario(with("steps = 5", "steps = 5\ntime_budget = 0.01\nretry_from_rollout = true"),
+                                    "asked.toml");
+  EXPECT_TRUE(a.controller.retry_from_rollout);
 }
 
 class BadScenario : public ::testing::TestWithParam<BadCase> {};
