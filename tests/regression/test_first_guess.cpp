@@ -7,6 +7,7 @@
 // first step fails; with it every step of the closed loop is solved, and where IPOPT and our SQP
 // reach the same local solution their closed loops agree.
 #include "support/closed_loop_runs.hpp"
+#include "support/test_budget.hpp"
 
 #include <gtest/gtest.h>
 
@@ -73,6 +74,29 @@ TEST(FirstGuess, ARolloutRetrySolvesTheDoubleWellThatNoPairSolvedFromTheReferenc
                                {Method::MultipleShooting, SolverKind::Sqp, true},
                                {Method::Collocation, SolverKind::Ipopt, true},
                                {Method::Collocation, SolverKind::Sqp, true}});
+}
+
+TEST(FirstGuess, OnTheShortHorizonCartPoleTheSqpFailsNoStepIpoptSolves) {
+  // Without the retry our SQP failed all 80 steps (max_iterations from the reference guess), where
+  // IPOPT fails 3 of 80 with multiple shooting (steps 15-17) and none with collocation.
+  Scenario s = first_guess_case("cartpole_short_horizon.toml", 3);
+  expect_the_retry_rescues(s, {{Method::MultipleShooting, SolverKind::Sqp, true},
+                               {Method::Collocation, SolverKind::Sqp, true}});
+  s.steps = test::scaled_count(20, 4);  // a fifth under the sanitizers (IPOPT's collocation: 20 ms a step)
+  for (const Method method : {Method::MultipleShooting, Method::Collocation}) {
+    SCOPED_TRACE(to_string(method));
+    const ClosedLoopLog ipopt = test::run_closed_loop(s, method, SolverKind::Ipopt, InitialGuess::Shift);
+    const ClosedLoopLog sqp = test::run_closed_loop(s, method, SolverKind::Sqp, InitialGuess::Shift);
+    ASSERT_EQ(ipopt.steps(), s.steps);
+    ASSERT_EQ(sqp.steps(), s.steps);
+    int ipopt_solved = 0;
+    for (int k = 0; k < s.steps; ++k) {
+      if (ipopt.status[k] != "ok") continue;
+      ++ipopt_solved;
+      EXPECT_EQ(sqp.status[k], "ok") << "step " << k;
+    }
+    EXPECT_GE(ipopt_solved, s.steps - 3);
+  }
 }
 
 }  // namespace
