@@ -159,15 +159,11 @@ void SqpSolver::setup_elastic() {
 }
 
 RiccatiIpmResult SqpSolver::solve_qp(bool warm, SqpResult& r, bool prepared) {
-  RiccatiIpmResult qr = prepared ? ipm_.solve_prepared(qp_, sol_, warm)
-                                 : (warm ? ipm_.solve_warm(qp_, sol_) : ipm_.solve(qp_, sol_));
+  // A warm start far from the QP's central path can stall the interior point (multipliers of
+  // 1e3 on soft rows that the new linearization makes inactive, say): it is retried cold.
+  const RiccatiIpmResult qr = warm ? ipm_.solve_warm_then_cold(qp_, sol_, prepared)
+                                   : (prepared ? ipm_.solve_prepared(qp_, sol_, false) : ipm_.solve(qp_, sol_));
   r.qp_iterations += qr.iterations;
-  if (warm && qr.status != SolveStatus::Solved && qr.status != SolveStatus::TimeLimit) {
-    // A warm start far from the QP's central path can stall the interior point (multipliers of
-    // 1e3 on soft rows that the new linearization makes inactive, say): retry it cold.
-    qr = prepared ? ipm_.solve_prepared(qp_, sol_, false) : ipm_.solve(qp_, sol_);
-    r.qp_iterations += qr.iterations;
-  }
   return qr;
 }
 

@@ -47,6 +47,8 @@ RiccatiIpmOptions default_sqp_qp_options() {
   o.tol_equality = 1e-10;
   o.tol_inequality = 1e-10;
   o.tol_complementarity = 1e-10;
+  o.warm_start_push = 1e-6;
+  o.warm_start_multiplier_push = 1e-6;
   return o;
 }
 
@@ -115,7 +117,7 @@ namespace {
 // soft_l1 (1e3 by default); warm-started next to them, the other multipliers' floor of 1e-2 leaves
 // the interior point far off its central path and it stalls (41 of 89 warm starts hit the
 // iteration cap on the soft VdP scenario, 0.9 ms per step). A floor of 1e-4 soft_l1 (0.1) removes
-// that (0.14 ms); without soft rows the 1e-2 floor is faster (a floor of 0.1 costs the CSTR 10%).
+// that (0.14 ms); without soft rows the default floor is kept (a floor of 0.1 costs the CSTR 10%).
 RiccatiIpmOptions qp_options(const StageStructuredNlp& problem, const SqpOptions& options) {
   RiccatiIpmOptions o = options.qp;
   const auto& rows = problem.stage_rows();

@@ -62,6 +62,25 @@ class OcpQpSolver {
     if (kind_ == QpSolverKind::Condensed) return or_riccati(condensed_.solve_prepared(qp, solution, warm), qp, solution);
     return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
   }
+  /// A warm solve (solve_prepared(qp, solution, true) when `prepared`, else solve_warm) and, when
+  /// it ends without an answer or the time limit (a warm start far from the new QP's central path
+  /// can stall), a cold one; where Auto condenses, its Riccati fallback comes once, after both.
+  /// The iterations of every solve add up.
+  RiccatiIpmResult solve_warm_then_cold(const OcpQp& qp, OcpQpSolution& solution, bool prepared) {
+    const bool condensed = kind_ == QpSolverKind::Condensed;
+    const auto run = [&](bool warm) {
+      if (!condensed) return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
+      if (prepared) return condensed_.solve_prepared(qp, solution, warm);
+      return warm ? condensed_.solve_warm(qp, solution) : condensed_.solve(qp, solution);
+    };
+    RiccatiIpmResult r = run(true);
+    if (r.status != SolveStatus::Solved && r.status != SolveStatus::TimeLimit) {
+      const int warm_iterations = r.iterations;
+      r = run(false);
+      r.iterations += warm_iterations;
+    }
+    return condensed ? or_riccati(r, qp, solution) : r;
+  }
   void set_time_limit(double seconds) {
     riccati_.set_time_limit(seconds);
     condensed_.set_time_limit(seconds);
