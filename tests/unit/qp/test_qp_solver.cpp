@@ -1,0 +1,63 @@
+// OcpQpSolver::solve_warm_then_cold, the SQP's QP call: a warm start that ends without an answer
+// is followed by a cold solve, whose answer is returned with both solves' iterations.
+#include "nmpc/qp/qp_solver.hpp"
+#include "unit/qp/qp_test_problems.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <random>
+#include <string>
+
+namespace nmpc {
+namespace {
+
+// A warm start nowhere near the QP's solution: every multiplier 1e8, every state and input 1e3.
+void spoil(OcpQpSolution& s) {
+  for (auto* v : {&s.x, &s.u})
+    for (Vector& e : *v) e.setConstant(1e3);
+  for (auto* v : {&s.lam_lbx, &s.lam_ubx, &s.lam_lbu, &s.lam_ubu, &s.lam_lg, &s.lam_ug})
+    for (Vector& e : *v) e.setConstant(1e8);
+}
+
+TEST(OcpQpSolver, AWarmStartThatFailsIsSolvedAgainColdWithBothSolvesIterations) {
+  std::mt19937 rng(91);
+  for (const QpSolverKind kind : {QpSolverKind::Riccati, QpSolverKind::Condensed}) {
+    int rescued = 0;
+    for (int n = 0; n < 20; ++n) {
+      SCOPED_TRACE(std::string(to_string(kind)) + " instance " + std::to_string(n));
+      test::RandomQpSpec sp;
+      sp.N = 12;
+      sp.nx_min = sp.nx_max = 3;
+      sp.ng_max = 1;
+      const OcpQp qp = test::random_feasible_qp(rng, sp);
+      OcpQpSolution cold(qp.dims);
+      OcpQpSolver reference(kind);
+      reference.setup(qp.dims);
+      const RiccatiIpmResult c = reference.solve(qp, cold);
+      ASSERT_EQ(c.status, SolveStatus::Solved);
+      // A cap the cold solve meets and the spoiled warm start does not.
+      RiccatiIpmOptions o;
+      o.max_iterations = c.iterations + 1;
+      OcpQpSolver solver(kind, o);
+      solver.setup(qp.dims);
+      OcpQpSolution warm(qp.dims);
+      spoil(warm);
+      const RiccatiIpmResult w = solver.solve_warm(qp, warm);
+      if (w.status == SolveStatus::Solved) continue;  // the spoiled start was good enough here
+      ASSERT_EQ(w.status, SolveStatus::MaxIterations);
+      OcpQpSolution s(qp.dims);
+      spoil(s);
+      const RiccatiIpmResult r = solver.solve_warm_then_cold(qp, s, false);
+      EXPECT_EQ(r.status, SolveStatus::Solved);
+      EXPECT_EQ(r.iterations, w.iterations + c.iterations);
+      EXPECT_LT(test::primal_difference(s, cold), 1e-12 * std::max(1.0, test::primal_scale(cold)));
+      ++rescued;
+    }
+    std::printf("%s: %d of 20 spoiled warm starts failed and were solved cold\n", to_string(kind), rescued);
+    EXPECT_GE(rescued, 5) << to_string(kind);  // the case is exercised
+  }
+}
+
+}  // namespace
+}  // namespace nmpc
