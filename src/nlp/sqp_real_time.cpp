@@ -25,9 +25,8 @@ SqpResult SqpSolver::prepare_feedback(const Vector& w, const Vector& lambda, con
     r.message = "the Hessian is not finite at the prepared point";
     return r;
   }
-  // The one QP to qp.tol_*, not inexactly: its step is the step. Solved to 1e-6 (the loosest
-  // inexact tolerance) the CSTR's inputs moved 3.3e-5 from the converged loop instead of 1.5e-6:
-  // lam t <= 1e-6 leaves a slack of 1e-4 on a bound whose multiplier is 1e-2.
+  // The one QP to a fixed tolerance, not inexactly: its step is the step
+  // (SqpOptions::real_time_qp_tolerance).
   set_qp_tolerances(nullptr);
   build_qp(w);
   ipm_.prepare(qp_);  // full condensing: H and G do not depend on the state measured next

@@ -86,6 +86,7 @@ std::string SqpOptions::validate() const {
   if (!(std::isfinite(qp_tolerance_factor) && qp_tolerance_factor >= 0.0))
     return "SqpOptions: qp_tolerance_factor must be >= 0";
   if (!positive(qp_tolerance_max)) return "SqpOptions: qp_tolerance_max must be > 0";
+  if (!positive(real_time_qp_tolerance)) return "SqpOptions: real_time_qp_tolerance must be > 0";
   const std::string qp_message = qp.validate();
   if (!qp_message.empty()) return "SqpOptions: qp: " + qp_message;
   // A QP's residuals become the NLP's at the next iterate: QPs solved more loosely than the SQP's
@@ -363,13 +364,18 @@ double SqpSolver::violation_l1(const Vector& w, const Vector& g) const {
 }
 void SqpSolver::set_qp_tolerances(const SqpResult* r) {
   const RiccatiIpmOptions& q = options_.qp;
-  // A real-time iteration's one QP is solved to qp.tol_*: its step is the step (formulation.md).
-  const double factor = r != nullptr && !options_.real_time_iteration ? options_.qp_tolerance_factor : 0.0;
+  // A real-time iteration's one QP is solved to a fixed tolerance, not inexactly: its step is
+  // the step (formulation.md; SqpOptions::real_time_qp_tolerance).
+  const bool rti = r == nullptr || options_.real_time_iteration;
+  const double factor = rti ? 0.0 : options_.qp_tolerance_factor;
   const double kkt =
       r != nullptr ? std::max({r->res_stationarity, r->res_equality, r->res_inequality, r->res_complementarity}) : 0.0;
   // A forcing term that falls with the square of the residual (Dembo, Eisenstat and Steihaug:
   // quadratic local convergence is kept), so the QPs that decide the converged point are exact.
-  auto tol = [&](double floor) { return std::clamp(factor * kkt * kkt, floor, std::max(floor, options_.qp_tolerance_max)); };
+  auto tol = [&](double floor) {
+    if (rti) return std::max(floor, options_.real_time_qp_tolerance);
+    return std::clamp(factor * kkt * kkt, floor, std::max(floor, options_.qp_tolerance_max));
+  };
   ipm_.set_tolerances(tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity));
 }
 

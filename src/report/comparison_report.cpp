@@ -158,7 +158,12 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
        << (p.soft_state_bounds ? " (soft: L1 " + fmt("%g", p.soft_l1) + ", quadratic " + fmt("%g", p.soft_l2) + ")"
                                : std::string())
        << " |\n";
-    md << "| initial guess | " << to_string(s.controller.initial_guess) << " |\n";
+    md << "| initial guess | " << to_string(s.controller.initial_guess)
+       << (s.controller.retry_from_rollout && s.controller.initial_guess != InitialGuess::Rollout
+               ? "; multiple shooting and collocation retry a failed solve from `rollout` when their guess was no "
+                 "previous solution"
+               : "")
+       << " |\n";
     const SqpOptions& sq = s.controller.sqp;
     md << "| our SQP | " << to_string(sq.hessian) << " Hessian, " << to_string(sq.globalization)
        << (sq.real_time_iteration ? ", real-time iteration" : "") << " |\n\n";

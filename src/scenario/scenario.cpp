@@ -54,7 +54,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
-               "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
+               "real_time_qp_tolerance", "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
                "newton_near_solution", "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max", "solver"}},
   };
@@ -904,6 +904,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.watchdog_trigger = static_cast<int>(in.integer("sqp.watchdog_trigger", false, sq.watchdog_trigger));
   sq.max_soc = static_cast<int>(in.integer("sqp.max_soc", false, sq.max_soc));
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
+  sq.real_time_qp_tolerance = in.real("sqp.real_time_qp_tolerance", false, sq.real_time_qp_tolerance);
   sq.elastic_mode = in.boolean("sqp.elastic_mode", false, sq.elastic_mode);
   sq.elastic_penalty = in.real("sqp.elastic_penalty", false, sq.elastic_penalty);
   sq.gauss_newton_restart = in.boolean("sqp.gauss_newton_restart", false, sq.gauss_newton_restart);

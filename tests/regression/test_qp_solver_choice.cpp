@@ -73,7 +73,9 @@ TEST(QpSolverChoice, RealTimeIterationCondensedInThePreparationMatchesRiccati) {
       }
       EXPECT_EQ(ok, s.steps) << name;
       const double diff = max_scaled_input_difference({record(riccati), record(condensed)});
-      EXPECT_LT(diff, 1e-8) << name;
+      // The real-time iteration's QP is solved to 1e-8 (SqpOptions::real_time_qp_tolerance):
+      // measured 1.0e-7 at most (vdp_keep_out, multiple shooting), 1e-12 elsewhere.
+      EXPECT_LT(diff, 1e-6) << name;
       std::printf("%s: condensed vs riccati inputs within %.2e scaled\n", name.c_str(), diff);
     }
   }

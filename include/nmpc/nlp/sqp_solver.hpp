@@ -163,6 +163,14 @@ struct SqpOptions {
   /// step after a failure: there is no previous solution to track). The result's residuals are
   /// the guess's.
   bool real_time_iteration = false;
+  /// A real-time iteration's one QP is solved to max(qp.tol_*, real_time_qp_tolerance): its step
+  /// is the step, but its residuals need not reach the converged SQP's. At 1e-8 instead of the
+  /// QPs' 1e-10 the RTI feedback took 21-25% less time (VdP 3.7 -> 3.0 us, CSTR 18.8 -> 14.2,
+  /// cart-pole 37 -> 29; session 9) with the closed loops as close to the converged ones as
+  /// before (tests/regression/test_sqp_closed_loop.cpp). At 1e-6 the CSTR's inputs moved 3.3e-5
+  /// from the converged loop instead of 1.5e-6 (lam t <= 1e-6 leaves a slack of 1e-4 on a bound
+  /// whose multiplier is 1e-2).
+  double real_time_qp_tolerance = 1e-8;
 
   /// Elastic mode (Gill, Murray and Saunders' SNOPT; Nocedal and Wright 18.3): when the QP of a
   /// linearization has no solution (infeasible, or the interior point's iteration cap, which an
@@ -284,7 +292,8 @@ class SqpSolver {
   void clip(Matrix& H, Matrix& V, Matrix& work);
   void expand_step();
   /// The QP's tolerances for the iterate whose KKT residuals r holds (qp_tolerance_factor);
-  /// nullptr, or a real-time iteration: qp.tol_*.
+  /// nullptr (the prepared real-time iteration), or a real-time iteration: max(qp.tol_*,
+  /// real_time_qp_tolerance).
   void set_qp_tolerances(const SqpResult* r);
   /// Solves qp_ into sol_, from sol_ as the guess when `warm`; a warm start that fails (other
   /// than by the time budget) is retried cold. Adds the QP iterations to r.

@@ -473,6 +473,10 @@ TEST(SqpSolver, RealTimeIterationTakesExactlyOneFullQpStep) {
     one_step.globalization = SqpGlobalization::FullStep;
     one_step.max_iterations = 1;
     one_step.qp_tolerance_factor = 0.0;  // the real-time iteration's QP is never solved inexactly
+    // ... but to its own tolerance (real_time_qp_tolerance, looser than the converged SQP's QPs)
+    const double t = rti_options.real_time_qp_tolerance;
+    one_step.qp.tol_stationarity = one_step.qp.tol_equality = one_step.qp.tol_inequality = t;
+    one_step.qp.tol_complementarity = t;
     SqpSolver rti(*nlp, rti_options), reference(*nlp, one_step);
     nlp->set_initial_state(s.x0, s.problem.us);
     Vector w, lambda, z, w_ref, lambda_ref, z_ref;

@@ -75,8 +75,11 @@ TEST(Scenario, SqpGlobalizationAndRegularizationKeysAreRead) {
   EXPECT_EQ(d.controller.sqp.globalization, SqpGlobalization::FilterLineSearch);
   const Scenario s = parse_scenario(kValid + std::string("[sqp]\nglobalization = \"merit-line-search\"\n"
                                                          "min_eigenvalue_relative = 1e-6\nwatchdog_trigger = 0\n"
-                                                         "max_soc = 2\n"),
+                                                         "max_soc = 2\nreal_time_qp_tolerance = 1e-9\n"),
                                     "sqp.toml");
+  EXPECT_EQ(d.controller.sqp.real_time_qp_tolerance, 1e-8);
+  EXPECT_EQ(s.controller.sqp.real_time_qp_tolerance, 1e-9);
+  EXPECT_THROW(parse_scenario(kValid + std::string("[sqp]\nreal_time_qp_tolerance = 0.0\n"), "bad.toml"), ScenarioError);
   EXPECT_EQ(s.controller.sqp.globalization, SqpGlobalization::MeritLineSearch);
   EXPECT_EQ(s.controller.sqp.min_eigenvalue_relative, 1e-6);
   EXPECT_EQ(s.controller.sqp.watchdog_trigger, 0);
