@@ -122,6 +122,13 @@ class NlpIpoptController final : public detail::ControllerBase {
   Vector w0_;
 };
 
+// The L1 weight of the problem's slacks (soft state bounds, soft path and terminal rows), 0
+// without them: their QP's warm start needs a higher multiplier floor (with_soft_row_warm_start).
+double slack_l1_weight(const OcpProblem& p) {
+  const bool soft_states = p.soft_state_bounds && !p.bounded_states().empty();
+  return soft_states || p.path.soft_count() > 0 || p.terminal.soft_count() > 0 ? p.soft_l1 : 0.0;
+}
+
 // Successive linearization: one QP per step, solved by our Riccati interior point (`qp`) or by
 // IPOPT (`ipopt`, the authors' isQP=False variant).
 class SuccessiveLinearizationController final : public detail::ControllerBase {
@@ -131,7 +138,7 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
         options_(options),
         qp_(sl_.dims()),
         solution_(sl_.dims()),
-        ipm_(options.qp_solver, options.qp) {
+        ipm_(options.qp_solver, with_soft_row_warm_start(options.qp, slack_l1_weight(problem))) {
     ipm_.setup(sl_.dims());
     if (options_.solver == SolverKind::Ipopt) {
       sl_.prepare(sl_.problem().xs, sl_.problem().us, qp_);  // the structure only (a model with sqrt(x) has no derivative at 0)

@@ -47,8 +47,6 @@ RiccatiIpmOptions default_sqp_qp_options() {
   o.tol_equality = 1e-10;
   o.tol_inequality = 1e-10;
   o.tol_complementarity = 1e-10;
-  o.warm_start_push = 1e-6;
-  o.warm_start_multiplier_push = 1e-6;
   return o;
 }
 
@@ -114,17 +112,13 @@ std::string SqpOptions::validate() const {
 
 namespace {
 
-// The QP solver's options for this transcription. Soft-bound rows carry multipliers up to about
-// soft_l1 (1e3 by default); warm-started next to them, the other multipliers' floor of 1e-2 leaves
-// the interior point far off its central path and it stalls (41 of 89 warm starts hit the
-// iteration cap on the soft VdP scenario, 0.9 ms per step). A floor of 1e-4 soft_l1 (0.1) removes
-// that (0.14 ms); without soft rows the default floor is kept (a floor of 0.1 costs the CSTR 10%).
+// The QP solver's options for this transcription: with soft-bound rows, the warm start's
+// multiplier floor of with_soft_row_warm_start (without them the default floor is kept: a floor of
+// 0.1 costs the CSTR 10%).
 RiccatiIpmOptions qp_options(const StageStructuredNlp& problem, const SqpOptions& options) {
-  RiccatiIpmOptions o = options.qp;
   const auto& rows = problem.stage_rows();
-  if (std::any_of(rows.begin(), rows.end(), [](const StageRow& r) { return r.kind == RowKind::SoftBound; }))
-    o.warm_start_multiplier_push = std::max(o.warm_start_multiplier_push, 1e-4 * problem.slack_l1_weight());
-  return o;
+  const bool soft = std::any_of(rows.begin(), rows.end(), [](const StageRow& r) { return r.kind == RowKind::SoftBound; });
+  return with_soft_row_warm_start(options.qp, soft ? problem.slack_l1_weight() : 0.0);
 }
 
 // The rate rows the QP holds: one per input, in input order, before the interval's other rows

@@ -941,6 +941,11 @@ void RiccatiIpm::store(OcpQpSolution& sol) const {
   }
 }
 
+RiccatiIpmOptions with_soft_row_warm_start(RiccatiIpmOptions options, double l1_weight) {
+  if (l1_weight > 0.0) options.warm_start_multiplier_push = std::max(options.warm_start_multiplier_push, 1e-4 * l1_weight);
+  return options;
+}
+
 RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
   const auto start = std::isfinite(options_.max_time_s) ? std::chrono::steady_clock::now()
                                                         : std::chrono::steady_clock::time_point{};

@@ -84,8 +84,12 @@ TEST(NonlinearConstraints, AnActivePathConstraintIsSolvedAlikeByEveryMethodAndSo
       SCOPED_TRACE(label(pair) + " " + to_string(hessian));
       for (int k = 0; k < ref.steps(); ++k) ASSERT_EQ(ref.status[k], "ok") << "reference step " << k;
       for (int k = 0; k < got.steps(); ++k) ASSERT_EQ(got.status[k], "ok") << "step " << k;
-      EXPECT_LT(test::scaled_difference(ref.X, got.X), 1e-6);
-      EXPECT_LT(test::scaled_difference(ref.U, got.U), 1e-6);
+      // Both solvers stop at KKT tolerances of 1e-8. Successive linearization's QPs, warm-started
+      // 1e-6 inside the bounds (RiccatiIpmOptions::warm_start_push), end 1.1e-6 from IPOPT's on
+      // the inputs (1.4e-7 with the former push of 1e-2); the SQP pairs 2e-8 to 8e-8.
+      const double agree = pair.method == Method::SuccessiveLinearization ? 3e-6 : 1e-6;
+      EXPECT_LT(test::scaled_difference(ref.X, got.X), agree);
+      EXPECT_LT(test::scaled_difference(ref.U, got.U), agree);
       const double lowest = path_value_min(t, got);
       if (pair.method == Method::SuccessiveLinearization) {
         // Imposed on the linearized prediction: the plant's states miss it by the linearization

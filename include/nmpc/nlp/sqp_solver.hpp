@@ -67,13 +67,11 @@ enum class SqpGlobalization {
 SqpGlobalization parse_sqp_globalization(const std::string& word);
 const char* to_string(SqpGlobalization globalization);
 
-/// The QP solver options the SQP uses by default: RiccatiIpm's, with every tolerance at 1e-10
-/// and the warm start pushed only 1e-6 into the interior (slacks and multipliers; RiccatiIpm's
-/// default is 1e-2). The QP's residuals become the NLP's residuals at the next iterate, so they
-/// must sit below the NLP's tolerances (1e-8). Successive QPs of one SQP solve differ little, so
-/// the previous QP's active set is a good guess: pushed 1e-6 instead of 1e-2, the QPs took 38%
-/// fewer interior-point iterations on the cart-pole closed loop, 16% on the VdP, 18% on the CSTR,
-/// 23% on the chain of masses (ms, session 9), with the same statuses in every test.
+/// The QP solver options the SQP uses by default: RiccatiIpm's, with every tolerance at 1e-10.
+/// The QP's residuals become the NLP's residuals at the next iterate, so they must sit below the
+/// NLP's tolerances (1e-8). (The warm start's push of 1e-6, RiccatiIpmOptions, was 1e-2 until
+/// session 9: the SQP's QPs then took 38% more interior-point iterations on the cart-pole closed
+/// loop, 16% on the VdP, 18% on the CSTR, 23% on the chain of masses.)
 RiccatiIpmOptions default_sqp_qp_options();
 
 struct SqpOptions {

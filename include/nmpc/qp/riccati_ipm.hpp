@@ -56,10 +56,14 @@ struct RiccatiIpmOptions {
   double initial_slack = 1.0;        ///< cold start: smallest slack t_i
   double step_fraction = 0.995;      ///< fraction-to-the-boundary factor tau in (0, 1)
   double centrality = 1e-3;          ///< keep every lam_i t_i >= centrality * mean (0: off)
-  double warm_start_push = 1e-2;     ///< warm start: slacks at least this
+  /// Warm start: slacks at least this. Successive QPs of a closed loop or of an SQP solve differ
+  /// little, so the guess's active set is worth keeping close to the boundary: at 1e-6 instead of
+  /// 1e-2 the QPs took 38% fewer iterations in the cart-pole's SQP, 18% in the CSTR's, and
+  /// successive linearization 39% fewer on both paper plants (session 9).
+  double warm_start_push = 1e-6;
   /// Warm start: multipliers at least this. Multipliers are in the cost's units: a problem whose
   /// active multipliers are large (an L1 penalty of 1e3) wants a larger floor (see SqpSolver).
-  double warm_start_multiplier_push = 1e-2;
+  double warm_start_multiplier_push = 1e-6;
   /// First diagonal shift tried on a Riccati factor that is not positive definite, relative to
   /// max(1, its largest diagonal entry); multiplied by 10 until the Cholesky succeeds.
   double regularization = 1e-12;
@@ -80,6 +84,14 @@ struct RiccatiIpmOptions {
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;
 };
+
+/// `options` for a QP whose slacks carry an L1 penalty `l1_weight` (soft rows; 0: none): the
+/// warm start's multiplier floor raised to 1e-4 l1_weight. Soft rows' multipliers reach about
+/// l1_weight (1e3 by default); warm-started next to them, the other multipliers at a floor of 1e-2
+/// left the interior point far off its central path and it stalled (41 of 89 warm starts hit the
+/// iteration cap on the soft VdP scenario, 0.9 ms per step); a floor of 1e-4 l1_weight removed
+/// that (0.14 ms). Used by the SQP's QPs and by successive linearization's.
+RiccatiIpmOptions with_soft_row_warm_start(RiccatiIpmOptions options, double l1_weight);
 
 struct RiccatiIpmResult {
   SolveStatus status = SolveStatus::Failed;
