@@ -90,12 +90,7 @@ class NlpIpoptController final : public detail::ControllerBase {
 
   void solve(ConstVectorRef x, ConstVectorRef u_prev, ControlStep& out) override {
     nlp_->set_initial_state(x, u_prev);
-    solve_from(options_.initial_guess, out);
-    if (worth_a_rollout(options_, out)) {
-      const int first_iterations = out.iterations;
-      solve_from(InitialGuess::Rollout, out);
-      out.iterations += first_iterations;
-    }
+    solve_or_retry_from_rollout(options_, out, [this](InitialGuess guess, ControlStep& o) { solve_from(guess, o); });
   }
 
   void solve_from(InitialGuess guess, ControlStep& out) {

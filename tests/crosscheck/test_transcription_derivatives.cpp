@@ -7,6 +7,7 @@
 #include "nmpc/model/stage_function.hpp"
 #include "nmpc/transcribe/multiple_shooting.hpp"
 #include "support/tolerances.hpp"
+#include "support/vdp_problem.hpp"
 
 #include <gtest/gtest.h>
 
@@ -18,17 +19,9 @@
 namespace nmpc {
 namespace {
 
-OcpProblem vdp_problem(int N) {
-  OcpProblem p;
-  p.model = make_builtin_model("van-der-pol");
-  p.N = N;
-  p.Ts = 0.25;
-  p.Q = Matrix::Identity(2, 2);
-  p.R = Matrix::Identity(1, 1);
+OcpProblem vdp_ocp(int N) {
+  OcpProblem p = test::vdp_problem(N);
   p.QN = 3.0 * Matrix::Identity(2, 2);
-  p.u_min = Vector::Constant(1, -0.75);
-  p.u_max = Vector::Constant(1, 1.0);
-  p.fill_defaults();
   return p;
 }
 
@@ -103,15 +96,15 @@ struct Case {
 
 std::vector<Case> cases() {
   return {
-      {"ms_vdp", [](int N) { return std::make_unique<MultipleShooting>(vdp_problem(N), MultipleShootingOptions{}); }},
-      {"ms_vdp_m3", [](int N) { return std::make_unique<MultipleShooting>(vdp_problem(N), MultipleShootingOptions{3}); }},
+      {"ms_vdp", [](int N) { return std::make_unique<MultipleShooting>(vdp_ocp(N), MultipleShootingOptions{}); }},
+      {"ms_vdp_m3", [](int N) { return std::make_unique<MultipleShooting>(vdp_ocp(N), MultipleShootingOptions{3}); }},
       {"ms_cstr", [](int N) { return std::make_unique<MultipleShooting>(cstr_problem(N), MultipleShootingOptions{}); }},
       {"dc_vdp_legendre", [](int N) {
-         return std::make_unique<DirectCollocation>(vdp_problem(N), DirectCollocationOptions{});
+         return std::make_unique<DirectCollocation>(vdp_ocp(N), DirectCollocationOptions{});
        }},
       {"dc_vdp_radau_quadrature", [](int N) {
          return std::make_unique<DirectCollocation>(
-             vdp_problem(N), DirectCollocationOptions{2, CollocationPoints::Radau, CollocationCost::Quadrature});
+             vdp_ocp(N), DirectCollocationOptions{2, CollocationPoints::Radau, CollocationCost::Quadrature});
        }},
       {"dc_cstr_legendre_quadrature", [](int N) {
          return std::make_unique<DirectCollocation>(
@@ -121,10 +114,10 @@ std::vector<Case> cases() {
          return std::make_unique<DirectCollocation>(cstr_problem(N),
                                                     DirectCollocationOptions{4, CollocationPoints::Radau});
        }},
-      {"ms_vdp_soft", [](int N) { return std::make_unique<MultipleShooting>(soft(vdp_problem(N)), MultipleShootingOptions{}); }},
+      {"ms_vdp_soft", [](int N) { return std::make_unique<MultipleShooting>(soft(vdp_ocp(N)), MultipleShootingOptions{}); }},
       {"ms_cstr_soft", [](int N) { return std::make_unique<MultipleShooting>(soft(cstr_problem(N)), MultipleShootingOptions{}); }},
       {"dc_vdp_radau_soft", [](int N) {
-         return std::make_unique<DirectCollocation>(soft(vdp_problem(N)),
+         return std::make_unique<DirectCollocation>(soft(vdp_ocp(N)),
                                                     DirectCollocationOptions{3, CollocationPoints::Radau});
        }},
       {"dc_cstr_legendre_quadrature_soft", [](int N) {
@@ -132,14 +125,14 @@ std::vector<Case> cases() {
              soft(cstr_problem(N)), DirectCollocationOptions{2, CollocationPoints::Legendre, CollocationCost::Quadrature});
        }},
       {"ms_vdp_path_terminal", [](int N) {
-         return std::make_unique<MultipleShooting>(constrained<2, 1>(vdp_problem(N), false), MultipleShootingOptions{});
+         return std::make_unique<MultipleShooting>(constrained<2, 1>(vdp_ocp(N), false), MultipleShootingOptions{});
        }},
       {"ms_cstr_soft_path_soft_terminal", [](int N) {
          return std::make_unique<MultipleShooting>(constrained<3, 2>(soft(cstr_problem(N)), true),
                                                    MultipleShootingOptions{});
        }},
       {"dc_vdp_radau_path_soft_terminal", [](int N) {
-         return std::make_unique<DirectCollocation>(constrained<2, 1>(vdp_problem(N), true),
+         return std::make_unique<DirectCollocation>(constrained<2, 1>(vdp_ocp(N), true),
                                                     DirectCollocationOptions{3, CollocationPoints::Radau});
        }},
       {"dc_cstr_legendre_quadrature_path", [](int N) {
@@ -351,7 +344,7 @@ INSTANTIATE_TEST_SUITE_P(AllTranscriptions, TranscriptionDerivatives, ::testing:
                          [](const auto& param_info) { return param_info.param.name; });
 
 TEST(Transcription, ShiftGuessMovesEveryStageUpByOne) {
-  MultipleShooting ms(vdp_problem(4), {});
+  MultipleShooting ms(vdp_ocp(4), {});
   Vector prev(ms.num_variables());
   for (Index i = 0; i < prev.size(); ++i) prev[i] = static_cast<double>(i);
   Vector x0(2);
@@ -371,7 +364,7 @@ TEST(Transcription, ShiftGuessMovesEveryStageUpByOne) {
 
 TEST(Transcription, SoftStateBoundsMoveTheStateBoundsToSoftRows) {
   // x1 in [-0.2, 0.5] (two rows per point), x2 >= -1 (one row per point): 2 slacks per interval.
-  OcpProblem p = vdp_problem(3);
+  OcpProblem p = vdp_ocp(3);
   p.x_min << -0.2, -1.0;
   p.x_max << 0.5, kInf;
   p.soft_state_bounds = true;

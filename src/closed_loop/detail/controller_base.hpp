@@ -7,7 +7,8 @@
 // naming the failure), all inside one wall-time measurement. A controller supplies the hooks:
 //
 //     solve()            set the initial state, the guess, run the solver; fill status, iterations
-//                        (a failed solve may run once more from the rollout guess: worth_a_rollout)
+//                        (a failed solve may run once more from the rollout guess:
+//                        solve_or_retry_from_rollout)
 //     prepare_next() / solve_prepared()  the real-time iteration's two phases (SQP only)
 //     usable()           the answer is a solution to apply
 //     improved()         not usable, yet better than the fallback (the SQP's time-budget iterate):
@@ -81,12 +82,19 @@ class ControllerBase : public MpcController {
     us0_ = Us.row(0).transpose();
   }
   bool have_solution() const { return have_solution_; }
-  /// The solve just run (out) failed from a guess that was no previous solution: worth one more
-  /// from the rollout guess (ControllerOptions::retry_from_rollout).
-  bool worth_a_rollout(const ControllerOptions& options, const ControlStep& out) const {
+  /// A solve of multiple shooting or collocation: solve_from(options.initial_guess, out), and
+  /// when that failed from a guess that was no previous solution, solve_from(Rollout, out) once
+  /// more (ControllerOptions::retry_from_rollout); out's iterations count both.
+  template <class SolveFrom>
+  void solve_or_retry_from_rollout(const ControllerOptions& options, ControlStep& out, SolveFrom&& solve_from) {
+    solve_from(options.initial_guess, out);
     const bool from_solution = options.initial_guess == InitialGuess::Shift && have_solution_;
-    return options.retry_from_rollout && !from_solution && options.initial_guess != InitialGuess::Rollout &&
-           out.status != SolveStatus::TimeLimit && !usable(out);
+    if (!options.retry_from_rollout || from_solution || options.initial_guess == InitialGuess::Rollout ||
+        out.status == SolveStatus::TimeLimit || usable(out))
+      return;
+    const int first_iterations = out.iterations;
+    solve_from(InitialGuess::Rollout, out);
+    out.iterations += first_iterations;
   }
 
   virtual const OcpProblem& problem() const = 0;

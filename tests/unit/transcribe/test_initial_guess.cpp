@@ -7,6 +7,7 @@
 #include "nmpc/transcribe/direct_collocation.hpp"
 #include "nmpc/transcribe/multiple_shooting.hpp"
 #include "support/no_alloc_guard.hpp"
+#include "support/vdp_problem.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,17 +17,9 @@ namespace nmpc {
 namespace {
 
 OcpProblem vdp(int N) {
-  OcpProblem p;
-  p.model = make_builtin_model("van-der-pol");
-  p.N = N;
-  p.Ts = 0.25;
-  p.Q = Matrix::Identity(2, 2);
-  p.R = Matrix::Identity(1, 1);
-  p.u_min = Vector::Constant(1, -0.75);
-  p.u_max = Vector::Constant(1, 1.0);
+  OcpProblem p = test::vdp_problem(N);
   p.us = Vector::Constant(1, 2.0);  // above u_max: the rollout holds u_max
   p.xs = Vector::Constant(2, 3.0);
-  p.fill_defaults();
   return p;
 }
 

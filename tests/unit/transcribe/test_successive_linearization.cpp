@@ -5,24 +5,14 @@
 #include "nmpc/model/stage_function.hpp"
 #include "nmpc/transcribe/successive_linearization.hpp"
 #include "support/no_alloc_guard.hpp"
+#include "support/vdp_problem.hpp"
 
 #include <gtest/gtest.h>
 
 namespace nmpc {
 namespace {
 
-OcpProblem vdp(int N) {
-  OcpProblem p;
-  p.model = make_builtin_model("van-der-pol");
-  p.N = N;
-  p.Ts = 0.25;
-  p.Q = Matrix::Identity(2, 2);
-  p.R = Matrix::Identity(1, 1);
-  p.u_min = Vector::Constant(1, -0.75);
-  p.u_max = Vector::Constant(1, 1.0);
-  p.fill_defaults();
-  return p;
-}
+OcpProblem vdp(int N) { return test::vdp_problem(N); }
 
 // A feasible QP solution for bookkeeping tests: x_k = k * (1, 2), u_k = k / 10.
 OcpQpSolution trajectory(const OcpQpDims& dims, double offset) {
