@@ -163,9 +163,10 @@ struct SqpOptions {
   bool real_time_iteration = false;
   /// A real-time iteration's one QP is solved to max(qp.tol_*, real_time_qp_tolerance): its step
   /// is the step, but its residuals need not reach the converged SQP's. At 1e-8 instead of the
-  /// QPs' 1e-10 the RTI feedback took 21-25% less time (VdP 3.7 -> 3.0 us, CSTR 18.8 -> 14.2,
-  /// cart-pole 37 -> 29; session 9) with the closed loops as close to the converged ones as
-  /// before (tests/regression/test_sqp_closed_loop.cpp). At 1e-6 the CSTR's inputs moved 3.3e-5
+  /// QPs' 1e-10 the RTI feedback took 21-25% less time (VdP 3.7 -> 2.9 us, CSTR 18.8 -> 14.0,
+  /// cart-pole 37.5 -> 29.3; session 9) with the closed loops as close to the converged ones
+  /// (tests/regression/test_sqp_closed_loop.cpp: the CSTR's inputs 1.8e-6 from the converged
+  /// loop, 1.45e-6 at 1e-10). At 1e-6 the CSTR's inputs moved 3.3e-5
   /// from the converged loop instead of 1.5e-6 (lam t <= 1e-6 leaves a slack of 1e-4 on a bound
   /// whose multiplier is 1e-2).
   double real_time_qp_tolerance = 1e-8;
