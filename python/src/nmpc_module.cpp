@@ -703,6 +703,9 @@ during the solve; one controller serves one thread at a time (a concurrent call 
                              "The last step's solver iterations.")
       .def_property_readonly("fallback", [](const Controller& c) { return c.last().fallback; },
                              "True when the last input is the fallback, not the solver's.")
+      .def_property_readonly("retried", [](const Controller& c) { return c.last().retried; },
+                             "True when the last step's solve ran again from the rollout guess "
+                             "(retry_from_rollout: its first solve failed from a guess that was no previous solution).")
       .def_property_readonly("_call_time_s", &Controller::call_time_s,
                              "Wall time of the last step's C++ call, seconds, measured around it in C++ "
                              "(solve_time_s is measured inside the controller; benchmarks compare the two).")

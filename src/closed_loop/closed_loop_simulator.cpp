@@ -62,6 +62,7 @@ ClosedLoopLog simulate_closed_loop(const OcpProblem& problem, MpcController& con
     log.feedback_time_s.push_back(s.time_s);
     log.iterations.push_back(s.iterations);
     log.status.push_back(s.status_word);
+    if (s.retried) ++log.retried_steps;
     applied = u;
     if (disturbed)
       for (Index i = 0; i < nu; ++i) applied[i] += disturbance.disturbance_std[i] * normal(rng);

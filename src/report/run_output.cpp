@@ -54,6 +54,7 @@ std::string summary_json(const RunInfo& info, const OcpProblem& problem, const C
                           {"max", metrics.feedback_time.max}};
   j["iterations"] = {{"mean", metrics.iterations_mean}, {"max", metrics.iterations_max}};
   j["failures"] = metrics.failures;
+  j["retried_steps"] = log.retried_steps;  // solved again from the rollout guess (ok or not)
   j["max_constraint_violation"] = finite_or_null(metrics.max_constraint_violation);
   const auto bound_list = [](const Vector& v) {
     nlohmann::json a = nlohmann::json::array();

@@ -135,6 +135,8 @@ def test_failed_solve_reports_a_status(vdp_path):
     u = ctrl.step([2.0, -1.0])
     assert ctrl.status != "ok" and ctrl.fallback
     assert sc.u_min[0] <= u[0] <= sc.u_max[0]
+    # vdp.toml's guess is zeros, no previous solution: the failed solve ran again from the rollout.
+    assert ctrl.retried
 
 
 def test_ctrl_c_stops_a_run():

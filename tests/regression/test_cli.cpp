@@ -57,6 +57,7 @@ TEST(Cli, RunWritesTrajectoryAndSummaryAsSpecified) {
   EXPECT_EQ(j.at("control_names"), nlohmann::json({"u"}));
   EXPECT_EQ(j.at("final_state").size(), 2u);
   EXPECT_EQ(j.at("failures"), 0);
+  EXPECT_EQ(j.at("retried_steps"), 0);
   EXPECT_EQ(j.at("max_constraint_violation"), 0.0);
   for (const char* k : {"mean", "median", "p95", "max"}) EXPECT_GT(j.at("solve_time_s").at(k).get<double>(), 0.0);
   EXPECT_GE(j.at("iterations").at("max").get<int>(), 1);

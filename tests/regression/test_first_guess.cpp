@@ -44,9 +44,13 @@ void expect_the_retry_rescues(const Scenario& s, const std::vector<Pair>& pairs)
     const ClosedLoopLog with = test::run_closed_loop(s, pair.method, pair.solver, InitialGuess::Shift);
     ASSERT_EQ(with.steps(), s.steps);
     for (int k = 0; k < s.steps; ++k) EXPECT_EQ(with.status[k], "ok") << "step " << k;
-    // The retried step reports both solves' iterations.
+    // The retried step reports both solves' iterations, and the log counts it.
+    EXPECT_EQ(first.retried_steps, 0);
     if (pair.fails_without_retry) {
       EXPECT_GT(with.iterations[0], first.iterations[0]);
+      EXPECT_GE(with.retried_steps, 1);
+    } else {
+      EXPECT_EQ(with.retried_steps, 0);
     }
   }
 }

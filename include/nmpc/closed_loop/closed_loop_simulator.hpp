@@ -32,6 +32,7 @@ struct ClosedLoopLog {
   std::vector<double> feedback_time_s;
   std::vector<int> iterations;
   std::vector<std::string> status;  ///< "ok" or the failure's word
+  int retried_steps = 0;            ///< steps whose solve ran again from the rollout guess (ControlStep::retried)
   std::string termination;          ///< empty when every step ran, else why the run ended early
   int steps() const { return static_cast<int>(U.rows()); }
 };

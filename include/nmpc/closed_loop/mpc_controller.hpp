@@ -74,6 +74,7 @@ struct ControlStep {
   SolveStatus status = SolveStatus::Failed;
   std::string status_word;  ///< "ok", or what failed (trajectory.csv's status column)
   bool fallback = false;    ///< the input is the fallback, not the solver's
+  bool retried = false;     ///< the solve ran again from the rollout guess (ControllerOptions::retry_from_rollout)
   int iterations = 0;
   double time_s = 0.0;      ///< wall time of the whole step
 };

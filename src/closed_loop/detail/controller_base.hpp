@@ -93,6 +93,7 @@ class ControllerBase : public MpcController {
         out.status == SolveStatus::TimeLimit || usable(out))
       return;
     const int first_iterations = out.iterations;
+    out.retried = true;
     solve_from(InitialGuess::Rollout, out);
     out.iterations += first_iterations;
   }
