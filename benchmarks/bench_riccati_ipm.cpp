@@ -246,10 +246,12 @@ template <class Solver>
 void run_with(benchmark::State& state, const OcpQp& qp) {
   nmpc::RiccatiIpmOptions o;
   if (const char* r = std::getenv("NMPC_BENCH_REFINE_RATIO")) o.refine_weight_ratio = std::atof(r);
+  if (const char* a = std::getenv("NMPC_BENCH_ACTIVE_SET")) o.condensed_active_set = std::atoi(a) != 0;
   Solver ipm(o);
   ipm.setup(qp.dims);
   nmpc::OcpQpSolution sol(qp.dims);
   int iterations = 0;
+  bool active_set = false;
   for (auto _ : state) {
     const nmpc::RiccatiIpmResult res = ipm.solve(qp, sol);
     if (res.status != nmpc::SolveStatus::Solved) {
@@ -257,9 +259,11 @@ void run_with(benchmark::State& state, const OcpQp& qp) {
       break;
     }
     iterations = res.iterations;
+    active_set = res.active_set;
     benchmark::DoNotOptimize(sol.u[0].data());
   }
   state.counters["ipm_iterations"] = iterations;
+  state.counters["active_set"] = active_set ? 1 : 0;
 }
 
 void run(benchmark::State& state, const OcpQp& qp) { run_with<nmpc::RiccatiIpm>(state, qp); }

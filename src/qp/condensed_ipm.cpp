@@ -312,6 +312,12 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
     v->setZero(std::max<Index>(1, 2 * ni_));
   }
   for (Vector* v : {&gz_, &dgz_, &w_, &v_}) v->setZero(std::max<Index>(1, ni_));
+  for (Vector* v : {&as_j0_, &as_j_, &as_r_}) v->setZero(std::max<Index>(1, n_ * n_));
+  for (Vector* v : {&as_dv_, &as_z_, &as_rdual_, &as_normal_, &as_mult_}) v->setZero(std::max<Index>(1, n_));
+  as_row_scale_.setZero(std::max<Index>(1, nr_));
+  as_active_.assign(static_cast<std::size_t>(std::max<Index>(1, n_)), 0);
+  as_in_.assign(static_cast<std::size_t>(std::max<Index>(1, 2 * ni_)), 0);
+  as_factored_ = false;
   is_setup_ = true;
 }
 
@@ -333,6 +339,8 @@ bool CondensedIpm::prepare(const OcpQp& qp) {
   condensed_ = false;
   if (!same_dims(qp.dims)) return false;
   condense_matrices(qp);
+  // The active-set solve's factor too: it depends on H only.
+  if (options_.condensed_active_set) (void)factor_active_set();
   return true;
 }
 
@@ -356,6 +364,7 @@ void CondensedIpm::condense(const OcpQp& qp) {
 // The part that does not read x0, b, q, r or the bounds: Gamma, H, the rows of G and their
 // leading zeros, and the matrices' share of the cost scale.
 void CondensedIpm::condense_matrices(const OcpQp& qp) {
+  as_factored_ = false;
   dispatch_condense(size_kind_, [&](auto sizes) { condense_matrices_sized<decltype(sizes)>(qp); });
 }
 
@@ -931,17 +940,14 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
   } else {
     condense(qp);
   }
-  if (warm) {
-    init_warm(solution);
-  } else {
-    init_cold();
-  }
   const RiccatiIpmOptions& o = options_;
   const Index ns = 2 * ni_;
   const double m = static_cast<double>(n_active_);
+  int active_set_changes = 0;  // counted in the iterations, also when the interior point follows
   auto finish = [&](SolveStatus status, const char* message) {
     res.status = status;
     res.message = message;
+    res.iterations += active_set_changes;
     res.res_stationarity = res_stat_;
     res.res_equality = 0.0;  // the states come from the dynamics
     res.res_inequality = res_ineq_;
@@ -950,6 +956,24 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     res.objective = objective_of(qp, solution);
     return res;
   };
+  if (o.condensed_active_set) {
+    // The dual active-set method first (condensed_active_set.cpp); its answer is kept when it
+    // passes the interior point's own stopping test, else the interior point solves the QP
+    // (an H not positive definite; an infeasible QP, whose certificate is the interior point's).
+    if (solve_active_set(active_set_changes) == ActiveSetOutcome::Solved) {
+      residuals();
+      if (std::isfinite(res_stat_) && res_stat_ <= o.tol_stationarity * cost_scale_ &&
+          res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity) {
+        res.active_set = true;
+        return finish(SolveStatus::Solved, "solved (active set)");
+      }
+    }
+  }
+  if (warm) {
+    init_warm(solution);
+  } else {
+    init_cold();
+  }
   // The certificates are trusted only while their residual stalls (detail::ipm::StallMonitor). The
   // dense QP has no equality rows: its primal residual is the slack residual.
   detail::ipm::StallMonitor stall;

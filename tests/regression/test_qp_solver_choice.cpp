@@ -1,7 +1,7 @@
 // The QP solver is an option ([qp] solver, [sqp.qp] solver): RiccatiIpm or CondensedIpm solve the
 // same QPs, so a closed loop must not depend on the choice beyond the QPs' tolerances. Each
 // scenario runs successive linearization (qp) and both NLP methods (sqp) with either solver; every
-// step is solved by both, with inputs within 1e-6 (successive linearization) / 1e-9 (SQP) scaled. (The allocation tests of both kinds:
+// step is solved by both, with inputs within 1e-6 (successive linearization) / 5e-8 (SQP) scaled. (The allocation tests of both kinds:
 // tests/unit/nlp/test_sqp_solver.cpp and tests/unit/transcribe/test_successive_linearization.cpp.)
 #include "nmpc/qp/qp_solver.hpp"
 #include "nmpc/report/comparison_report.hpp"
@@ -44,9 +44,10 @@ TEST(QpSolverChoice, CondensedAndRiccatiGiveTheSameClosedLoops) {
       }
       const double diff = max_scaled_input_difference({record(riccati), record(condensed)});
       // Successive linearization's QPs are solved to 1e-8 ([qp] tolerance); the SQP stops at a
-      // stationarity of 1e-8, so two of its solutions may differ by that much (measured: 1.5e-9
-      // at most, the CSTR with collocation).
-      EXPECT_LT(diff, method == Method::SuccessiveLinearization ? 1e-6 : 1e-8) << name;
+      // stationarity of 1e-8, so two of its solutions may differ by a few times that (measured,
+      // with the condensed solver's active set, exact where the interior point stops at 1e-10:
+      // 1.7e-8 at most, vdp_keep_out with collocation; 1.5e-9 with the interior point alone).
+      EXPECT_LT(diff, method == Method::SuccessiveLinearization ? 1e-6 : 5e-8) << name;
       std::printf("%s: condensed vs riccati inputs within %.2e scaled\n", name.c_str(), diff);
     }
   }

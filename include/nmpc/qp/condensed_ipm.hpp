@@ -111,6 +111,13 @@ class CondensedIpm {
   bool infeasibility_certificate(bool use_step);
   bool unboundedness_certificate();
   void expand(const OcpQp& qp, OcpQpSolution& solution) const;
+  // The dense active-set solve (condensed_active_set.cpp, RiccatiIpmOptions::condensed_active_set).
+  enum class ActiveSetOutcome { Solved, NotConvex, Infeasible, Failed };
+  bool factor_active_set();
+  ActiveSetOutcome solve_active_set(int& changes);
+  void side_normal(Index side);
+  void add_side(Index side, double multiplier);
+  void drop_side(Index position);
   static double objective_of(const OcpQp& qp, const OcpQpSolution& solution);
 
   RiccatiIpmOptions options_;
@@ -143,6 +150,14 @@ class CondensedIpm {
   Vector lam_, t_, tinv_, dlam_, dt_, sdlam_, sdt_, mask_, d_, res_t_, res_c_;
   Vector gz_, dgz_, w_, v_;
   Index n_active_ = 0;
+  // Active-set workspaces: J = L^{-T} as factored (j0) and as rotated during a solve (n x n), R
+  // (n x n, upper), the step vectors, the normal of the side being added, the active sides, their
+  // multipliers and membership (2 ni), 1 / the norm of each general row.
+  Vector as_j0_, as_j_, as_r_, as_dv_, as_z_, as_rdual_, as_normal_, as_mult_, as_row_scale_;
+  std::vector<Index> as_active_;
+  std::vector<unsigned char> as_in_;
+  Index as_count_ = 0;
+  bool as_factored_ = false;  // as_j0_ and as_row_scale_ belong to the condensed matrices
   double matrix_scale_ = 1.0;  // max(1, largest |entry| of Q, S, R): condense_matrices' share
   double cost_scale_ = 1.0;    // and of q, r too
   bool condensed_ = false;     // the matrices of the last prepare() / solve() are condensed

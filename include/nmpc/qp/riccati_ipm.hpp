@@ -80,6 +80,13 @@ struct RiccatiIpmOptions {
   /// 0 refines every iteration (the behaviour before this option).
   double refine_weight_ratio = 1e8;
   double divergence_limit = 1e20;    ///< |iterate| beyond this without a certificate: failure
+  /// CondensedIpm only: the dense QP is first solved by the dual active-set method of Goldfarb
+  /// and Idnani (from the unconstrained minimum, one active side added or dropped per
+  /// iteration, O(n^2) each); its answer is kept when it passes the interior point's stopping
+  /// test above, else the interior point solves the QP from the caller's guess (H not positive
+  /// definite to 1e-14 relative, an infeasible QP, or more than 2 (n + 2 ni) + 10 changes). The
+  /// result's iterations count the active-set changes and the interior point's steps.
+  bool condensed_active_set = true;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;
@@ -103,6 +110,7 @@ struct RiccatiIpmResult {
   double res_complementarity = 0.0;
   double objective = 0.0;         ///< the cost at the returned point
   double max_regularization = 0.0;///< largest diagonal shift the Riccati factors needed
+  bool active_set = false;        ///< CondensedIpm: the answer is the active-set method's
 };
 
 namespace detail {

@@ -196,7 +196,9 @@ TEST_P(SqpConvergence, ReachesTheKktTolerancesOfTheNlp) {
   const SqpResult r = sqp.solve(w, lambda, z);
   ASSERT_EQ(r.status, SolveStatus::Solved) << r.message;
   EXPECT_GT(r.iterations, 1);  // the scenario's guess is not the solution
-  EXPECT_GE(r.qp_iterations, r.iterations);
+  // The QPs' iterations are summed (the condensed active set may solve a QP with no change:
+  // its unconstrained minimum is feasible; measured VdP Gauss-Newton ms: 4 changes over 9 QPs).
+  EXPECT_GT(r.qp_iterations, 0);
   const Kkt k = independent_kkt(*nlp, nlp->nx(), w, lambda, z);
   // Recomputed from scratch: the same sums, so rounding differs at 1e-15 at most.
   const double slack = 1e-12;
@@ -370,8 +372,13 @@ TEST(SqpSolver, MaxIterationsIsReportedAndTheControllerFallsBack) {
       options.method = method;
       options.solver = SolverKind::Sqp;
       options.retry_from_rollout = retry;
-      if (qp_cap) options.sqp.qp.max_iterations = 1;
-      else options.sqp.max_iterations = 1;
+      // The interior point's cap (the condensed active set, the default on VdP, has its own).
+      if (qp_cap) {
+        options.sqp.qp.max_iterations = 1;
+        options.sqp.qp.condensed_active_set = false;
+      } else {
+        options.sqp.max_iterations = 1;
+      }
       auto controller = make_controller(s.problem, options);
       Vector u(1);
       const ControlStep step = controller->step(s.x0, s.problem.us, u);
@@ -441,6 +448,7 @@ TEST(SqpSolver, AQpFailureIsNamedByTheQpsOwnStatus) {
   MultipleShooting ms(s.problem, s.controller.multiple_shooting);
   SqpOptions options;
   options.qp.max_iterations = 1;
+  options.qp.condensed_active_set = false;  // the interior point's cap is the mechanism
   SqpSolver sqp(ms, options);
   ms.set_initial_state(s.x0, s.problem.us);
   Vector w, lambda, z;

@@ -40,16 +40,22 @@ RiccatiIpmOptions tight() {
   return o;
 }
 
+// The interior point alone (the mechanism tests of its caps, warm start and certificates).
+RiccatiIpmOptions interior_point_only(RiccatiIpmOptions o = {}) {
+  o.condensed_active_set = false;
+  return o;
+}
+
 struct Pair {
   RiccatiIpmResult riccati, condensed;
   OcpQpSolution ref, sol;
 };
 
-Pair solve_both(const OcpQp& qp, const RiccatiIpmOptions& o) {
+Pair solve_both(const OcpQp& qp, const RiccatiIpmOptions& o, const RiccatiIpmOptions& condensed_options) {
   Pair p;
   RiccatiIpm ric(o);
   ric.setup(qp.dims);
-  CondensedIpm con(o);
+  CondensedIpm con(condensed_options);
   con.setup(qp.dims);
   p.ref.resize(qp.dims);
   p.sol.resize(qp.dims);
@@ -115,9 +121,10 @@ TEST(CondensedIpm, UnconstrainedLqIsOneStepAndMatchesRiccati) {
     sp.terminal_input = n % 3 == 0;
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     SCOPED_TRACE("instance " + std::to_string(n));
-    const Pair p = solve_both(qp, RiccatiIpmOptions{});
+    const Pair p = solve_both(qp, RiccatiIpmOptions{}, RiccatiIpmOptions{});
     ASSERT_EQ(p.riccati.status, SolveStatus::Solved);
     ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
+    EXPECT_TRUE(p.condensed.active_set);  // the unconstrained minimum, no active side
     EXPECT_LE(p.condensed.iterations, 1);
     expect_same_answer(p, 1e-8);
     expect_kkt(qp, p.sol, 1e-9);
@@ -127,8 +134,19 @@ TEST(CondensedIpm, UnconstrainedLqIsOneStepAndMatchesRiccati) {
 // The main comparison: several hundred random feasible QPs with box bounds on x and u, general
 // rows, stage-varying nx and nu, terminal inputs, and (one family in three) semidefinite stage
 // Hessians with every variable boxed.
-TEST(CondensedIpm, AgreesWithRiccatiOnRandomFamilies) {
+// Both dense methods: the dual active set (the default, with the interior point where it fails)
+// and the interior point alone.
+class CondensedBothMethods : public ::testing::TestWithParam<bool> {
+ protected:
+  RiccatiIpmOptions with_method(RiccatiIpmOptions o) const {
+    o.condensed_active_set = GetParam();
+    return o;
+  }
+};
+
+TEST_P(CondensedBothMethods, AgreesWithRiccatiOnRandomFamilies) {
   std::mt19937 rng(21);
+  int by_active_set = 0;
   int compared = 0, semidefinite = 0, state_bounded = 0, fixed_sizes = 0;
   long it_riccati = 0, it_condensed = 0;
   for (int n = 0; n < 450; ++n) {
@@ -150,7 +168,7 @@ TEST(CondensedIpm, AgreesWithRiccatiOnRandomFamilies) {
     }
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     SCOPED_TRACE("instance " + std::to_string(n));
-    const Pair p = solve_both(qp, tight());
+    const Pair p = solve_both(qp, tight(), with_method(tight()));
     if (p.riccati.status != SolveStatus::Solved) continue;  // the reference must have converged
     ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
     expect_same_answer(p);
@@ -170,23 +188,31 @@ TEST(CondensedIpm, AgreesWithRiccatiOnRandomFamilies) {
     for (Index k = 0; k <= qp.dims.N; ++k)
       uniform = uniform && qp.dims.nx[k] == qp.dims.nx[0] && (k == qp.dims.N || qp.dims.nu[k] == qp.dims.nu[0]);
     fixed_sizes += uniform ? 1 : 0;
+    by_active_set += p.condensed.active_set ? 1 : 0;
     it_riccati += p.riccati.iterations;
     it_condensed += p.condensed.iterations;
   }
-  std::printf("[ cond    ] %d compared (%d semidefinite, %d state-bounded, %d at compile-time sizes); mean "
-              "iterations riccati %.2f condensed %.2f\n",
-              compared, semidefinite, state_bounded, fixed_sizes, static_cast<double>(it_riccati) / compared,
-              static_cast<double>(it_condensed) / compared);
+  std::printf("[ cond    ] %s: %d compared (%d semidefinite, %d state-bounded, %d at compile-time sizes, %d by "
+              "the active set); mean iterations riccati %.2f condensed %.2f\n",
+              GetParam() ? "active set" : "interior point", compared, semidefinite, state_bounded, fixed_sizes,
+              by_active_set, static_cast<double>(it_riccati) / compared, static_cast<double>(it_condensed) / compared);
   EXPECT_GE(compared, 430);
   EXPECT_GE(semidefinite, 140);
   EXPECT_GE(state_bounded, 350);
   EXPECT_GE(fixed_sizes, 40);
   EXPECT_GE(compared - fixed_sizes, 200);
-  EXPECT_LT(it_condensed, 2 * it_riccati);  // the same method: comparable iteration counts
+  if (GetParam()) {
+    // Every instance has a positive definite condensed Hessian: the active set must answer
+    // (measured: 450 of 450).
+    EXPECT_EQ(by_active_set, compared);
+  } else {
+    EXPECT_EQ(by_active_set, 0);
+    EXPECT_LT(it_condensed, 2 * it_riccati);  // the same method: comparable iteration counts
+  }
 }
 
 // At the default tolerances (what a caller uses) the answer satisfies KKT and the statuses agree.
-TEST(CondensedIpm, DefaultTolerancesSatisfyKktAndAgreeWithRiccati) {
+TEST_P(CondensedBothMethods, DefaultTolerancesSatisfyKktAndAgreeWithRiccati) {
   std::mt19937 rng(23);
   for (int n = 0; n < 150; ++n) {
     RandomQpSpec sp;
@@ -197,7 +223,7 @@ TEST(CondensedIpm, DefaultTolerancesSatisfyKktAndAgreeWithRiccati) {
     sp.box_fraction = 0.9;
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     SCOPED_TRACE("instance " + std::to_string(n));
-    const Pair p = solve_both(qp, RiccatiIpmOptions{});
+    const Pair p = solve_both(qp, RiccatiIpmOptions{}, with_method(RiccatiIpmOptions{}));
     ASSERT_EQ(p.riccati.status, SolveStatus::Solved);
     ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
     EXPECT_LE(p.condensed.res_stationarity, 1e-8 * std::max(1.0, test::data_scale(qp)));
@@ -208,7 +234,7 @@ TEST(CondensedIpm, DefaultTolerancesSatisfyKktAndAgreeWithRiccati) {
 }
 
 // Hessian eigenvalues over 1e-6 .. 1e6 in every stage.
-TEST(CondensedIpm, IllConditionedFamilySolves) {
+TEST_P(CondensedBothMethods, IllConditionedFamilySolves) {
   std::mt19937 rng(51);
   int solved = 0;
   for (int n = 0; n < 80; ++n) {
@@ -222,7 +248,7 @@ TEST(CondensedIpm, IllConditionedFamilySolves) {
     sp.log_spread = true;
     const OcpQp qp = test::random_feasible_qp(rng, sp);
     SCOPED_TRACE("instance " + std::to_string(n));
-    CondensedIpm ipm;
+    CondensedIpm ipm(with_method({}));
     ipm.setup(qp.dims);
     OcpQpSolution sol(qp.dims);
     const RiccatiIpmResult res = ipm.solve(qp, sol);
@@ -234,6 +260,11 @@ TEST(CondensedIpm, IllConditionedFamilySolves) {
   }
   EXPECT_EQ(solved, 80);
 }
+
+INSTANTIATE_TEST_SUITE_P(CondensedIpm, CondensedBothMethods, ::testing::Bool(),
+                         [](const ::testing::TestParamInfo<bool>& method) {
+                           return method.param ? "ActiveSet" : "InteriorPoint";
+                         });
 
 // Infeasible: two general rows on the same combination with disjoint intervals.
 TEST(CondensedIpm, ConflictingConstraintsAreInfeasible) {
@@ -308,7 +339,7 @@ TEST(CondensedIpm, IterationCapGivesMaxIterations) {
   sp.nx_min = sp.nx_max = 3;
   sp.ng_max = 1;
   const OcpQp qp = test::random_feasible_qp(rng, sp);
-  RiccatiIpmOptions o;
+  RiccatiIpmOptions o = interior_point_only();
   o.max_iterations = 2;
   CondensedIpm ipm(o);
   ipm.setup(qp.dims);
@@ -360,7 +391,7 @@ TEST(CondensedIpm, WarmStartOnPerturbedProblems) {
     sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
     sp.ng_max = test::uniform_index(rng, 0, 2);
     const OcpQp qp = test::random_feasible_qp(rng, sp);
-    CondensedIpm ipm;
+    CondensedIpm ipm(interior_point_only());  // the active set starts cold whatever the guess
     ipm.setup(qp.dims);
     OcpQpSolution prev(qp.dims);
     ASSERT_EQ(ipm.solve(qp, prev).status, SolveStatus::Solved);

@@ -32,12 +32,15 @@ TEST(OcpQpSolver, AWarmStartThatFailsIsSolvedAgainColdWithBothSolvesIterations) 
       sp.ng_max = 1;
       const OcpQp qp = test::random_feasible_qp(rng, sp);
       OcpQpSolution cold(qp.dims);
-      OcpQpSolver reference(kind);
+      // The interior point's warm start is the mechanism (the condensed active set starts cold).
+      RiccatiIpmOptions ipm_only;
+      ipm_only.condensed_active_set = false;
+      OcpQpSolver reference(kind, ipm_only);
       reference.setup(qp.dims);
       const RiccatiIpmResult c = reference.solve(qp, cold);
       ASSERT_EQ(c.status, SolveStatus::Solved);
       // A cap the cold solve meets and the spoiled warm start does not.
-      RiccatiIpmOptions o;
+      RiccatiIpmOptions o = ipm_only;
       o.max_iterations = c.iterations + 1;
       OcpQpSolver solver(kind, o);
       solver.setup(qp.dims);

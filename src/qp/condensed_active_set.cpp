@@ -1,0 +1,274 @@
+// CondensedIpm's dense active-set solve: the dual method of Goldfarb and Idnani (Math. Prog. 27,
+// 1983) on the condensed QP
+//     minimize 1/2 U'HU + g'U  subject to  each finite side of  lb_i <= a_i'U <= ub_i,
+// H positive definite. It starts at the unconstrained minimum -H^{-1} g and adds the most
+// violated side, one at a time, keeping the iterate optimal for the sides in its active set A
+// (dual feasible: every multiplier >= 0), dropping a side whose multiplier would turn negative.
+// Each change costs O(n^2) (Givens rotations on J = L^{-T} Q and on R, the triangular factor of
+// J's first |A| columns against A's normals) plus O(n ni) for the sides' values; no Newton
+// matrix is formed or factored per iteration. At the paper's sizes a closed-loop QP has a few
+// active sides, where the interior point takes 6-10 Newton steps with a dense factor each.
+//
+// Notation: a side s < ni is row s's lower side (normal a_s, a_s'U >= lb_s); s >= ni is row
+// s - ni's upper side (normal -a, -a'U >= -ub). Its value is v_s = normal'U - bound (>= 0 when
+// satisfied); lam_[s] is its multiplier in the interior point's layout, so stationarity reads
+// H U + g - sum_{s in A} lam_s normal_s = 0, the interior point's H U + g + A'(lam_u - lam_l) = 0.
+
+#include "nmpc/qp/condensed_ipm.hpp"
+
+#include "qp/detail/small_dense.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace nmpc {
+
+namespace {
+
+namespace sd = detail::small;
+
+// y += alpha x (n entries).
+inline void axpy_column(Index n, double alpha, const double* x, double* y) {
+  for (Index i = 0; i < n; ++i) y[i] += alpha * x[i];
+}
+
+// Rotation of two columns x, y (n entries): x <- c x + s y, y <- -s x + c y.
+inline void rotate(Index n, double c, double s, double* x, double* y) {
+  for (Index i = 0; i < n; ++i) {
+    const double xi = x[i], yi = y[i];
+    x[i] = c * xi + s * yi;
+    y[i] = -s * xi + c * yi;
+  }
+}
+
+}  // namespace
+
+// J = L^{-T} for H = L L' (upper triangular, column-major), and the rows' norms. False when H is
+// not positive definite to working precision (a pivot^2 below 1e-14 x the largest diagonal entry
+// of H): the dual method needs H^{-1}, the interior point then solves the QP.
+bool CondensedIpm::factor_active_set() {
+  const Index n = n_;
+  double* L = factor_.data();
+  const double* H = hess_.data();
+  double hmax = 0.0;
+  for (Index j = 0; j < n; ++j) {
+    std::copy(H + j * n + j, H + j * n + n, L + j * n + j);
+    hmax = std::max(hmax, std::abs(H[j * (n + 1)]));
+  }
+  as_factored_ = false;
+  if (!sd::potrf_lower(n, n, L, n)) return false;
+  for (Index j = 0; j < n; ++j) {
+    const double p = L[j * (n + 1)];
+    if (!(p * p > 1e-14 * hmax)) return false;
+  }
+  double* J = as_j0_.data();
+  std::fill(J, J + n * n, 0.0);
+  for (Index j = 0; j < n; ++j) {
+    double* col = J + j * n;
+    col[j] = 1.0;
+    sd::trsv_lt(j + 1, L, n, col);  // L^{-T} e_j: zero below row j
+  }
+  const double* GT = g_rows_t_.data();
+  for (Index r = 0; r < nr_; ++r) {
+    double s = 0.0;
+    const double* a = GT + r * n;
+    for (Index i = 0; i < n; ++i) s += a[i] * a[i];
+    as_row_scale_[r] = s > 0.0 ? 1.0 / std::sqrt(s) : 0.0;
+  }
+  as_factored_ = true;
+  return true;
+}
+
+// The dense normal of side s of a general row in as_normal_ (box rows never need one).
+void CondensedIpm::side_normal(Index s) {
+  const Index n = n_, ni = ni_;
+  const Index row = s < ni ? s : s - ni;
+  const double sign = s < ni ? 1.0 : -1.0;
+  const double* g = g_rows_t_.data() + (row - nb_) * n;
+  double* a = as_normal_.data();
+  for (Index i = 0; i < n; ++i) a[i] = sign * g[i];
+}
+
+// Adds side s with the step vector dv = J' normal_s of the current J: rotations zero
+// dv[q+1 ..], J's columns follow them, and dv[0 .. q] becomes R's new column.
+void CondensedIpm::add_side(Index s, double multiplier) {
+  const Index n = n_, q = as_count_;
+  double* J = as_j_.data();
+  double* dv = as_dv_.data();
+  for (Index j = n - 1; j > q; --j) {
+    const double a = dv[j - 1], b = dv[j];
+    if (b == 0.0) continue;
+    const double h = std::sqrt(a * a + b * b);
+    const double c = a / h, sn = b / h;
+    dv[j - 1] = h;
+    dv[j] = 0.0;
+    rotate(n, c, sn, J + (j - 1) * n, J + j * n);
+  }
+  double* rq = as_r_.data() + q * n;
+  std::copy(dv, dv + q + 1, rq);
+  as_active_[q] = s;
+  as_mult_[q] = multiplier;
+  as_in_[s] = 1;
+  as_count_ = q + 1;
+}
+
+// Drops the active side at position l: R loses its column, rotations restore its triangle
+// (and turn J's columns alike).
+void CondensedIpm::drop_side(Index l) {
+  const Index n = n_, q = as_count_;
+  double* R = as_r_.data();
+  double* J = as_j_.data();
+  as_in_[as_active_[l]] = 0;
+  for (Index j = l; j + 1 < q; ++j) {
+    std::copy(R + (j + 1) * n, R + (j + 1) * n + j + 2, R + j * n);
+    as_active_[j] = as_active_[j + 1];
+    as_mult_[j] = as_mult_[j + 1];
+  }
+  for (Index j = l; j + 1 < q; ++j) {
+    // Column j has a subdiagonal entry R[j+1, j] now: rotate rows j and j + 1.
+    const double a = R[j + j * n], b = R[j + 1 + j * n];
+    if (b != 0.0) {
+      const double h = std::sqrt(a * a + b * b);
+      const double c = a / h, sn = b / h;
+      R[j + j * n] = h;
+      R[j + 1 + j * n] = 0.0;
+      for (Index k = j + 1; k + 1 < q; ++k) {
+        const double x = R[j + k * n], y = R[j + 1 + k * n];
+        R[j + k * n] = c * x + sn * y;
+        R[j + 1 + k * n] = -sn * x + c * y;
+      }
+      rotate(n, c, sn, J + j * n, J + (j + 1) * n);
+    }
+  }
+  as_count_ = q - 1;
+}
+
+CondensedIpm::ActiveSetOutcome CondensedIpm::solve_active_set(int& changes) {
+  const Index n = n_, ni = ni_, ns = 2 * ni_;
+  changes = 0;
+  if (!as_factored_ && !factor_active_set()) return ActiveSetOutcome::NotConvex;
+  // J starts as L^{-T} at every solve; the rotations of add_side / drop_side make it dense.
+  std::copy(as_j0_.data(), as_j0_.data() + n * n, as_j_.data());
+  const double* J = as_j_.data();
+  double* dv = as_dv_.data();
+  double* z = as_z_.data();
+  double* r = as_rdual_.data();
+  const double* a = as_normal_.data();
+  // The unconstrained minimum U = -J J' g.
+  for (Index j = 0; j < n; ++j) {
+    double s = 0.0;
+    for (Index i = 0; i <= j; ++i) s += J[i + j * n] * grad_[i];
+    dv[j] = s;
+  }
+  std::fill(u_.data(), u_.data() + n, 0.0);
+  for (Index j = 0; j < n; ++j) axpy_column(n, -dv[j], J + j * n, u_.data());
+  as_count_ = 0;
+  std::fill(as_in_.begin(), as_in_.end(), 0);
+  const double tol = 0.5 * options_.tol_inequality;
+  const int cap = 2 * static_cast<int>(n + ns) + 10;
+  for (;;) {
+    row_values(u_.data(), gz_.data());
+    // The most violated side by its value over the row's norm (box rows: 1).
+    Index p = -1;
+    double worst = 0.0;
+    for (Index s = 0; s < ns; ++s) {
+      if (mask_[s] == 0.0 || as_in_[s]) continue;
+      const double v = s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
+      if (!(v < -tol)) {
+        if (v != v) return ActiveSetOutcome::Failed;
+        continue;
+      }
+      const Index row = s < ni ? s : s - ni;
+      const double scaled = row < nb_ ? v : v * as_row_scale_[row - nb_];
+      if (scaled < worst) {
+        worst = scaled;
+        p = s;
+      }
+    }
+    if (p < 0) break;
+    const Index row_p = p < ni ? p : p - ni;
+    const double sign_p = p < ni ? 1.0 : -1.0;
+    // A box row's normal is +-e_i: J' a is a row of J, a'U an entry of U.
+    const Index box_p = row_p < nb_ ? idx_u_[row_p] : -1;
+    if (box_p < 0) side_normal(p);
+    double mult_p = 0.0;
+    for (;;) {
+      if (++changes > cap) return ActiveSetOutcome::Failed;
+      const Index q = as_count_;
+      // dv = J' a; z = J[:, q:] dv[q:] (the primal direction); r = R^{-1} dv[:q] (minus the
+      // active multipliers' direction).
+      double dv_norm2 = 0.0;
+      if (box_p >= 0) {
+        for (Index j = 0; j < n; ++j) {
+          const double s = sign_p * J[box_p + j * n];
+          dv[j] = s;
+          dv_norm2 += s * s;
+        }
+      } else {
+        for (Index j = 0; j < n; ++j) {
+          double s = 0.0;
+          for (Index i = 0; i < n; ++i) s += J[i + j * n] * a[i];
+          dv[j] = s;
+          dv_norm2 += s * s;
+        }
+      }
+      std::fill(z, z + n, 0.0);
+      double z_norm2 = 0.0;
+      for (Index j = q; j < n; ++j) {
+        axpy_column(n, dv[j], J + j * n, z);
+        z_norm2 += dv[j] * dv[j];  // = z' a: J's columns are H-conjugate
+      }
+      const double* R = as_r_.data();
+      for (Index i = q - 1; i >= 0; --i) {
+        double s = dv[i];
+        for (Index k = i + 1; k < q; ++k) s -= R[i + k * n] * r[k];
+        r[i] = s / R[i + i * n];
+      }
+      // Partial (dual) step: the largest that keeps the active multipliers >= 0.
+      double t1 = std::numeric_limits<double>::infinity();
+      Index l = -1;
+      for (Index j = 0; j < q; ++j) {
+        if (r[j] > 0.0 && as_mult_[j] / r[j] < t1) {
+          t1 = as_mult_[j] / r[j];
+          l = j;
+        }
+      }
+      // Full step: onto side p. A normal (numerically) in the span of the active normals has no
+      // primal direction.
+      double t2 = std::numeric_limits<double>::infinity();
+      if (z_norm2 > 1e-12 * dv_norm2) {
+        double value = 0.0;  // a_row' U
+        if (box_p >= 0) {
+          value = u_[box_p];
+        } else {
+          for (Index i = 0; i < n; ++i) value += a[i] * u_[i];
+          value *= sign_p;
+        }
+        const double v = p < ni ? value - d_[p] : d_[p] - value;
+        t2 = -v / z_norm2;
+      }
+      const double t = std::min(t1, t2);
+      if (!std::isfinite(t)) return ActiveSetOutcome::Infeasible;
+      for (Index j = 0; j < q; ++j) as_mult_[j] -= t * r[j];
+      mult_p += t;
+      if (std::isfinite(t2)) {
+        for (Index i = 0; i < n; ++i) u_[i] += t * z[i];
+      }
+      if (t2 <= t1) {
+        add_side(p, mult_p);
+        break;
+      }
+      drop_side(l);
+    }
+  }
+  std::fill(lam_.data(), lam_.data() + ns, 0.0);
+  for (Index j = 0; j < as_count_; ++j) lam_[as_active_[j]] = std::max(0.0, as_mult_[j]);
+  for (Index s = 0; s < ns; ++s) {
+    const double v = mask_[s] == 0.0 ? 1.0 : s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
+    t_[s] = std::max(v, 0.0);
+  }
+  return ActiveSetOutcome::Solved;
+}
+
+}  // namespace nmpc
