@@ -7,10 +7,14 @@
 // general constraints and a terminal input; two are semidefinite (a zero eigenvalue in every
 // stage Hessian) and badly scaled (variables, rows and cost scaled by factors in 0.1 .. 10).
 //
+// CondensedIpm (its dual active set first, the interior point where that fails) runs on every
+// instance with x0 fixed, by the same checks against the same IPOPT answer.
+//
 // Counts: 10,000 instances over the families (64 s in one process on the 2-core development
 // machine); under the sanitizers a fraction of them, the first ones of each family
 // (NMPC_TEST_FRACTION, tests/support/test_budget.hpp). Every instance must pass.
 #include "nmpc/nlp/ipopt_solver.hpp"
+#include "nmpc/qp/condensed_ipm.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 #include "support/test_budget.hpp"
@@ -33,6 +37,9 @@ using test::RandomQpSpec;
 
 struct FamilyReport {
   int instances = 0;
+  int condensed = 0;          // instances with x0 fixed, also solved by CondensedIpm
+  int by_active_set = 0;      // of those, answered by its dual active set (not its interior point)
+  double max_condensed_diff = 0;  // CondensedIpm vs IPOPT, primal and dual, relative
   int with_active = 0;        // instances with at least one active inequality at the optimum
   double max_primal_diff = 0;  // relative to the primal scale
   double max_dual_diff = 0;    // relative to the multiplier scale
@@ -118,6 +125,28 @@ void run_family(const char* name, unsigned seed, int count,
     EXPECT_LE(dd, agree);
     EXPECT_NEAR(res.objective, ref.objective, agree * std::max(1.0, std::abs(ref.objective)));
 
+    if (qp.dims.x0_fixed) {
+      // CondensedIpm with the same options (its dual active set first, the default) against the
+      // same oracle, by the same checks.
+      CondensedIpm condensed(options);
+      condensed.setup(qp.dims);
+      OcpQpSolution csol(qp.dims);
+      const RiccatiIpmResult cres = condensed.solve(qp, csol);
+      ASSERT_EQ(cres.status, SolveStatus::Solved) << "condensed: " << cres.message;
+      const test::KktErrors ce = test::kkt_errors(qp, csol);
+      const double cmult = std::max(1.0, ce.max_multiplier);
+      EXPECT_LE(ce.stationarity, 1e-7 * scale) << "condensed";
+      EXPECT_LE(ce.primal, 1e-7 * scale) << "condensed";
+      EXPECT_EQ(ce.dual, 0.0) << "condensed";
+      EXPECT_LE(ce.complementarity, 1e-7 * cmult) << "condensed";
+      const double cdp = test::primal_difference(csol, ref_sol) / test::primal_scale(ref_sol);
+      const double cdd = test::dual_difference(csol, ref_sol) / std::max(mult, cmult);
+      EXPECT_LE(cdp, agree) << "condensed, active set " << cres.active_set;
+      EXPECT_LE(cdd, agree) << "condensed, active set " << cres.active_set;
+      rep.condensed += 1;
+      rep.by_active_set += cres.active_set ? 1 : 0;
+      rep.max_condensed_diff = std::max({rep.max_condensed_diff, cdp, cdd});
+    }
     rep.instances += 1;
     rep.with_active += active_count(sol) > 0 ? 1 : 0;
     rep.max_primal_diff = std::max(rep.max_primal_diff, dp);
@@ -127,10 +156,14 @@ void run_family(const char* name, unsigned seed, int count,
     it_sum += res.iterations;
   }
   rep.mean_iterations = static_cast<double>(it_sum) / std::max(1, rep.instances);
+  // The active set must be what answers (measured 2026-12-21: 5242 of the 5250 condensed
+  // instances, the other 8 semidefinite ones by the interior point).
+  EXPECT_GE(rep.by_active_set, (rep.condensed * 95) / 100);
   std::printf("[ family  ] %-14s n=%d active=%d  max|dz|/scale=%.2e  max|dy|/scale=%.2e  "
-              "max kkt=%.2e  iterations mean %.1f max %d\n",
+              "max kkt=%.2e  iterations mean %.1f max %d | condensed n=%d by active set %d, max diff %.2e\n",
               name, rep.instances, rep.with_active, rep.max_primal_diff, rep.max_dual_diff,
-              rep.max_kkt, rep.mean_iterations, rep.max_iterations);
+              rep.max_kkt, rep.mean_iterations, rep.max_iterations, rep.condensed, rep.by_active_set,
+              rep.max_condensed_diff);
 }
 
 // The instance count of a family: its full count in the Release suite (10^4 over the families,
