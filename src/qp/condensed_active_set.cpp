@@ -19,6 +19,7 @@
 #include "qp/detail/small_dense.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 
@@ -144,7 +145,7 @@ void CondensedIpm::drop_side(Index l) {
   as_count_ = q - 1;
 }
 
-CondensedIpm::ActiveSetOutcome CondensedIpm::solve_active_set(int& changes) {
+CondensedIpm::ActiveSetOutcome CondensedIpm::solve_active_set(int& changes, std::chrono::steady_clock::time_point start) {
   const Index n = n_, ni = ni_, ns = 2 * ni_;
   changes = 0;
   if (!as_factored_ && !factor_active_set()) return ActiveSetOutcome::NotConvex;
@@ -167,8 +168,25 @@ CondensedIpm::ActiveSetOutcome CondensedIpm::solve_active_set(int& changes) {
   std::fill(as_in_.begin(), as_in_.end(), 0);
   const double tol = 0.5 * options_.tol_inequality;
   const int cap = 2 * static_cast<int>(n + ns) + 10;
+  const bool timed = std::isfinite(options_.max_time_s);
+  auto out_of_time = [&]() {
+    return timed && std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > options_.max_time_s;
+  };
+  // The multipliers and slacks of the current iterate, in the interior point's layout.
+  auto export_iterate = [&]() {
+    std::fill(lam_.data(), lam_.data() + ns, 0.0);
+    for (Index j = 0; j < as_count_; ++j) lam_[as_active_[j]] = std::max(0.0, as_mult_[j]);
+    for (Index s = 0; s < ns; ++s) {
+      const double v = mask_[s] == 0.0 ? 1.0 : s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
+      t_[s] = std::max(v, 0.0);
+    }
+  };
   for (;;) {
     row_values(u_.data(), gz_.data());
+    if (out_of_time()) {
+      export_iterate();
+      return ActiveSetOutcome::TimeLimit;
+    }
     // The most violated side by its value over the row's norm (box rows: 1).
     Index p = -1;
     double worst = 0.0;
@@ -262,12 +280,7 @@ CondensedIpm::ActiveSetOutcome CondensedIpm::solve_active_set(int& changes) {
       drop_side(l);
     }
   }
-  std::fill(lam_.data(), lam_.data() + ns, 0.0);
-  for (Index j = 0; j < as_count_; ++j) lam_[as_active_[j]] = std::max(0.0, as_mult_[j]);
-  for (Index s = 0; s < ns; ++s) {
-    const double v = mask_[s] == 0.0 ? 1.0 : s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
-    t_[s] = std::max(v, 0.0);
-  }
+  export_iterate();
   return ActiveSetOutcome::Solved;
 }
 

@@ -960,7 +960,12 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     // The dual active-set method first (condensed_active_set.cpp); its answer is kept when it
     // passes the interior point's own stopping test, else the interior point solves the QP
     // (an H not positive definite; an infeasible QP, whose certificate is the interior point's).
-    if (solve_active_set(active_set_changes) == ActiveSetOutcome::Solved) {
+    const ActiveSetOutcome outcome = solve_active_set(active_set_changes, start);
+    if (outcome == ActiveSetOutcome::TimeLimit) {
+      residuals();
+      return finish(SolveStatus::TimeLimit, "time budget exhausted");
+    }
+    if (outcome == ActiveSetOutcome::Solved) {
       residuals();
       if (std::isfinite(res_stat_) && res_stat_ <= o.tol_stationarity * cost_scale_ &&
           res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity) {

@@ -57,8 +57,10 @@ struct ControllerOptions {
   SuccessiveLinearizationOptions successive_linearization;
   IpoptOptions ipopt;
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
-  /// Which of our QP solvers `qp` is: the Riccati recursion or full condensing (qp_solver.hpp).
-  QpSolverKind qp_solver = QpSolverKind::Riccati;
+  /// Which of our QP solvers `qp` is: the Riccati recursion, full condensing or Auto (the
+  /// default since the condensed active set: successive linearization VdP 10.7 -> 5.4 us, CSTR
+  /// 53 -> 47 us per step, 2026-12-21; qp_solver.hpp).
+  QpSolverKind qp_solver = QpSolverKind::Auto;
   bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
   /// Successive linearization with solver `qp`: shift that solution one stage forward
   /// (RiccatiIpm::shift) before the warm start, so that stage k starts from the previous plan's

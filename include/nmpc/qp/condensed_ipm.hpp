@@ -42,6 +42,7 @@
 #include "nmpc/qp/ocp_qp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 
+#include <chrono>
 #include <vector>
 
 namespace nmpc {
@@ -112,9 +113,10 @@ class CondensedIpm {
   bool unboundedness_certificate();
   void expand(const OcpQp& qp, OcpQpSolution& solution) const;
   // The dense active-set solve (condensed_active_set.cpp, RiccatiIpmOptions::condensed_active_set).
-  enum class ActiveSetOutcome { Solved, NotConvex, Infeasible, Failed };
+  enum class ActiveSetOutcome { Solved, NotConvex, Infeasible, TimeLimit, Failed };
   bool factor_active_set();
-  ActiveSetOutcome solve_active_set(int& changes);
+  /// TimeLimit when options_.max_time_s since `start` ran out (checked before each added side).
+  ActiveSetOutcome solve_active_set(int& changes, std::chrono::steady_clock::time_point start);
   void side_normal(Index side);
   void add_side(Index side, double multiplier);
   void drop_side(Index position);

@@ -85,7 +85,8 @@ struct RiccatiIpmOptions {
   /// iteration, O(n^2) each); its answer is kept when it passes the interior point's stopping
   /// test above, else the interior point solves the QP from the caller's guess (H not positive
   /// definite to 1e-14 relative, an infeasible QP, or more than 2 (n + 2 ni) + 10 changes). The
-  /// result's iterations count the active-set changes and the interior point's steps.
+  /// result's iterations count the active-set changes and the interior point's steps. max_time_s
+  /// holds for both (checked before each change: TimeLimit); max_iterations caps the interior point.
   bool condensed_active_set = true;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.

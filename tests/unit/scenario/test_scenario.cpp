@@ -199,6 +199,8 @@ std::vector<BadCase> bad_cases() {
       {"bad_method", with("steps = 5", "steps = 5\nmethod = \"single-shooting\""), "method: unknown method"},
       {"bad_guess", with("steps = 5", "steps = 5\ninitial_guess = \"random\""), "initial_guess: initial guess must be"},
       {"bad_retry", with("steps = 5", "steps = 5\nretry_from_rollout = \"yes\""), "retry_from_rollout: must be true or false"},
+      {"bad_active_set", kValid + std::string("[qp]\nactive_set = 1\n"), "qp.active_set: must be true or false"},
+      {"bad_sqp_active_set", kValid + std::string("[sqp.qp]\nactive_set = \"no\"\n"), "sqp.qp.active_set: must be true or false"},
       {"bad_degree", kValid + std::string("[collocation]\ndegree = 12\n"), "collocation.degree: must be in 1..9"},
       {"bad_points", kValid + std::string("[collocation]\npoints = \"chebyshev\"\n"), "collocation.points"},
       {"bad_parameter", with("steps = 5", "steps = 5\n[parameters]\nmu = 1.0"), "parameters.mu: model 'van-der-pol' has no parameter"},
