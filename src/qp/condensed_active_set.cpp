@@ -45,41 +45,7 @@ inline void rotate(Index n, double c, double s, double* x, double* y) {
 
 }  // namespace
 
-// J = L^{-T} for H = L L' (upper triangular, column-major), and the rows' norms. False when H is
-// not positive definite to working precision (a pivot^2 below 1e-14 x the largest diagonal entry
-// of H): the dual method needs H^{-1}, the interior point then solves the QP.
-bool CondensedIpm::factor_active_set() {
-  const Index n = n_;
-  double* L = factor_.data();
-  const double* H = hess_.data();
-  double hmax = 0.0;
-  for (Index j = 0; j < n; ++j) {
-    std::copy(H + j * n + j, H + j * n + n, L + j * n + j);
-    hmax = std::max(hmax, std::abs(H[j * (n + 1)]));
-  }
-  as_factored_ = false;
-  if (!sd::potrf_lower(n, n, L, n)) return false;
-  for (Index j = 0; j < n; ++j) {
-    const double p = L[j * (n + 1)];
-    if (!(p * p > 1e-14 * hmax)) return false;
-  }
-  double* J = as_j0_.data();
-  std::fill(J, J + n * n, 0.0);
-  for (Index j = 0; j < n; ++j) {
-    double* col = J + j * n;
-    col[j] = 1.0;
-    sd::trsv_lt(j + 1, L, n, col);  // L^{-T} e_j: zero below row j
-  }
-  const double* GT = g_rows_t_.data();
-  for (Index r = 0; r < nr_; ++r) {
-    double s = 0.0;
-    const double* a = GT + r * n;
-    for (Index i = 0; i < n; ++i) s += a[i] * a[i];
-    as_row_scale_[r] = s > 0.0 ? 1.0 / std::sqrt(s) : 0.0;
-  }
-  as_factored_ = true;
-  return true;
-}
+// (factor_active_set is in condensed_ipm.cpp, beside the Cholesky kernel it shares.)
 
 // The dense normal of side s of a general row in as_normal_ (box rows never need one).
 void CondensedIpm::side_normal(Index s) {

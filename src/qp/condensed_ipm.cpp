@@ -327,6 +327,50 @@ bool CondensedIpm::same_dims(const OcpQpDims& d) const {
          d.x0_fixed == dims_.x0_fixed;
 }
 
+// The dual active set's factors (condensed_active_set.cpp): J = L^{-T} for H = L L' (upper
+// triangular, column-major), and 1 / the norm of each general row. False when H is not positive
+// definite to working precision (a pivot^2 below 1e-14 x the largest diagonal entry of H): the
+// dual method needs H^{-1}; the interior point then solves the QP. L^{-1} by forward
+// substitution a column at a time (axpys down contiguous columns of L), J its transpose.
+bool CondensedIpm::factor_active_set() {
+  const Index n = n_;
+  double* L = factor_.data();
+  double* dinv = dinv_.data();
+  const double* H = hess_.data();
+  double hmax = 0.0;
+  for (Index j = 0; j < n; ++j) {
+    std::copy(H + j * n + j, H + j * n + n, L + j * n + j);
+    hmax = std::max(hmax, std::abs(H[j * (n + 1)]));
+  }
+  as_factored_ = false;
+  if (!cholesky(n, L, dinv)) return false;
+  for (Index j = 0; j < n; ++j) {
+    const double p = L[j * (n + 1)];
+    if (!(p * p > 1e-14 * hmax)) return false;
+  }
+  double* J = as_j0_.data();
+  double* x = as_dv_.data();
+  std::fill(J, J + n * n, 0.0);
+  for (Index j = 0; j < n; ++j) {
+    std::fill(x + j, x + n, 0.0);
+    x[j] = 1.0;
+    for (Index l = j; l < n; ++l) {
+      const double xl = x[l] *= dinv[l];
+      axpy(n - l - 1, -xl, L + l * n + l + 1, x + l + 1);
+    }
+    for (Index i = j; i < n; ++i) J[j + i * n] = x[i];  // J = (L^{-1})'
+  }
+  const double* GT = g_rows_t_.data();
+  for (Index r = 0; r < nr_; ++r) {
+    double s = 0.0;
+    const double* a = GT + r * n;
+    for (Index i = 0; i < n; ++i) s += a[i] * a[i];
+    as_row_scale_[r] = s > 0.0 ? 1.0 / std::sqrt(s) : 0.0;
+  }
+  as_factored_ = true;
+  return true;
+}
+
 RiccatiIpmResult CondensedIpm::solve(const OcpQp& qp, OcpQpSolution& solution) {
   return run(qp, solution, false, false);
 }
