@@ -318,6 +318,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   as_active_.assign(static_cast<std::size_t>(std::max<Index>(1, n_)), 0);
   as_in_.assign(static_cast<std::size_t>(std::max<Index>(1, 2 * ni_)), 0);
   as_factored_ = false;
+  as_wait_ = 0;
   is_setup_ = true;
 }
 
@@ -384,7 +385,7 @@ bool CondensedIpm::prepare(const OcpQp& qp) {
   if (!same_dims(qp.dims)) return false;
   condense_matrices(qp);
   // The active-set solve's factor too: it depends on H only.
-  if (options_.condensed_active_set) (void)factor_active_set();
+  if (options_.condensed_active_set && as_wait_ == 0) (void)factor_active_set();
   return true;
 }
 
@@ -1000,22 +1001,31 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     res.objective = objective_of(qp, solution);
     return res;
   };
-  if (o.condensed_active_set) {
+  if (o.condensed_active_set && as_wait_ > 0) {
+    --as_wait_;
+  } else if (o.condensed_active_set) {
     // The dual active-set method first (condensed_active_set.cpp); its answer is kept when it
     // passes the interior point's own stopping test, else the interior point solves the QP
     // (an H not positive definite; an infeasible QP, whose certificate is the interior point's).
+    // Over its budget, or without an answer, the next solves skip it for a while.
     const ActiveSetOutcome outcome = solve_active_set(active_set_changes, start);
+    const double budget = std::max(10.0, o.active_set_changes_per_variable * static_cast<double>(n_));
+    bool answered = false;
+    if (outcome == ActiveSetOutcome::Solved) {
+      residuals();
+      answered = std::isfinite(res_stat_) && res_stat_ <= o.tol_stationarity * cost_scale_ &&
+                 res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity;
+    }
+    if (outcome != ActiveSetOutcome::TimeLimit && (!answered || active_set_changes > budget)) {
+      as_wait_ = o.active_set_retry_after;
+    }
     if (outcome == ActiveSetOutcome::TimeLimit) {
       residuals();
       return finish(SolveStatus::TimeLimit, "time budget exhausted");
     }
-    if (outcome == ActiveSetOutcome::Solved) {
-      residuals();
-      if (std::isfinite(res_stat_) && res_stat_ <= o.tol_stationarity * cost_scale_ &&
-          res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity) {
-        res.active_set = true;
-        return finish(SolveStatus::Solved, "solved (active set)");
-      }
+    if (answered) {
+      res.active_set = true;
+      return finish(SolveStatus::Solved, "solved (active set)");
     }
   }
   if (warm) {

@@ -454,6 +454,10 @@ std::string RiccatiIpmOptions::validate() const {
     return "RiccatiIpmOptions: unboundedness_tolerance must be in (0, 1e-2)";
   }
   if (extra_refinement_steps < 0) return "RiccatiIpmOptions: extra_refinement_steps must be >= 0";
+  if (!(std::isfinite(active_set_changes_per_variable) && active_set_changes_per_variable > 0.0)) {
+    return "RiccatiIpmOptions: active_set_changes_per_variable must be > 0";
+  }
+  if (active_set_retry_after < 0) return "RiccatiIpmOptions: active_set_retry_after must be >= 0";
   if (!(refine_weight_ratio >= 0.0)) return "RiccatiIpmOptions: refine_weight_ratio must be >= 0";
   if (!(divergence_limit > 1.0)) return "RiccatiIpmOptions: divergence_limit must be > 1";
   return {};

@@ -128,7 +128,7 @@ TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
   };
   EXPECT_EQ(chosen(10, 1, true), QpSolverKind::Condensed);  // VdP
   EXPECT_EQ(chosen(15, 2, true), QpSolverKind::Condensed);  // the CSTR's 30
-  EXPECT_EQ(chosen(40, 1, true), QpSolverKind::Condensed);  // the cart-pole's 40
+  EXPECT_EQ(chosen(40, 1, true), QpSolverKind::Riccati);    // the cart-pole's 40
   EXPECT_EQ(chosen(15, 3, true), QpSolverKind::Riccati);    // the chain of masses' 45
   EXPECT_EQ(chosen(10, 1, false), QpSolverKind::Riccati);   // x_0 free: no condensing
   EXPECT_EQ(parse_qp_solver("auto"), QpSolverKind::Auto);

@@ -58,8 +58,8 @@ struct ControllerOptions {
   IpoptOptions ipopt;
   RiccatiIpmOptions qp;            ///< our structured QP solver (solver `qp`)
   /// Which of our QP solvers `qp` is: the Riccati recursion, full condensing or Auto (the
-  /// default since the condensed active set: successive linearization VdP 10.7 -> 5.4 us, CSTR
-  /// 53 -> 47 us per step, 2026-12-21; qp_solver.hpp).
+  /// default since the condensed active set: successive linearization VdP 12.0 -> 6.2 us, CSTR
+  /// 62 -> 43 us per step, 2026-12-21; qp_solver.hpp).
   QpSolverKind qp_solver = QpSolverKind::Auto;
   bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
   /// Successive linearization with solver `qp`: shift that solution one stage forward

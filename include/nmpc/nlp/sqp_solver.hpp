@@ -191,7 +191,7 @@ struct SqpOptions {
   RiccatiIpmOptions qp = default_sqp_qp_options();  ///< the QP subproblem's solver
   /// Which solver the QP subproblems go to (the elastic QP always to RiccatiIpm): the Riccati
   /// recursion, full condensing, or Auto (the default): condensing when the dense QP has at most
-  /// kAutoCondensedVariables = 40 variables (N nu), where it was faster in closed loop (VdP ms/sqp 14%, CSTR 18%;
+  /// kAutoCondensedVariables = 30 variables (N nu), where it was faster in closed loop (VdP ms/sqp 14%, CSTR 18%;
   /// docs/qp_kernels.md), with the Riccati recursion where a condensed solve fails (the Monte
   /// Carlo VdP starts of tests/regression/test_faults.cpp: the same statuses as Riccati alone).
   QpSolverKind qp_solver = QpSolverKind::Auto;

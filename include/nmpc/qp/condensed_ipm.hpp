@@ -160,6 +160,7 @@ class CondensedIpm {
   std::vector<unsigned char> as_in_;
   Index as_count_ = 0;
   bool as_factored_ = false;  // as_j0_ and as_row_scale_ belong to the condensed matrices
+  int as_wait_ = 0;           // solves left that skip the active set (active_set_retry_after)
   double matrix_scale_ = 1.0;  // max(1, largest |entry| of Q, S, R): condense_matrices' share
   double cost_scale_ = 1.0;    // and of q, r too
   bool condensed_ = false;     // the matrices of the last prepare() / solve() are condensed

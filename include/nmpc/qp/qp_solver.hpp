@@ -30,10 +30,13 @@ enum class QpSolverKind {
 };
 /// Auto's bound on the condensed QP's variables: measured in closed loop, condensing was faster
 /// at 10 (VdP) and 30 (CSTR) and slower at 40 (cart-pole) and 45 (chain of masses) with the dense
-/// interior point alone; with its active set (RiccatiIpmOptions::condensed_active_set) the
-/// cart-pole (40) took the same time per converged SQP step and 4x less per real-time feedback
-/// (53 -> 13 us) and per successive-linearization step 0.30 -> 0.18 ms (2026-12-21).
-constexpr Index kAutoCondensedVariables = 40;
+/// interior point alone. With its active set (RiccatiIpmOptions::condensed_active_set), at 40
+/// the cart-pole took the same time per converged SQP step, 4x less per real-time feedback
+/// (53 -> 13 us) and 0.48 -> 0.26 ms per successive-linearization step, but two swing-ups with
+/// many active bounds (tests/data/open_problems) 2-3x more per successive-linearization step
+/// (0.10 -> 0.22 and 0.10 -> 0.31 ms: the dense interior point, which takes over there, is slower
+/// than Riccati's at 40). Kept at 30 (2026-12-21).
+constexpr Index kAutoCondensedVariables = 30;
 /// "riccati" / "condensed" / "auto"; throws SetupError naming the word otherwise.
 QpSolverKind parse_qp_solver(const std::string& word);
 const char* to_string(QpSolverKind kind);

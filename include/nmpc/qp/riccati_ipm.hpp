@@ -88,6 +88,14 @@ struct RiccatiIpmOptions {
   /// result's iterations count the active-set changes and the interior point's steps. max_time_s
   /// holds for both (checked before each change: TimeLimit); max_iterations caps the interior point.
   bool condensed_active_set = true;
+  /// The active set's budget: when a solve took more than max(10, this x n) changes (n the dense
+  /// variables), or the active set could not answer, the next active_set_retry_after solves of the
+  /// same CondensedIpm go straight to the interior point. Each change costs O(n^2), an interior
+  /// point step O(n^3): with many active bounds the interior point is faster (measured, N nu = 40
+  /// with a rate bound, successive linearization: 46.5 changes per step, 0.21 ms, against 5.2
+  /// interior-point steps, 0.066 ms).
+  double active_set_changes_per_variable = 1.0 / 3.0;
+  int active_set_retry_after = 8;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;

@@ -266,6 +266,49 @@ INSTANTIATE_TEST_SUITE_P(CondensedIpm, CondensedBothMethods, ::testing::Bool(),
                            return method.param ? "ActiveSet" : "InteriorPoint";
                          });
 
+// A QP whose inputs saturate over most of the horizon takes more active-set changes than the
+// budget (max(10, n / 3)): the next active_set_retry_after solves go to the interior point, then
+// the active set is tried again; every answer is the same.
+TEST(CondensedIpm, AnActiveSetOverItsBudgetIsSkippedForTheNextSolves) {
+  const Index N = 24;
+  OcpQpDims dims = OcpQpDims::uniform(N, 2, 1);
+  for (Index k = 0; k < N; ++k) dims.nbu[k] = 1;
+  OcpQp qp(dims);
+  for (Index k = 0; k <= N; ++k) {
+    qp.Q[k].setIdentity();
+    if (k == N) break;
+    qp.A[k] << 1.0, 0.1, 0.0, 1.0;
+    qp.B[k] << 0.0, 0.1;
+    qp.R[k](0, 0) = 0.01;
+    qp.lbu[k][0] = -0.1;
+    qp.ubu[k][0] = 0.1;
+  }
+  qp.x0 << 5.0, 0.0;
+  qp.validate();
+  RiccatiIpmOptions o = tight();
+  o.active_set_retry_after = 2;
+  CondensedIpm solver(o);
+  solver.setup(dims);
+  OcpQpSolution first(dims), sol(dims);
+  const RiccatiIpmResult r0 = solver.solve(qp, first);
+  ASSERT_EQ(r0.status, SolveStatus::Solved) << r0.message;
+  EXPECT_TRUE(r0.active_set);
+  EXPECT_GT(r0.iterations, 10);  // over the budget: max(10, 24 / 3)
+  std::vector<bool> by_active_set;
+  for (int i = 0; i < 4; ++i) {
+    const RiccatiIpmResult r = solver.solve(qp, sol);
+    ASSERT_EQ(r.status, SolveStatus::Solved) << r.message;
+    by_active_set.push_back(r.active_set);
+    EXPECT_LE(test::primal_difference(sol, first), 1e-6 * test::primal_scale(first));
+  }
+  EXPECT_EQ(by_active_set, (std::vector<bool>{false, false, true, false}));
+  // With a budget it meets, the active set answers every time.
+  o.active_set_changes_per_variable = 2.0;
+  CondensedIpm generous(o);
+  generous.setup(dims);
+  for (int i = 0; i < 3; ++i) EXPECT_TRUE(generous.solve(qp, sol).active_set);
+}
+
 // Infeasible: two general rows on the same combination with disjoint intervals.
 TEST(CondensedIpm, ConflictingConstraintsAreInfeasible) {
   std::mt19937 rng(31);
