@@ -16,8 +16,6 @@
 
 #include "nmpc/qp/condensed_ipm.hpp"
 
-#include "qp/detail/small_dense.hpp"
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -26,8 +24,6 @@
 namespace nmpc {
 
 namespace {
-
-namespace sd = detail::small;
 
 // y += alpha x (n entries).
 inline void axpy_column(Index n, double alpha, const double* x, double* y) {

@@ -7,8 +7,10 @@
 //     minimize 1/2 U' H U + g' U   subject to  lbu <= U[idx] <= ubu,  lg' <= G U <= ug'
 // (H, g and G by the O(N^2) recursions of docs/qp_kernels.md, "Full condensing"; state boxes of
 // stages 1..N and the general rows C x + D u become rows of G, their bounds less the free
-// response); (2) runs the Mehrotra predictor-corrector of RiccatiIpm on it, with one dense
-// Cholesky of H + G' W G per iteration; (3) expands: x_k by the dynamics, pi_k by the backward
+// response); (2) solves it by the dual active-set method of Goldfarb and Idnani
+// (condensed_active_set.cpp; RiccatiIpmOptions::condensed_active_set, the default) and, where that
+// gives no answer, by the Mehrotra predictor-corrector of RiccatiIpm, with one dense Cholesky of
+// H + G' W G per iteration; (3) expands: x_k by the dynamics, pi_k by the backward
 // recursion of stationarity in x_k, every multiplier in OcpQpSolution's sign convention.
 //
 //     CondensedIpm ipm(options);                 // the same RiccatiIpmOptions
@@ -60,8 +62,9 @@ class CondensedIpm {
   /// never allocates.
   RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution);
 
-  /// Warm-start solve: u and the lam_* of `solution` are the initial guess (pushed into the
-  /// interior as in RiccatiIpm); the answer overwrites it.
+  /// Warm-start solve: u and the lam_* of `solution` are the interior point's initial guess
+  /// (pushed into the interior as in RiccatiIpm; the active set starts from the unconstrained
+  /// minimum whatever the guess); the answer overwrites it.
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
 
   /// The real-time iteration's split: prepare() condenses what does not depend on x0, b, q, r or
