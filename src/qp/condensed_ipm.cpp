@@ -45,6 +45,27 @@ struct CondenseSizes {
 };
 constexpr int kCondenseMinNx = 2, kCondenseMaxNx = 6, kCondenseMaxNu = 3;
 
+// Stage k's sizes: compile-time constants where Sizes fixes them, else the dims'.
+template <class Sizes>
+struct StageSizes {
+  const OcpQpDims& dims;
+  Index nx(Index k) const {
+    if constexpr (Sizes::nx >= 0) {
+      (void)k;
+      return Sizes::nx;
+    } else {
+      return dims.nx[k];
+    }
+  }
+  Index nu(Index k) const {
+    if constexpr (Sizes::nu >= 0) {
+      return k < dims.N ? Sizes::nu : 0;
+    } else {
+      return dims.nu[k];
+    }
+  }
+};
+
 // The kind of uniform dims (every nx equal, nu equal on stages 0..N-1, none at N) in the
 // specialized range: 1 + (nx - 2) * 3 + (nu - 1); 0 for any other dims (the run-time sizes).
 int condense_kind(const OcpQpDims& d) {
@@ -416,22 +437,9 @@ void CondensedIpm::condense_matrices(const OcpQp& qp) {
 template <class Sizes>
 void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
   const Index N = dims_.N, n = n_;
-  // Stage k's sizes: compile-time constants where Sizes fixes them.
-  auto nx_of = [&](Index k) -> Index {
-    if constexpr (Sizes::nx >= 0) {
-      (void)k;
-      return Sizes::nx;
-    } else {
-      return dims_.nx[k];
-    }
-  };
-  auto nu_of = [&](Index k) -> Index {
-    if constexpr (Sizes::nu >= 0) {
-      return k < N ? Sizes::nu : 0;
-    } else {
-      return dims_.nu[k];
-    }
-  };
+  const StageSizes<Sizes> sizes{dims_};
+  auto nx_of = [&](Index k) { return sizes.nx(k); };
+  auto nu_of = [&](Index k) { return sizes.nu(k); };
   matrix_scale_ = 1.0;
   auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
   for (Index k = 0; k <= N; ++k) {
@@ -547,14 +555,22 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
 // adjoint recursion), the rows' bounds less the free response, masks, and the cost scale.
 // O(N nx^2): what the feedback phase of a real-time iteration redoes for a new x0.
 void CondensedIpm::condense_vectors(const OcpQp& qp) {
+  dispatch_condense(size_kind_, [&](auto sizes) { condense_vectors_sized(sizes, qp); });
+}
+
+template <class Sizes>
+void CondensedIpm::condense_vectors_sized(Sizes, const OcpQp& qp) {
   const Index N = dims_.N;
+  const StageSizes<Sizes> sizes{dims_};
+  auto nx_of = [&](Index k) { return sizes.nx(k); };
+  auto nu_of = [&](Index k) { return sizes.nu(k); };
   cost_scale_ = matrix_scale_;
   auto amax_v = [](const Vector& v) { return sd::amax(v.size(), v.data()); };
   for (Index k = 0; k <= N; ++k) cost_scale_ = std::max({cost_scale_, amax_v(qp.q[k]), amax_v(qp.r[k])});
   double* c = free_.data();
-  std::copy(qp.x0.data(), qp.x0.data() + dims_.nx[0], c);
+  std::copy(qp.x0.data(), qp.x0.data() + nx_of(0), c);
   for (Index k = 0; k < N; ++k) {
-    const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1];
+    const Index nx = nx_of(k), nx1 = nx_of(k + 1);
     double* c1 = c + ox_[k + 1];
     std::copy(qp.b[k].data(), qp.b[k].data() + nx1, c1);
     sd::gemv_n(nx1, nx, 1.0, qp.A[k].data(), nx1, c + ox_[k], c1);
@@ -563,17 +579,17 @@ void CondensedIpm::condense_vectors(const OcpQp& qp) {
   double* a1 = adj_next_.data();
   double* ak = adj_.data();
   for (Index k = N; k >= 0; --k) {
-    const Index nx = dims_.nx[k], nu = dims_.nu[k];
+    const Index nx = nx_of(k), nu = nu_of(k);
     const double* ck = c + ox_[k];
     double* gk = g + ou_[k];
     std::copy(qp.r[k].data(), qp.r[k].data() + nu, gk);
     sd::gemv_n(nu, nx, 1.0, qp.S[k].data(), nu, ck, gk);
-    if (k < N) sd::gemv_t(dims_.nx[k + 1], nu, 1.0, qp.B[k].data(), dims_.nx[k + 1], a1, gk);
+    if (k < N) sd::gemv_t(nx_of(k + 1), nu, 1.0, qp.B[k].data(), nx_of(k + 1), a1, gk);
     if (k > 0) {
       // a_k = Q_k c_k + q_k + A' a_{k+1}, for the next stage down.
       std::copy(qp.q[k].data(), qp.q[k].data() + nx, ak);
       sd::gemv_n(nx, nx, 1.0, qp.Q[k].data(), nx, ck, ak);
-      if (k < N) sd::gemv_t(dims_.nx[k + 1], nx, 1.0, qp.A[k].data(), dims_.nx[k + 1], a1, ak);
+      if (k < N) sd::gemv_t(nx_of(k + 1), nx, 1.0, qp.A[k].data(), nx_of(k + 1), a1, ak);
     }
     std::swap(a1, ak);
   }
@@ -590,7 +606,7 @@ void CondensedIpm::condense_vectors(const OcpQp& qp) {
   };
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
-    const Index nx = dims_.nx[k];
+    const Index nx = nx_of(k);
     for (Index i = 0; i < dims_.nbu[k]; ++i) set_side(ob_[k] + i, qp.lbu[ku][i], qp.ubu[ku][i]);
     const double* ck = c + ox_[k];
     const Index nbx = k > 0 ? dims_.nbx[k] : 0;
@@ -890,14 +906,24 @@ void CondensedIpm::init_warm(const OcpQpSolution& guess) {
 //   pi_{k-1} = Q_k x_k + S_k' u_k + q_k + A_k' pi_k + G_x,k' (lam_u - lam_l),   k = N .. 1,
 // (G_x,k: the state boxes' selections and C_k), which makes the x-rows of the KKT system hold.
 void CondensedIpm::expand(const OcpQp& qp, OcpQpSolution& sol) const {
+  // At compile-time stage sizes where the dims allow (as condense_matrices_sized): the stage
+  // products then unroll.
+  dispatch_condense(size_kind_, [&](auto sizes) { expand_sized(sizes, qp, sol); });
+}
+
+template <class Sizes>
+void CondensedIpm::expand_sized(Sizes, const OcpQp& qp, OcpQpSolution& sol) const {
   const Index N = dims_.N, ni = ni_;
-  std::copy(qp.x0.data(), qp.x0.data() + dims_.nx[0], sol.x[0].data());
+  const StageSizes<Sizes> sizes{dims_};
+  auto nx_of = [&](Index k) { return sizes.nx(k); };
+  auto nu_of = [&](Index k) { return sizes.nu(k); };
+  std::copy(qp.x0.data(), qp.x0.data() + nx_of(0), sol.x[0].data());
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
-    const Index nu = dims_.nu[k];
+    const Index nu = nu_of(k);
     std::copy(u_.data() + ou_[k], u_.data() + ou_[k] + nu, sol.u[ku].data());
     if (k < N) {
-      const Index nx = dims_.nx[k], nx1 = dims_.nx[k + 1];
+      const Index nx = nx_of(k), nx1 = nx_of(k + 1);
       double* x1 = sol.x[ku + 1].data();
       std::copy(qp.b[ku].data(), qp.b[ku].data() + nx1, x1);
       sd::gemv_n(nx1, nx, 1.0, qp.A[ku].data(), nx1, sol.x[ku].data(), x1);
@@ -919,12 +945,12 @@ void CondensedIpm::expand(const OcpQp& qp, OcpQpSolution& sol) const {
   }
   for (Index k = N; k >= 1; --k) {
     const auto ku = static_cast<std::size_t>(k);
-    const Index nx = dims_.nx[k], nu = dims_.nu[k];
+    const Index nx = nx_of(k), nu = nu_of(k);
     double* p = sol.pi[ku - 1].data();  // nx[k] entries
     std::copy(qp.q[ku].data(), qp.q[ku].data() + nx, p);
     sd::gemv_n(nx, nx, 1.0, qp.Q[ku].data(), nx, sol.x[ku].data(), p);
     sd::gemv_t(nu, nx, 1.0, qp.S[ku].data(), nu, sol.u[ku].data(), p);
-    if (k < N) sd::gemv_t(dims_.nx[k + 1], nx, 1.0, qp.A[ku].data(), dims_.nx[k + 1], sol.pi[ku].data(), p);
+    if (k < N) sd::gemv_t(nx_of(k + 1), nx, 1.0, qp.A[ku].data(), nx_of(k + 1), sol.pi[ku].data(), p);
     for (Index i = 0; i < dims_.nbx[k]; ++i) {
       p[qp.idxbx[ku][static_cast<std::size_t>(i)]] += sol.lam_ubx[ku][i] - sol.lam_lbx[ku][i];
     }

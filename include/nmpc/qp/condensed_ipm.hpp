@@ -101,6 +101,8 @@ class CondensedIpm {
   template <class Sizes>
   void condense_matrices_sized(const OcpQp& qp);  // at compile-time (nx, nu) where Sizes fixes them
   void condense_vectors(const OcpQp& qp);   // free response, g, row bounds
+  template <class Sizes>
+  void condense_vectors_sized(Sizes, const OcpQp& qp);
   void init_cold();
   void init_warm(const OcpQpSolution& guess);
   void row_values(const double* u, double* out) const;
@@ -115,6 +117,8 @@ class CondensedIpm {
   bool infeasibility_certificate(bool use_step);
   bool unboundedness_certificate();
   void expand(const OcpQp& qp, OcpQpSolution& solution) const;
+  template <class Sizes>
+  void expand_sized(Sizes, const OcpQp& qp, OcpQpSolution& solution) const;
   // The dense active-set solve (condensed_active_set.cpp, RiccatiIpmOptions::condensed_active_set).
   enum class ActiveSetOutcome { Solved, NotConvex, Infeasible, TimeLimit, Failed };
   bool factor_active_set();
