@@ -16,6 +16,8 @@
 
 #include "nmpc/qp/condensed_ipm.hpp"
 
+#include "qp/detail/dense_cholesky.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -42,6 +44,171 @@ inline void rotate(Index n, double c, double s, double* x, double* y) {
 }  // namespace
 
 // (factor_active_set is in condensed_ipm.cpp, beside the Cholesky kernel it shares.)
+
+// The warm start (RiccatiIpmOptions::active_set_warm_rounds). With the active box sides fixing
+// their inputs (set B, values u_B at the bounds) and the active general rows W held at their
+// bounds, the QP on the free inputs F is
+//     minimize 1/2 u_F' H_FF u_F - r' u_F   subject to  A_WF u_F = b,
+// r = -(g_F + H_FB u_B), b = bounds_W - A_WB u_B. With H_FF = L L', M = L^{-1} A_WF' and
+// y = L^{-1} r: (M'M) nu = b - M'y, u_F = L^{-T} (y + M nu). A lower side's multiplier is nu,
+// an upper side's -nu; a fixed input's is its row of H u + g - A_W' nu (signed alike).
+bool CondensedIpm::solve_guessed_active_set(const OcpQpSolution& guess, int& solves) {
+  const Index n = n_, ni = ni_, ns = 2 * ni_;
+  solves = 0;
+  load_guess_multipliers(guess);
+  double largest = 0.0;
+  for (Index s = 0; s < ns; ++s)
+    if (mask_[s] > 0.0 && std::isfinite(lam_[s])) largest = std::max(largest, lam_[s]);
+  const double cut = 1e-6 * largest;
+  std::fill(as_in_.begin(), as_in_.end(), 0);
+  for (Index i = 0; i < ni; ++i) {
+    const double l = mask_[i] > 0.0 && std::isfinite(lam_[i]) ? lam_[i] : 0.0;
+    const double h = mask_[ni + i] > 0.0 && std::isfinite(lam_[ni + i]) ? lam_[ni + i] : 0.0;
+    if (std::max(l, h) > cut && std::max(l, h) > 0.0) as_in_[l >= h ? i : ni + i] = 1;
+  }
+  const double* H = hess_.data();
+  const double* GT = g_rows_t_.data();
+  double* L = factor_.data();   // H_FF's factor (leading dimension nF); the interior point
+  double* dinv = dinv_.data();  // assembles its own matrix there
+  double* M = as_j_.data();     // nF x q; the cold solve starts from as_j0_ again
+  double* S = as_r_.data();     // q x q
+  double* y = as_dv_.data();
+  double* nu = as_mult_.data();
+  double* rhs = as_z_.data();
+  Index* pos = as_active_.data();  // the active general rows' sides (q of them)
+  const double neg_tol = 0.5 * options_.tol_stationarity * cost_scale_;
+  const double viol_tol = 0.5 * options_.tol_inequality;
+  const int rounds = options_.active_set_warm_rounds;
+  Index fewest_wrong = std::numeric_limits<Index>::max();
+  int stalled_rounds = 0;
+  for (int round = 0; round < rounds; ++round) {
+    // F first in as_free_, then the fixed inputs; u_ holds the fixed values.
+    std::fill(rhs, rhs + n, 0.0);  // marks the fixed inputs: 1
+    for (Index i = 0; i < nb_; ++i) {
+      for (const Index s : {i, ni + i}) {
+        if (!as_in_[s]) continue;
+        const Index v = idx_u_[i];
+        if (rhs[v] != 0.0) return false;  // two rows fix one input: left to the cold solve
+        rhs[v] = 1.0;
+        u_[v] = d_[s];
+      }
+    }
+    Index nf = 0;
+    for (Index v = 0; v < n; ++v)
+      if (rhs[v] == 0.0) as_free_[nf++] = v;
+    {
+      Index w = nf;
+      for (Index v = 0; v < n; ++v)
+        if (rhs[v] != 0.0) as_free_[w++] = v;
+    }
+    Index q = 0;
+    for (Index s = 0; s < ns; ++s) {
+      const Index row = s < ni ? s : s - ni;
+      if (!as_in_[s] || row < nb_) continue;
+      if (q == nf) return false;  // more active rows than free inputs: dependent
+      pos[q++] = s;
+    }
+    ++solves;
+    // H_FF packed, r = -(g_F + H_FB u_B).
+    double hmax = 0.0;
+    for (Index b = 0; b < nf; ++b) {
+      const double* hc = H + as_free_[b] * n;
+      double* lc = L + b * nf;
+      for (Index a = b; a < nf; ++a) lc[a] = hc[as_free_[a]];
+      hmax = std::max(hmax, std::abs(lc[b]));
+      double r = -grad_[as_free_[b]];
+      for (Index c = nf; c < n; ++c) r -= hc[as_free_[c]] * u_[as_free_[c]];
+      y[b] = r;
+    }
+    if (!detail::dense::cholesky(nf, L, dinv)) return false;
+    for (Index j = 0; j < nf; ++j)
+      if (!(L[j * (nf + 1)] * L[j * (nf + 1)] > 1e-14 * hmax)) return false;
+    detail::dense::solve_lower(nf, L, dinv, y);
+    if (q > 0) {
+      for (Index j = 0; j < q; ++j) {
+        const Index s = pos[j], row = (s < ni ? s : s - ni) - nb_;
+        const double* a = GT + row * n;
+        double* m = M + j * nf;
+        double fixed_part = 0.0;
+        for (Index c = 0; c < nf; ++c) m[c] = a[as_free_[c]];
+        for (Index c = nf; c < n; ++c) fixed_part += a[as_free_[c]] * u_[as_free_[c]];
+        detail::dense::solve_lower(nf, L, dinv, m);
+        nu[j] = d_[s] - fixed_part - detail::dense::dot(nf, m, y);
+      }
+      for (Index j = 0; j < q; ++j)
+        for (Index i = j; i < q; ++i) S[i + j * q] = detail::dense::dot(nf, M + i * nf, M + j * nf);
+      double* sdinv = rhs;  // q entries; the fixed-input marks are read no more
+      if (!detail::dense::cholesky(q, S, sdinv)) return false;
+      detail::dense::solve_lower(q, S, sdinv, nu);
+      detail::dense::solve_lower_t(q, S, sdinv, nu);
+      for (Index j = 0; j < q; ++j) detail::dense::axpy(nf, nu[j], M + j * nf, y);
+    }
+    detail::dense::solve_lower_t(nf, L, dinv, y);
+    for (Index b = 0; b < nf; ++b) u_[as_free_[b]] = y[b];
+    // Multipliers: every side 0 but the active ones.
+    std::fill(lam_.data(), lam_.data() + ns, 0.0);
+    for (Index j = 0; j < q; ++j) lam_[pos[j]] = pos[j] < ni ? nu[j] : -nu[j];
+    for (Index i = 0; i < nb_; ++i) {
+      for (const Index s : {i, ni + i}) {
+        if (!as_in_[s]) continue;
+        const Index v = idx_u_[i];
+        double rho = grad_[v] + detail::dense::dot(n, H + v * n, u_.data());
+        for (Index j = 0; j < q; ++j) {
+          const Index row = (pos[j] < ni ? pos[j] : pos[j] - ni) - nb_;
+          rho -= GT[row * n + v] * nu[j];
+        }
+        lam_[s] = s < ni ? rho : -rho;
+      }
+    }
+    // The sides in the wrong state: active with a negative multiplier, or inactive and violated.
+    // All of them change state for the next round (block principal pivoting) while that reduces
+    // their number; after two rounds that did not, only the last of them (Murty's rule, which
+    // cannot cycle on a box-constrained strictly convex QP).
+    row_values(u_.data(), gz_.data());
+    Index wrong = 0, last_wrong = -1;
+    for (Index s = 0; s < ns; ++s) {
+      bool bad = false;
+      if (as_in_[s]) {
+        bad = lam_[s] < -neg_tol || lam_[s] != lam_[s];
+        if (!bad) lam_[s] = std::max(lam_[s], 0.0);
+      } else if (mask_[s] > 0.0) {
+        const double v = s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
+        bad = v < -viol_tol || v != v;
+      }
+      if (bad) {
+        ++wrong;
+        last_wrong = s;
+      }
+    }
+    const bool changed = wrong > 0;
+    if (wrong < fewest_wrong) {
+      fewest_wrong = wrong;
+      stalled_rounds = 0;
+    } else {
+      ++stalled_rounds;
+    }
+    if (changed && stalled_rounds >= 2) {
+      as_in_[last_wrong] ^= 1;
+    } else if (changed) {
+      for (Index s = 0; s < ns; ++s) {
+        if (as_in_[s]) {
+          if (lam_[s] < -neg_tol || lam_[s] != lam_[s]) as_in_[s] = 0;
+        } else if (mask_[s] > 0.0) {
+          const double v = s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
+          if (v < -viol_tol || v != v) as_in_[s] = 1;
+        }
+      }
+    }
+    if (!changed) {
+      for (Index s = 0; s < ns; ++s) {
+        const double v = mask_[s] == 0.0 ? 1.0 : s < ni ? gz_[s] - d_[s] : d_[s] - gz_[s - ni];
+        t_[s] = std::max(v, 0.0);
+      }
+      return true;
+    }
+  }
+  return false;
+}
 
 // The dense normal of side s of a general row in as_normal_ (box rows never need one).
 void CondensedIpm::side_normal(Index s) {
@@ -110,7 +277,8 @@ void CondensedIpm::drop_side(Index l) {
 CondensedIpm::ActiveSetOutcome CondensedIpm::solve_active_set(int& changes, std::chrono::steady_clock::time_point start) {
   const Index n = n_, ni = ni_, ns = 2 * ni_;
   changes = 0;
-  if (!as_factored_ && !factor_active_set()) return ActiveSetOutcome::NotConvex;
+  if (as_factor_ == ActiveSetFactor::Stale) (void)factor_active_set();
+  if (as_factor_ != ActiveSetFactor::Ready) return ActiveSetOutcome::NotConvex;
   // J starts as L^{-T} at every solve; the rotations of add_side / drop_side make it dense.
   std::copy(as_j0_.data(), as_j0_.data() + n * n, as_j_.data());
   const double* J = as_j_.data();

@@ -1,5 +1,6 @@
 #include "nmpc/qp/condensed_ipm.hpp"
 
+#include "qp/detail/dense_cholesky.hpp"
 #include "qp/detail/ipm_steps.hpp"
 #include "qp/detail/small_dense.hpp"
 
@@ -25,15 +26,14 @@ namespace nmpc {
 
 namespace {
 
-
 namespace sd = detail::small;
+using detail::dense::axpy;
+using detail::dense::cholesky;
+using detail::dense::solve_lower;
+using detail::dense::solve_lower_t;
+using detail::dense::symv;
 
 inline double nanmax(double a, double b) { return (b > a || b != b) ? b : a; }
-
-// y += a x (n entries).
-inline void axpy(Index n, double a, const double* x, double* y) {
-  for (Index i = 0; i < n; ++i) y[i] += a * x[i];
-}
 
 // Stage sizes for the condensing recursions: NX, NU >= 0 fix every stage's nx and the inner
 // stages' nu (the terminal stage has none), so that the loops over them have constant trip
@@ -109,114 +109,6 @@ inline double dot(Index n, const double* x, const double* y) {
   return (s0 + s1) + (s2 + s3);
 }
 
-// In-place Cholesky A = L L' of the lower triangle (column-major, leading dimension n), left-
-// looking, four columns at a time: each finished column updates all four in one pass (a quarter
-// of the loads and loop overhead of a column-by-column sweep, four independent chains), then the
-// four are finished among themselves. dinv gets 1 / L_jj, so that the triangular solves multiply
-// instead of divide. False at the first pivot that is not positive (a NaN pivot passes, as in
-// sd::potrf_lower; the NaN check of the residuals sees it later).
-bool cholesky(Index n, double* A, double* dinv) {
-  auto pivot = [&](Index j) {
-    double* aj = A + j * n;
-    if (aj[j] <= 0.0) return false;
-    const double p = std::sqrt(aj[j]);
-    const double inv = 1.0 / p;
-    aj[j] = p;
-    dinv[j] = inv;
-    for (Index i = j + 1; i < n; ++i) aj[i] *= inv;
-    return true;
-  };
-  // Columns j .. j + w - 1 from the finished columns before j, then among themselves.
-  auto panel = [&](Index j, Index w) {
-    double* a0 = A + j * n;
-    for (Index l = 0; l < j; ++l) {
-      const double* al = A + l * n;
-      if (w == 4) {
-        const double c0 = al[j], c1 = al[j + 1], c2 = al[j + 2], c3 = al[j + 3];
-        double* a1 = a0 + n;
-        double* a2 = a1 + n;
-        double* a3 = a2 + n;
-        a0[j] -= c0 * al[j];
-        a0[j + 1] -= c0 * al[j + 1];
-        a1[j + 1] -= c1 * al[j + 1];
-        a0[j + 2] -= c0 * al[j + 2];
-        a1[j + 2] -= c1 * al[j + 2];
-        a2[j + 2] -= c2 * al[j + 2];
-        for (Index i = j + 3; i < n; ++i) {
-          const double x = al[i];
-          a0[i] -= c0 * x;
-          a1[i] -= c1 * x;
-          a2[i] -= c2 * x;
-          a3[i] -= c3 * x;
-        }
-      } else {
-        for (Index q = 0; q < w; ++q) axpy(n - j - q, -al[j + q], al + j + q, a0 + q * n + j + q);
-      }
-    }
-    for (Index q = 0; q < w; ++q) {
-      double* aq = a0 + q * n;
-      for (Index r = 0; r < q; ++r) {
-        const double* ar = a0 + r * n;
-        axpy(n - j - q, -ar[j + q], ar + j + q, aq + j + q);
-      }
-      if (!pivot(j + q)) return false;
-    }
-    return true;
-  };
-  Index j = 0;
-  for (; j + 4 <= n; j += 4)
-    if (!panel(j, 4)) return false;
-  return j < n ? panel(j, n - j) : true;
-}
-
-// x = L^{-1} x (axpy form) and x = L^{-T} x (dot form on the columns of L), two columns / rows
-// at a time.
-void solve_lower(Index n, const double* L, const double* dinv, double* x) {
-  Index j = 0;
-  for (; j + 1 < n; j += 2) {
-    const double* l0 = L + j * n;
-    const double* l1 = l0 + n;
-    const double x0 = x[j] * dinv[j];
-    const double x1 = (x[j + 1] - l0[j + 1] * x0) * dinv[j + 1];
-    x[j] = x0;
-    x[j + 1] = x1;
-    for (Index i = j + 2; i < n; ++i) x[i] -= l0[i] * x0 + l1[i] * x1;
-  }
-  if (j < n) x[j] *= dinv[j];
-}
-void solve_lower_t(Index n, const double* L, const double* dinv, double* x) {
-  Index i = n - 1;
-  for (; i >= 1; i -= 2) {
-    const double* l1 = L + i * n;        // column i
-    const double* l0 = L + (i - 1) * n;  // column i - 1
-    double s1 = x[i], s0 = x[i - 1];
-    for (Index r = i + 1; r < n; ++r) {
-      s1 -= l1[r] * x[r];
-      s0 -= l0[r] * x[r];
-    }
-    const double xi = s1 * dinv[i];
-    x[i] = xi;
-    x[i - 1] = (s0 - l0[i] * xi) * dinv[i - 1];
-  }
-  if (i == 0) {
-    double s = x[0];
-    for (Index r = 1; r < n; ++r) s -= L[r] * x[r];
-    x[0] = s * dinv[0];
-  }
-}
-
-// y = H x for the full symmetric n x n H (column-major): axpys over its columns, two at a time.
-void symv(Index n, const double* H, const double* x, double* y) {
-  std::fill(y, y + n, 0.0);
-  Index j = 0;
-  for (; j + 1 < n; j += 2) {
-    const double* h0 = H + j * n;
-    const double* h1 = h0 + n;
-    const double x0 = x[j], x1 = x[j + 1];
-    for (Index i = 0; i < n; ++i) y[i] += h0[i] * x0 + h1[i] * x1;
-  }
-  if (j < n) axpy(n, x[j], H + j * n, y);
-}
 
 // F (lower, leading dimension n) += sum_q w_q a_q a_q' over rows and columns s .. p-1 (the rows'
 // nonzeros), for R rows a_q at once (one pass over the triangle instead of R).
@@ -337,8 +229,9 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   for (Vector* v : {&as_dv_, &as_z_, &as_rdual_, &as_normal_, &as_mult_}) v->setZero(std::max<Index>(1, n_));
   as_row_scale_.setZero(std::max<Index>(1, nr_));
   as_active_.assign(static_cast<std::size_t>(std::max<Index>(1, n_)), 0);
+  as_free_.assign(static_cast<std::size_t>(std::max<Index>(1, n_)), 0);
   as_in_.assign(static_cast<std::size_t>(std::max<Index>(1, 2 * ni_)), 0);
-  as_factored_ = false;
+  as_factor_ = ActiveSetFactor::Stale;
   as_wait_ = 0;
   is_setup_ = true;
 }
@@ -364,7 +257,7 @@ bool CondensedIpm::factor_active_set() {
     std::copy(H + j * n + j, H + j * n + n, L + j * n + j);
     hmax = std::max(hmax, std::abs(H[j * (n + 1)]));
   }
-  as_factored_ = false;
+  as_factor_ = ActiveSetFactor::NotConvex;
   if (!cholesky(n, L, dinv)) return false;
   for (Index j = 0; j < n; ++j) {
     const double p = L[j * (n + 1)];
@@ -389,7 +282,7 @@ bool CondensedIpm::factor_active_set() {
     for (Index i = 0; i < n; ++i) s += a[i] * a[i];
     as_row_scale_[r] = s > 0.0 ? 1.0 / std::sqrt(s) : 0.0;
   }
-  as_factored_ = true;
+  as_factor_ = ActiveSetFactor::Ready;
   return true;
 }
 
@@ -430,7 +323,7 @@ void CondensedIpm::condense(const OcpQp& qp) {
 // The part that does not read x0, b, q, r or the bounds: Gamma, H, the rows of G and their
 // leading zeros, and the matrices' share of the cost scale.
 void CondensedIpm::condense_matrices(const OcpQp& qp) {
-  as_factored_ = false;
+  as_factor_ = ActiveSetFactor::Stale;
   dispatch_condense(size_kind_, [&](auto sizes) { condense_matrices_sized<decltype(sizes)>(qp); });
 }
 
@@ -870,13 +763,11 @@ void CondensedIpm::init_cold() {
   for (Index i = 0; i < 2 * ni; ++i) lam_[i] = mask_[i] * (mu0 / t_[i]);
 }
 
-void CondensedIpm::init_warm(const OcpQpSolution& guess) {
+// lam_ = the guess's multipliers in the dense layout (sides [lower; upper], box rows first).
+void CondensedIpm::load_guess_multipliers(const OcpQpSolution& guess) {
   const Index N = dims_.N, ni = ni_;
-  const double push = options_.warm_start_push;
-  const double push_lam = options_.warm_start_multiplier_push;
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
-    std::copy(guess.u[ku].data(), guess.u[ku].data() + dims_.nu[k], u_.data() + ou_[k]);
     auto put = [](const Vector& src, double* dst) { std::copy(src.data(), src.data() + src.size(), dst); };
     put(guess.lam_lbu[ku], lam_.data() + ob_[k]);
     put(guess.lam_ubu[ku], lam_.data() + ni + ob_[k]);
@@ -888,6 +779,17 @@ void CondensedIpm::init_warm(const OcpQpSolution& guess) {
     put(guess.lam_lg[ku], lam_.data() + nb_ + orow_[k] + nbx);
     put(guess.lam_ug[ku], lam_.data() + ni + nb_ + orow_[k] + nbx);
   }
+}
+
+void CondensedIpm::init_warm(const OcpQpSolution& guess) {
+  const Index N = dims_.N, ni = ni_;
+  const double push = options_.warm_start_push;
+  const double push_lam = options_.warm_start_multiplier_push;
+  for (Index k = 0; k <= N; ++k) {
+    const auto ku = static_cast<std::size_t>(k);
+    std::copy(guess.u[ku].data(), guess.u[ku].data() + dims_.nu[k], u_.data() + ou_[k]);
+  }
+  load_guess_multipliers(guess);
   row_values(u_.data(), gz_.data());
   // Pushed into the interior (RiccatiIpm::init_warm): t = 0 or lam = 0 would freeze a side.
   for (Index i = 0; i < ni; ++i) {
@@ -1027,22 +929,40 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     res.objective = objective_of(qp, solution);
     return res;
   };
+  // An active-set answer is kept when it passes the interior point's own stopping test.
+  auto passes = [&]() {
+    residuals();
+    return std::isfinite(res_stat_) && res_stat_ <= o.tol_stationarity * cost_scale_ &&
+           res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity;
+  };
+  // The guess's active set, held as equalities (a few factorizations of the reduced Hessian at
+  // most): in an SQP or a closed loop the last QP's set is mostly this one's. Not where the
+  // preparation has factored H already (the real-time iteration's feedback): the cold dual steps
+  // from that factor cost less than a new factorization (measured: VdP and CSTR real-time
+  // iterations 17% and 23% more instructions with the warm start, the cart-pole's feedback QP 16%).
+  const bool factored = prepared && as_factor_ == ActiveSetFactor::Ready;
+  if (o.condensed_active_set && warm && o.active_set_warm_rounds > 0 && !factored) {
+    int solves = 0;
+    const bool found = solve_guessed_active_set(solution, solves);
+    active_set_changes += solves;
+    if (found && passes()) {
+      res.active_set = true;
+      return finish(SolveStatus::Solved, "solved (active set, warm start)");
+    }
+  }
   if (o.condensed_active_set && as_wait_ > 0) {
     --as_wait_;
   } else if (o.condensed_active_set) {
-    // The dual active-set method first (condensed_active_set.cpp); its answer is kept when it
-    // passes the interior point's own stopping test, else the interior point solves the QP
-    // (an H not positive definite; an infeasible QP, whose certificate is the interior point's).
-    // Over its budget, or without an answer, the next solves skip it for a while.
-    const ActiveSetOutcome outcome = solve_active_set(active_set_changes, start);
+    // The dual active-set method from the unconstrained minimum (condensed_active_set.cpp); where
+    // it gives no answer the interior point solves the QP (an H not positive definite; an
+    // infeasible QP, whose certificate is the interior point's). Over its budget, or without an
+    // answer, the next solves skip it for a while.
+    int changes = 0;
+    const ActiveSetOutcome outcome = solve_active_set(changes, start);
+    active_set_changes += changes;
     const double budget = std::max(10.0, o.active_set_changes_per_variable * static_cast<double>(n_));
-    bool answered = false;
-    if (outcome == ActiveSetOutcome::Solved) {
-      residuals();
-      answered = std::isfinite(res_stat_) && res_stat_ <= o.tol_stationarity * cost_scale_ &&
-                 res_ineq_ <= o.tol_inequality && res_comp_ <= o.tol_complementarity;
-    }
-    if (outcome != ActiveSetOutcome::TimeLimit && (!answered || active_set_changes > budget)) {
+    const bool answered = outcome == ActiveSetOutcome::Solved && passes();
+    if (outcome != ActiveSetOutcome::TimeLimit && (!answered || changes > budget)) {
       as_wait_ = o.active_set_retry_after;
     }
     if (outcome == ActiveSetOutcome::TimeLimit) {

@@ -458,6 +458,7 @@ std::string RiccatiIpmOptions::validate() const {
     return "RiccatiIpmOptions: active_set_changes_per_variable must be > 0";
   }
   if (active_set_retry_after < 0) return "RiccatiIpmOptions: active_set_retry_after must be >= 0";
+  if (active_set_warm_rounds < 0) return "RiccatiIpmOptions: active_set_warm_rounds must be >= 0";
   if (!(refine_weight_ratio >= 0.0)) return "RiccatiIpmOptions: refine_weight_ratio must be >= 0";
   if (!(divergence_limit > 1.0)) return "RiccatiIpmOptions: divergence_limit must be > 1";
   return {};

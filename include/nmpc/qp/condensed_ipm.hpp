@@ -36,7 +36,8 @@
 //  - The dense QP has sum(nu) variables and its factorization costs (N nu)^3 / 6 per iteration:
 //    for long horizons RiccatiIpm (linear in N) is faster. docs/qp_kernels.md has the crossover.
 //  - solve_warm() reads u and the multipliers of the guess; x and pi are recomputed (the states
-//    are not variables of the dense QP).
+//    are not variables of the dense QP). The active set's warm start reads only the multipliers:
+//    a guess from another QP's interior point should carry its multipliers, not zeros.
 //  - solve() needs setup() with the same dims (a mismatch gives Failed, "dims differ from setup").
 #pragma once
 
@@ -62,9 +63,10 @@ class CondensedIpm {
   /// never allocates.
   RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution);
 
-  /// Warm-start solve: u and the lam_* of `solution` are the interior point's initial guess
-  /// (pushed into the interior as in RiccatiIpm; the active set starts from the unconstrained
-  /// minimum whatever the guess); the answer overwrites it.
+  /// Warm-start solve: the sides with positive lam_* in `solution` are the active set's first
+  /// guess (RiccatiIpmOptions::active_set_warm_rounds); u and the lam_* are the interior point's
+  /// initial guess (pushed into the interior as in RiccatiIpm) where it runs; the answer
+  /// overwrites the guess.
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
 
   /// The real-time iteration's split: prepare() condenses what does not depend on x0, b, q, r or
@@ -124,6 +126,11 @@ class CondensedIpm {
   bool factor_active_set();
   /// TimeLimit when options_.max_time_s since `start` ran out (checked before each added side).
   ActiveSetOutcome solve_active_set(int& changes, std::chrono::steady_clock::time_point start);
+  /// The warm start: the sides whose multipliers in `guess` are positive, held as equalities
+  /// (options_.active_set_warm_rounds). True with u_, lam_, t_ set when the rounds found a set
+  /// whose minimizer is feasible with multipliers >= 0; `solves` counts its factorizations.
+  bool solve_guessed_active_set(const OcpQpSolution& guess, int& solves);
+  void load_guess_multipliers(const OcpQpSolution& guess);  // into lam_, the dense layout
   void side_normal(Index side);
   void add_side(Index side, double multiplier);
   void drop_side(Index position);
@@ -164,9 +171,13 @@ class CondensedIpm {
   // multipliers and membership (2 ni), 1 / the norm of each general row.
   Vector as_j0_, as_j_, as_r_, as_dv_, as_z_, as_rdual_, as_normal_, as_mult_, as_row_scale_;
   std::vector<Index> as_active_;
+  std::vector<Index> as_free_;  // the warm start's free variables, then its fixed ones
   std::vector<unsigned char> as_in_;
   Index as_count_ = 0;
-  bool as_factored_ = false;  // as_j0_ and as_row_scale_ belong to the condensed matrices
+  // Whether as_j0_ and as_row_scale_ belong to the condensed matrices, or those matrices' H was
+  // found not positive definite (then no solve of the same matrices factors it again).
+  enum class ActiveSetFactor { Stale, Ready, NotConvex };
+  ActiveSetFactor as_factor_ = ActiveSetFactor::Stale;
   int as_wait_ = 0;           // solves left that skip the active set (active_set_retry_after)
   double matrix_scale_ = 1.0;  // max(1, largest |entry| of Q, S, R): condense_matrices' share
   double cost_scale_ = 1.0;    // and of q, r too

@@ -96,6 +96,20 @@ struct RiccatiIpmOptions {
   /// interior-point steps, 0.066 ms).
   double active_set_changes_per_variable = 1.0 / 3.0;
   int active_set_retry_after = 8;
+  /// CondensedIpm's warm solves (solve_warm; solve_prepared with warm where the preparation did
+  /// not factor H for the active set, which the cold steps then reuse): before the cold active
+  /// set, the sides whose multipliers in the guess are positive (above 1e-6 x the largest) are
+  /// held as equalities and the QP on the free variables is solved by one Cholesky of its
+  /// Hessian (reduced: the fixed inputs drop out) and one of the active general rows' Schur
+  /// complement. Its answer is kept when every multiplier is >= 0 and every side holds and it
+  /// passes the interior point's stopping test; otherwise the sides in the wrong state (negative
+  /// multiplier, or violated) change state and it tries again (all of them while their number
+  /// falls, else one: block principal pivoting with Murty's rule), up to this many rounds, before
+  /// the cold active set. Each round costs about one interior-point iteration. In an SQP or a
+  /// closed loop the last QP's active set is mostly right (measured: one round for 142 of 144
+  /// warm QPs of the CSTR's converged SQP, 394 of 398 of the cart-pole's, condensed).
+  /// 0: no warm start (the active set always starts from the unconstrained minimum).
+  int active_set_warm_rounds = 5;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;

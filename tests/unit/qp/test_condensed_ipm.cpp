@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <string>
 
 namespace nmpc {
 namespace {
@@ -458,6 +459,78 @@ TEST(CondensedIpm, WarmStartOnPerturbedProblems) {
   EXPECT_LT(warm, cold);
 }
 
+// The active set's warm start (RiccatiIpmOptions::active_set_warm_rounds): a problem solved, then
+// perturbed (the cost's linear terms and x0, as the next SQP iteration or MPC step sees it), and
+// solved again from the first answer. The warm answer must be the reference's (RiccatiIpm on the
+// perturbed problem, tight tolerances), and most such solves must be answered by the guessed set
+// (measured: see the printed count); a spoiled guess (every side's multiplier 1, or every one 0)
+// must still give the right answer, through the rounds or the cold solve after them.
+TEST(CondensedIpm, WarmActiveSetOnPerturbedProblems) {
+  std::mt19937 rng(73);
+  const int count = 120;
+  int compared = 0, by_warm_start = 0, with_rows = 0;
+  for (int n = 0; n < count; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 3, 25);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 1, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 0, 2);
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    CondensedIpm ipm(tight());
+    ipm.setup(qp.dims);
+    OcpQpSolution prev(qp.dims);
+    ASSERT_EQ(ipm.solve(qp, prev).status, SolveStatus::Solved);
+    OcpQp next = qp;
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      next.q[k] += test::random_vector(rng, next.q[k].size(), 0.02);
+      next.r[k] += test::random_vector(rng, next.r[k].size(), 0.02);
+    }
+    next.x0 += test::random_vector(rng, next.x0.size(), 0.005);
+    Pair p;
+    RiccatiIpm ric(tight());
+    ric.setup(qp.dims);
+    p.ref.resize(qp.dims);
+    p.riccati = ric.solve(next, p.ref);
+    if (p.riccati.status != SolveStatus::Solved) continue;
+    p.sol = prev;
+    p.condensed = ipm.solve_warm(next, p.sol);
+    ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
+    expect_same_answer(p);
+    expect_kkt(next, p.sol);
+    ++compared;
+    const bool warm = std::string(p.condensed.message) == "solved (active set, warm start)";
+    by_warm_start += warm ? 1 : 0;
+    bool rows_active = false;  // a general row or a state bound active: the Schur complement's path
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      for (const Vector* v : {&p.sol.lam_lg[k], &p.sol.lam_ug[k], &p.sol.lam_lbx[k], &p.sol.lam_ubx[k]})
+        if (k > 0 && v->size() > 0 && v->maxCoeff() > 1e-6) rows_active = true;
+    }
+    with_rows += warm && rows_active ? 1 : 0;
+    // Spoiled guesses: every side claimed active, or none.
+    for (const double claim : {1.0, 0.0}) {
+      OcpQpSolution spoiled = prev;
+      for (Index k = 0; k <= qp.dims.N; ++k) {
+        for (Vector* v : {&spoiled.lam_lbu[k], &spoiled.lam_ubu[k], &spoiled.lam_lbx[k], &spoiled.lam_ubx[k],
+                          &spoiled.lam_lg[k], &spoiled.lam_ug[k]}) {
+          v->setConstant(claim);
+        }
+      }
+      Pair q = p;
+      q.sol = spoiled;
+      q.condensed = ipm.solve_warm(next, q.sol);
+      ASSERT_EQ(q.condensed.status, SolveStatus::Solved) << "claim " << claim << ": " << q.condensed.message;
+      expect_same_answer(q);
+    }
+  }
+  std::printf("[ cond    ] warm active set: %d of %d compared answered by the guessed set (%d with general rows "
+              "or state bounds active)\n",
+              by_warm_start, compared, with_rows);
+  EXPECT_GE(compared, 110);
+  EXPECT_GE(by_warm_start, compared * 3 / 4);
+  EXPECT_GE(with_rows, 20);
+}
+
 TEST(CondensedIpm, CopiedSolverGivesTheSameAnswer) {
   std::mt19937 rng(93);
   RandomQpSpec sp;
@@ -534,7 +607,9 @@ TEST(CondensedIpm, SolveAfterSetupAllocatesNothing) {
 
 // The real-time iteration's split: prepare() on one QP, then x0, b, q, r and every bound changed
 // (the matrices kept), solve_prepared() must give solve()'s answer on the changed QP. The same
-// arithmetic in the same order: equal to the last bit, cold and warm.
+// arithmetic in the same order: equal to the last bit, cold and warm. Without the active set's
+// warm start: a prepared warm solve skips it (the preparation's factor serves the cold steps), so
+// with it solve_warm() takes another path (WarmActiveSetOnPerturbedProblems checks that one).
 TEST(CondensedIpm, PreparedSolveEqualsFullSolveForNewVectors) {
   std::mt19937 rng(57);
   int solved = 0, solved_warm = 0;
@@ -560,7 +635,9 @@ TEST(CondensedIpm, PreparedSolveEqualsFullSolveForNewVectors) {
       next.lg[k].array() -= 0.05;
       next.ug[k].array() += 0.05;
     }
-    CondensedIpm full, split;
+    RiccatiIpmOptions o;
+    o.active_set_warm_rounds = 0;
+    CondensedIpm full(o), split(o);
     full.setup(qp.dims);
     split.setup(qp.dims);
     ASSERT_TRUE(split.prepare(qp));
