@@ -51,10 +51,10 @@ void SqpSolver::build_qp(const Vector& w) {
       K_.leftCols(nc_) = J.middleCols(nx_, nc_);
       K_.rightCols(nx_) = J.rightCols(nx_);
       lu_[k].compute(K_);
-      rhs_.leftCols(nx_) = -J.leftCols(nx_);
-      rhs_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
-      rhs_.col(nz_) = -g_.segment(row0, nd_);
-      E_ = lu_[k].solve(rhs_);
+      E_.leftCols(nx_) = -J.leftCols(nx_);
+      E_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
+      E_.col(nz_) = -g_.segment(row0, nd_);
+      lu_[k].solve_in_place(E_);
     }
     qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
     qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
@@ -70,8 +70,10 @@ void SqpSolver::build_qp(const Vector& w) {
     } else {
       gy_ = grad_.segment(so, ns_);
       gy_.noalias() += Hy * t_[k];
-      HT_.noalias() = Hy * T_[k];
-      Hz_.noalias() = T_[k].transpose() * HT_;
+      // Coefficient-based products: at these sizes (9 x 9 by 9 x 3 for VdP) Eigen's blocked
+      // kernel costs several times the arithmetic.
+      HT_.noalias() = Hy.lazyProduct(T_[k]);
+      Hz_.noalias() = T_[k].transpose().lazyProduct(HT_);
       gz_.noalias() = T_[k].transpose() * gy_;
     }
     clip(Hz_, V_z_, work_z_);
@@ -112,8 +114,8 @@ void SqpSolver::build_qp(const Vector& w) {
       for_each_general_block(k, [&](const auto& Jg, int first) {
         auto G = G_.middleRows(first, Jg.rows());
         auto c = gconst_.segment(first, Jg.rows());
-        G.noalias() = Jg.leftCols(ns_) * T_[k];
-        G.noalias() += Jg.rightCols(nx_) * E_.block(nc_, 0, nx_, nz_);
+        G.noalias() = Jg.leftCols(ns_).lazyProduct(T_[k]);
+        G.noalias() += Jg.rightCols(nx_).lazyProduct(E_.block(nc_, 0, nx_, nz_));
         c.noalias() = Jg.leftCols(ns_) * t_[k];
         c.noalias() += Jg.rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
       });
@@ -301,13 +303,8 @@ void SqpSolver::expand_step() {
       lambda_qp_.segment(row0, nd_) = -rc_;
       continue;
     }
-    // K = P' L U, so K' lambda = U' L' (P lambda): two triangular solves and a permutation
-    // (PartialPivLU's own transposed solve permutes in place, which allocates).
-    const Matrix& LU = lu_[k].matrixLU();
-    LU.triangularView<Eigen::Upper>().transpose().solveInPlace(rc_);
-    LU.triangularView<Eigen::UnitLower>().transpose().solveInPlace(rc_);
-    lam_k_.noalias() = lu_[k].permutationP().transpose() * rc_;
-    lambda_qp_.segment(row0, nd_) = lam_k_;
+    lu_[k].solve_transposed_in_place(rc_);  // K' lambda_k = rc
+    lambda_qp_.segment(row0, nd_) = rc_;
   }
 }
 

@@ -228,7 +228,8 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   gconst_.setZero(ngen_);
   gm_.setZero(ngen_);
 
-  lu_.assign(N_, Eigen::PartialPivLU<Matrix>(nd_));
+  lu_.assign(static_cast<std::size_t>(N_), DenseLu{});
+  for (DenseLu& lu : lu_) lu.resize(nd_);
   explicit_.assign(static_cast<std::size_t>(N_), 0);
   Matrix T = Matrix::Zero(ns_, nz_);
   T.topLeftCorner(nx_, nx_).setIdentity();
@@ -236,7 +237,6 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   T_.assign(N_, T);
   t_.assign(N_, Vector::Zero(ns_));
   K_.setZero(nd_, nd_);
-  rhs_.setZero(nd_, nz_ + 1);
   E_.setZero(nd_, nz_ + 1);
   HT_.setZero(ns_, nz_);
   Hz_.setZero(nz_, nz_);
@@ -253,7 +253,6 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   z_qp_.setZero(nw_);
   dy_.setZero(ns_);
   rc_.setZero(nd_);
-  lam_k_.setZero(nd_);
   stat_.setZero(nw_);
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);

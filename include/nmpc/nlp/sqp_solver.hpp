@@ -34,6 +34,7 @@
 #pragma once
 
 #include "nmpc/qp/ocp_qp.hpp"
+#include "nmpc/core/dense_lu.hpp"
 #include "nmpc/qp/qp_solver.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
 #include "nmpc/nlp/stage_problem.hpp"
@@ -346,11 +347,11 @@ class SqpSolver {
   std::vector<std::vector<Index>> bx_, bu_, bc_;
 
   // Elimination per interval: [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k, K_k = [J_c, J_next].
-  std::vector<Eigen::PartialPivLU<Matrix>> lu_;
+  std::vector<DenseLu> lu_;
   std::vector<char> explicit_;  ///< interval k's dynamics are explicit (K = -I): no lu_[k]
   std::vector<Matrix> T_;   ///< ns x nz: (dx_k, dc_k, du_k) = T_k (dx_k, du_k) + t_k
   std::vector<Vector> t_;   ///< ns
-  Matrix K_, rhs_, E_, HT_, Hz_, Hn_;
+  Matrix K_, E_, HT_, Hz_, Hn_;
   Vector gy_, gz_, zz_;
 
   // QP and its solver.
@@ -367,7 +368,7 @@ class SqpSolver {
   bool elastic_ready_ = false;
 
   // Step, new multipliers, KKT and line-search workspaces.
-  Vector p_, lambda_qp_, z_qp_, dy_, rc_, lam_k_, stat_, w_trial_, g_trial_;
+  Vector p_, lambda_qp_, z_qp_, dy_, rc_, stat_, w_trial_, g_trial_;
 
   // The filter: (theta, f) pairs, capacity max_iterations + 1 (at most one entry per iteration).
   struct FilterEntry {

@@ -1,0 +1,84 @@
+// DenseLu against Eigen::PartialPivLU (the same pivoting rule, so the same factors) and against
+// the residuals of its own solves, on seeded random matrices of the SQP's elimination sizes and
+// on matrices that need pivoting (a zero leading entry, a permutation).
+#include "nmpc/core/dense_lu.hpp"
+#include "support/no_alloc_guard.hpp"
+
+#include <Eigen/LU>
+#include <gtest/gtest.h>
+
+#include <random>
+
+namespace nmpc {
+namespace {
+
+Matrix random_matrix(std::mt19937& rng, Index rows, Index cols) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Matrix m(rows, cols);
+  for (Index j = 0; j < cols; ++j)
+    for (Index i = 0; i < rows; ++i) m(i, j) = u(rng);
+  return m;
+}
+
+TEST(DenseLu, SolvesAndTransposedSolvesMatchPartialPivLu) {
+  std::mt19937 rng(5);
+  int cases = 0;
+  for (Index n : {1, 2, 3, 5, 8, 12, 20}) {
+    for (int rep = 0; rep < 20; ++rep) {
+      Matrix K = random_matrix(rng, n, n);
+      if (rep % 4 == 0 && n > 1) K(0, 0) = 0.0;  // the first pivot must come from another row
+      if (rep % 4 == 1) K = Matrix(K.rowwise().reverse()).eval();
+      const Matrix B = random_matrix(rng, n, 4);
+      const Vector c = random_matrix(rng, n, 1).col(0);
+      DenseLu lu;
+      lu.resize(n);
+      lu.compute(K);
+      Matrix X = B;
+      lu.solve_in_place(X);
+      Vector y = c;
+      lu.solve_transposed_in_place(y);
+      const Eigen::PartialPivLU<Matrix> ref(K);
+      const Matrix Xref = ref.solve(B);
+      const Vector yref = ref.transpose().solve(c);
+      const double scale = 1.0 + Xref.cwiseAbs().maxCoeff() + yref.cwiseAbs().maxCoeff();
+      SCOPED_TRACE("n = " + std::to_string(n) + ", rep " + std::to_string(rep));
+      EXPECT_LE((K * X - B).cwiseAbs().maxCoeff(), 1e-11 * scale);
+      EXPECT_LE((K.transpose() * y - c).cwiseAbs().maxCoeff(), 1e-11 * scale);
+      EXPECT_LE((X - Xref).cwiseAbs().maxCoeff(), 1e-10 * scale);
+      EXPECT_LE((y - yref).cwiseAbs().maxCoeff(), 1e-10 * scale);
+      ++cases;
+    }
+  }
+  EXPECT_EQ(cases, 140);
+}
+
+TEST(DenseLu, ASingularMatrixGivesNonFiniteSolvesNotACrash) {
+  Matrix K = Matrix::Zero(3, 3);
+  K(0, 0) = 1.0;
+  K(1, 1) = 1.0;  // the third row and column are zero
+  DenseLu lu;
+  lu.resize(3);
+  lu.compute(K);
+  Matrix X = Matrix::Ones(3, 1);
+  lu.solve_in_place(X);
+  EXPECT_FALSE(X.allFinite());
+}
+
+TEST(DenseLu, FactorAndSolvesAllocateNothing) {
+  if (!test::counts_malloc())
+    GTEST_SKIP() << "malloc is not counted in this build (a sanitizer owns it); the Release suite checks this";
+  std::mt19937 rng(6);
+  const Matrix K = random_matrix(rng, 8, 8);
+  Matrix B = random_matrix(rng, 8, 4);
+  Vector c = random_matrix(rng, 8, 1).col(0);
+  DenseLu lu;
+  lu.resize(8);
+  test::NoAllocGuard guard;
+  lu.compute(K);
+  lu.solve_in_place(B);
+  lu.solve_transposed_in_place(c);
+  EXPECT_EQ(guard.allocations(), 0);
+}
+
+}  // namespace
+}  // namespace nmpc
