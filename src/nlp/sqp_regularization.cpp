@@ -70,6 +70,10 @@ void clip_eigenvalues(Matrix& H, double floor, Matrix& V, Matrix& work, double r
 }  // namespace detail
 
 void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work) {
+  if (block_shift_ > 0.0) {  // SqpOptions::hessian_shift_initial's trials: every block shifted
+    H.diagonal().array() += block_shift_;
+    return;
+  }
   // Cheap test first: H - e I positive definite means every eigenvalue is above e already. A
   // plain-loop Cholesky: Eigen's LLT on a dynamic 3 x 3 block cost 8 times the arithmetic.
   work = H;

@@ -81,6 +81,9 @@ std::string SqpOptions::validate() const {
   if (print_level < 0 || print_level > 1) return "SqpOptions: print_level must be 0 or 1";
   if (!(std::isfinite(newton_near_solution) && newton_near_solution >= 0.0))
     return "SqpOptions: newton_near_solution must be >= 0";
+  if (!(std::isfinite(hessian_shift_initial) && hessian_shift_initial > 0.0))
+    return "SqpOptions: hessian_shift_initial must be > 0";
+  if (hessian_shift_trials < 0 || hessian_shift_trials > 60) return "SqpOptions: hessian_shift_trials must be in 0..60";
   if (!(std::isfinite(qp_tolerance_factor) && qp_tolerance_factor >= 0.0))
     return "SqpOptions: qp_tolerance_factor must be >= 0";
   if (!positive(qp_tolerance_max)) return "SqpOptions: qp_tolerance_max must be > 0";
@@ -425,6 +428,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
   theta_max_ = options_.filter_theta_max * std::max(1.0, theta0);
   theta_min_ = options_.filter_theta_min * std::max(1.0, theta0);
   filter_.clear();
+  last_shift_ = 0.0;
   // Watchdog: consecutive refused full steps (negative after a failed watchdog), full steps left.
   int refused = 0, watchdog_left = 0;
   const double qp_time_cap = options_.qp.max_time_s;
@@ -502,8 +506,22 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     };
     RiccatiIpmResult qr = solve_step_qp();
     if (try_newton && blocks_indefinite_ && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
-      build_qp(w);  // not convex on the dynamics' null space: the regularized blocks after all
-      qr = solve_step_qp();
+      // Not convex on the dynamics' null space: the blocks shifted by the smallest delta found
+      // that makes it so, else the clipped blocks.
+      bool convex = false;
+      double delta = last_shift_ > 0.0 ? last_shift_ / 3.0 : options_.hessian_shift_initial;
+      for (int trial = 0; trial < options_.hessian_shift_trials && !convex; ++trial, delta *= 8.0) {
+        block_shift_ = delta;
+        build_qp(w);
+        block_shift_ = 0.0;
+        qr = solve_step_qp();
+        convex = qr.status == SolveStatus::Solved && qr.max_regularization == 0.0;
+        if (convex) last_shift_ = delta;
+      }
+      if (!convex) {
+        build_qp(w);
+        qr = solve_step_qp();
+      }
     }
     const bool elastic = elastic_fallback(qr, lambda, z, r);
     // The watchdog's trial points are not tested: a QP that fails at one (a linearization far

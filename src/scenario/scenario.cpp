@@ -55,7 +55,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver", "active_set", "active_set_warm_rounds"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "real_time_qp_tolerance", "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
-               "newton_near_solution", "print_level", "qp"}},
+               "newton_near_solution", "hessian_shift_initial", "hessian_shift_trials", "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max", "solver",
                   "active_set", "active_set_warm_rounds"}},
   };
@@ -918,6 +918,12 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.elastic_penalty = in.real("sqp.elastic_penalty", false, sq.elastic_penalty);
   sq.gauss_newton_restart = in.boolean("sqp.gauss_newton_restart", false, sq.gauss_newton_restart);
   sq.newton_near_solution = in.real("sqp.newton_near_solution", false, sq.newton_near_solution);
+  sq.hessian_shift_initial = in.real("sqp.hessian_shift_initial", false, sq.hessian_shift_initial);
+  {
+    const long long trials = in.integer("sqp.hessian_shift_trials", false, sq.hessian_shift_trials);
+    if (trials < 0 || trials > 60) in.fail("sqp.hessian_shift_trials", "must be an integer in 0 .. 60", in.node("sqp.hessian_shift_trials"));
+    sq.hessian_shift_trials = static_cast<int>(trials);
+  }
   sq.print_level = static_cast<int>(in.integer("sqp.print_level", false, sq.print_level));
   // The SQP's QP subproblems: tolerances at most the SQP's (SqpOptions::validate), 1e-10 by
   // default or the SQP's own where that is tighter.

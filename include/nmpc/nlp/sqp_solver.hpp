@@ -111,6 +111,16 @@ struct SqpOptions {
   /// makes the convergence linear: an unseen chemostat (examples/chemostat.toml) took 50
   /// iterations (the cap) at each of its first 3 steps, at most 7 with this. 0: off.
   double newton_near_solution = 1e-2;
+  /// Where that unregularized QP is not convex on the dynamics' null space, the QP is solved with
+  /// every stage block shifted, H + delta I (IPOPT's inertia correction, on the QP's blocks):
+  /// delta from hessian_shift_initial (or a third of the last delta that worked in this solve),
+  /// times 8 per failed trial, at most hessian_shift_trials trials; the step is kept from the first
+  /// QP the Riccati factors solve without regularization, else the clipped blocks above are used.
+  /// A uniform shift keeps the blocks' negative curvature that the constraints compensate, which
+  /// the clipping drops: an unseen cart-pendulum riding a velocity bound took 60 SQP iterations
+  /// (to the cap of 100: a failure) with the clipping alone where IPOPT took 13. 0 trials: off.
+  double hessian_shift_initial = 1e-4;
+  int hessian_shift_trials = 6;
 
   SqpGlobalization globalization = SqpGlobalization::FilterLineSearch;
   double armijo = 1e-4;          ///< sufficient decrease: merit(w + a p) <= merit(w) + armijo a D (filter: f's)
@@ -337,6 +347,8 @@ class SqpSolver {
   Vector w_start_, lambda_start_, z_start_;  ///< the guess, for the restart
   bool regularize_blocks_ = true;   ///< clip() regularizes (off: SqpOptions::newton_near_solution's try)
   bool blocks_indefinite_ = false;  ///< the last build_qp met a block below min_eigenvalue
+  double block_shift_ = 0.0;        ///< > 0: clip() adds it to every block's diagonal instead
+  double last_shift_ = 0.0;         ///< the last shift whose QP was convex, in this solve
   bool prepared_ = false;       ///< prepare_feedback built qp_ (and the guess sol_ when warm)
   bool prepared_warm_ = false;  ///< the prepared QP starts from the multipliers' guess
   // The general rows linearized in the QP's variables, their constants and multipliers.

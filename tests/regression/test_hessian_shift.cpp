@@ -1,0 +1,48 @@
+// The exact Hessian's shifted-block QPs (SqpOptions::hessian_shift_trials): on a plant written for
+// none of this code (tests/data/hard_closed_loops/cart_pendulum_velocity_bound.toml), the cart
+// rides its speed bound from step 20 on and at step 23 the unregularized QP is not convex on the
+// dynamics' null space. Without the shift the clipped blocks' steps creep to the SQP's iteration
+// cap (a failed step IPOPT solves in 13 iterations); with it every step IPOPT solves is solved,
+// with IPOPT's inputs.
+#include "support/closed_loop_runs.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <string>
+
+namespace nmpc {
+namespace {
+
+Scenario velocity_bound_case() {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/tests/data/hard_closed_loops/cart_pendulum_velocity_bound.toml");
+  s.steps = 25;  // through step 24: the bound is reached at step 20, the creeping step is 23
+  return s;
+}
+
+TEST(HessianShift, TheSqpSolvesTheStepsOfAPlantOnItsSpeedBoundThatIpoptSolves) {
+  Scenario s = velocity_bound_case();
+  const ClosedLoopLog ipopt = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Ipopt, InitialGuess::Shift);
+  const ClosedLoopLog sqp = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(ipopt.steps(), s.steps);
+  ASSERT_EQ(sqp.steps(), s.steps);
+  // The cart is on its bound (v = -1.2) when step 23 is solved: the case is what it claims.
+  EXPECT_NEAR(sqp.X(23, 2), -1.2, 1e-6);
+  for (int k = 0; k < s.steps; ++k) {
+    ASSERT_EQ(ipopt.status[k], "ok") << "step " << k;
+    EXPECT_EQ(sqp.status[k], "ok") << "step " << k;
+  }
+  // The same closed loop as IPOPT's (measured: 1.5e-8, scaled by each input's largest magnitude).
+  const double difference = test::scaled_difference(ipopt.U, sqp.U);
+  std::printf("[ shift   ] SQP vs IPOPT inputs over %d steps: %.2e (scaled)\n", s.steps, difference);
+  EXPECT_LE(difference, 1e-6);
+  // Without the shift, step 23 is the iteration cap (the premise of the option).
+  s.controller.sqp.hessian_shift_trials = 0;
+  const ClosedLoopLog clipped = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(clipped.steps(), s.steps);
+  EXPECT_EQ(clipped.status[23], "max_iterations");
+  for (int k = 0; k < 23; ++k) EXPECT_EQ(clipped.status[k], "ok") << "step " << k;
+}
+
+}  // namespace
+}  // namespace nmpc
