@@ -97,18 +97,8 @@ inline double dot(Index n, const double* x, const double* y) {
     for (Index i = 0; i < n; ++i) s += x[i] * y[i];
     return s;
   }
-  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-  Index i = 0;
-  for (; i + 4 <= n; i += 4) {
-    s0 += x[i] * y[i];
-    s1 += x[i + 1] * y[i + 1];
-    s2 += x[i + 2] * y[i + 2];
-    s3 += x[i + 3] * y[i + 3];
-  }
-  for (; i < n; ++i) s0 += x[i] * y[i];
-  return (s0 + s1) + (s2 + s3);
+  return detail::dense::dot(n, x, y);  // four chains
 }
-
 
 // F (lower, leading dimension n) += sum_q w_q a_q a_q' over rows and columns s .. p-1 (the rows'
 // nonzeros), for R rows a_q at once (one pass over the triangle instead of R).

@@ -7,10 +7,11 @@
 //     minimize 1/2 U' H U + g' U   subject to  lbu <= U[idx] <= ubu,  lg' <= G U <= ug'
 // (H, g and G by the O(N^2) recursions of docs/qp_kernels.md, "Full condensing"; state boxes of
 // stages 1..N and the general rows C x + D u become rows of G, their bounds less the free
-// response); (2) solves it by the dual active-set method of Goldfarb and Idnani
-// (condensed_active_set.cpp; RiccatiIpmOptions::condensed_active_set, the default) and, where that
-// gives no answer, by the Mehrotra predictor-corrector of RiccatiIpm, with one dense Cholesky of
-// H + G' W G per iteration; (3) expands: x_k by the dynamics, pi_k by the backward
+// response); (2) solves it, in a warm solve, first on the guess's active set held as equalities
+// (RiccatiIpmOptions::active_set_warm_rounds), then by the dual active-set method of Goldfarb and
+// Idnani (condensed_active_set.cpp; RiccatiIpmOptions::condensed_active_set, the default) and,
+// where neither gives an answer, by the Mehrotra predictor-corrector of RiccatiIpm, with one dense
+// Cholesky of H + G' W G per iteration; (3) expands: x_k by the dynamics, pi_k by the backward
 // recursion of stationarity in x_k, every multiplier in OcpQpSolution's sign convention.
 //
 //     CondensedIpm ipm(options);                 // the same RiccatiIpmOptions
