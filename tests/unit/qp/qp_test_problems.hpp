@@ -326,4 +326,17 @@ inline double dual_difference(const OcpQpSolution& a, const OcpQpSolution& b) {
   return m;
 }
 
+// The next problem of a warm-start test: the cost's linear terms moved by up to cost_step, x0 by
+// up to x0_step (as the next SQP iteration or MPC step sees it); the same random draws in the
+// same order as the loops this replaced, so the seeded tests keep their instances.
+inline OcpQp perturbed(std::mt19937& rng, const OcpQp& qp, double cost_step, double x0_step) {
+  OcpQp next = qp;
+  for (Index k = 0; k <= qp.dims.N; ++k) {
+    next.q[k] += random_vector(rng, next.q[k].size(), cost_step);
+    next.r[k] += random_vector(rng, next.r[k].size(), cost_step);
+  }
+  next.x0 += random_vector(rng, next.x0.size(), x0_step);
+  return next;
+}
+
 }  // namespace nmpc::test

@@ -399,12 +399,7 @@ TEST(RiccatiIpm, WarmStartReducesIterationsOnPerturbedProblems) {
     ipm.setup(qp.dims);
     OcpQpSolution prev(qp.dims);
     ASSERT_EQ(ipm.solve(qp, prev).status, SolveStatus::Solved);
-    OcpQp next = qp;
-    for (Index k = 0; k <= qp.dims.N; ++k) {
-      next.q[k] += test::random_vector(rng, next.q[k].size(), 0.05);
-      next.r[k] += test::random_vector(rng, next.r[k].size(), 0.05);
-    }
-    next.x0 += test::random_vector(rng, next.x0.size(), 0.01);
+    const OcpQp next = test::perturbed(rng, qp, 0.05, 0.01);
     OcpQpSolution sol_cold(qp.dims), sol_warm = prev;
     const RiccatiIpmResult rc = ipm.solve(next, sol_cold);
     const RiccatiIpmResult rw = ipm.solve_warm(next, sol_warm);
