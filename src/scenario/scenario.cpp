@@ -6,6 +6,7 @@
 #include <toml++/toml.h>
 
 #include <algorithm>
+#include <limits>
 #include <cstdio>
 #include <cmath>
 #include <cstdlib>
@@ -124,6 +125,18 @@ class Reader {
     }
     if (!n->is_integer()) fail(key, "must be an integer", n);
     return n->value<long long>().value();
+  }
+
+  // An optional integer option stored as int: a value outside int's range is refused (a cast
+  // would wrap it silently: 4294967297 iterations would become 1).
+  int int_option(const std::string& key, int fallback) const {
+    const long long v = integer(key, false, fallback);
+    if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max()) {
+      fail(key, "must be an integer in " + std::to_string(std::numeric_limits<int>::min()) + " .. " +
+                    std::to_string(std::numeric_limits<int>::max()),
+           node(key));
+    }
+    return static_cast<int>(v);
   }
 
   bool boolean(const std::string& key, bool required, bool fallback) const {
@@ -878,7 +891,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     }
   }
   RiccatiIpmOptions& qpo = c.qp;
-  qpo.max_iterations = static_cast<int>(in.integer("qp.max_iterations", false, qpo.max_iterations));
+  qpo.max_iterations = in.int_option("qp.max_iterations", qpo.max_iterations);
   const double qp_tol = in.real("qp.tolerance", false, qpo.tol_stationarity);
   qpo.tol_stationarity = qpo.tol_equality = qpo.tol_inequality = qpo.tol_complementarity = qp_tol;
   qpo.condensed_active_set = in.boolean("qp.active_set", false, qpo.condensed_active_set);
@@ -893,8 +906,8 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
 
   IpoptOptions& ip = c.ipopt;
   ip.tolerance = in.real("ipopt.tolerance", false, ip.tolerance);
-  ip.max_iterations = static_cast<int>(in.integer("ipopt.max_iterations", false, ip.max_iterations));
-  ip.print_level = static_cast<int>(in.integer("ipopt.print_level", false, ip.print_level));
+  ip.max_iterations = in.int_option("ipopt.max_iterations", ip.max_iterations);
+  ip.print_level = in.int_option("ipopt.print_level", ip.print_level);
   ip.max_cpu_time = in.real("ipopt.max_cpu_time", false, ip.max_cpu_time);
   ip.linear_solver = in.text("ipopt.linear_solver", false, ip.linear_solver);
   ip.bound_relax_factor = in.real("ipopt.bound_relax_factor", false, ip.bound_relax_factor);
@@ -905,13 +918,13 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   SqpOptions& sq = c.sqp;
   const double sqp_tol = in.real("sqp.tolerance", false, sq.tol_stationarity);
   sq.tol_stationarity = sq.tol_equality = sq.tol_inequality = sq.tol_complementarity = sqp_tol;
-  sq.max_iterations = static_cast<int>(in.integer("sqp.max_iterations", false, sq.max_iterations));
+  sq.max_iterations = in.int_option("sqp.max_iterations", sq.max_iterations);
   sq.hessian = word("sqp.hessian", "exact", parse_sqp_hessian);
   sq.globalization = word("sqp.globalization", to_string(sq.globalization), parse_sqp_globalization);
   sq.min_eigenvalue = in.real("sqp.min_eigenvalue", false, sq.min_eigenvalue);
   sq.min_eigenvalue_relative = in.real("sqp.min_eigenvalue_relative", false, sq.min_eigenvalue_relative);
-  sq.watchdog_trigger = static_cast<int>(in.integer("sqp.watchdog_trigger", false, sq.watchdog_trigger));
-  sq.max_soc = static_cast<int>(in.integer("sqp.max_soc", false, sq.max_soc));
+  sq.watchdog_trigger = in.int_option("sqp.watchdog_trigger", sq.watchdog_trigger);
+  sq.max_soc = in.int_option("sqp.max_soc", sq.max_soc);
   sq.real_time_iteration = in.boolean("sqp.real_time_iteration", false, false);
   sq.real_time_qp_tolerance = in.real("sqp.real_time_qp_tolerance", false, sq.real_time_qp_tolerance);
   sq.elastic_mode = in.boolean("sqp.elastic_mode", false, sq.elastic_mode);
@@ -924,11 +937,11 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     if (trials < 0 || trials > 60) in.fail("sqp.hessian_shift_trials", "must be an integer in 0 .. 60", in.node("sqp.hessian_shift_trials"));
     sq.hessian_shift_trials = static_cast<int>(trials);
   }
-  sq.print_level = static_cast<int>(in.integer("sqp.print_level", false, sq.print_level));
+  sq.print_level = in.int_option("sqp.print_level", sq.print_level);
   // The SQP's QP subproblems: tolerances at most the SQP's (SqpOptions::validate), 1e-10 by
   // default or the SQP's own where that is tighter.
   sq.qp_warm_start = in.boolean("sqp.qp.warm_start", false, sq.qp_warm_start);
-  sq.qp.max_iterations = static_cast<int>(in.integer("sqp.qp.max_iterations", false, sq.qp.max_iterations));
+  sq.qp.max_iterations = in.int_option("sqp.qp.max_iterations", sq.qp.max_iterations);
   const double sqp_qp_tol = in.real("sqp.qp.tolerance", false, std::min(sq.qp.tol_stationarity, sqp_tol));
   sq.qp.tol_stationarity = sq.qp.tol_equality = sq.qp.tol_inequality = sq.qp.tol_complementarity = sqp_qp_tol;
   sq.qp_solver = word("sqp.qp.solver", to_string(sq.qp_solver), parse_qp_solver);

@@ -201,6 +201,8 @@ std::vector<BadCase> bad_cases() {
       {"bad_retry", with("steps = 5", "steps = 5\nretry_from_rollout = \"yes\""), "retry_from_rollout: must be true or false"},
       {"bad_active_set", kValid + std::string("[qp]\nactive_set = 1\n"), "qp.active_set: must be true or false"},
       {"bad_sqp_active_set", kValid + std::string("[sqp.qp]\nactive_set = \"no\"\n"), "sqp.qp.active_set: must be true or false"},
+      {"wrapping_max_iterations", kValid + std::string("[qp]\nmax_iterations = 4294967297\n"),
+       "qp.max_iterations: must be an integer in -2147483648 .. 2147483647"},
       {"bad_shift_trials", kValid + std::string("[sqp]\nhessian_shift_trials = 61\n"),
        "sqp.hessian_shift_trials: must be an integer in 0 .. 60"},
       {"bad_shift_initial", kValid + std::string("[sqp]\nhessian_shift_initial = 0.0\n"),
