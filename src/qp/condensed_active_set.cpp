@@ -9,6 +9,9 @@
 // matrix is formed or factored per iteration. At the paper's sizes a closed-loop QP has a few
 // active sides, where the interior point takes 6-10 Newton steps with a dense factor each.
 //
+// The warm start before it (solve_guessed_active_set, RiccatiIpmOptions::active_set_warm_rounds)
+// takes a guessed active set whole: one reduced Cholesky per round instead of one change at a time.
+//
 // Notation: a side s < ni is row s's lower side (normal a_s, a_s'U >= lb_s); s >= ni is row
 // s - ni's upper side (normal -a, -a'U >= -ub). Its value is v_s = normal'U - bound (>= 0 when
 // satisfied); lam_[s] is its multiplier in the interior point's layout, so stationarity reads
