@@ -508,9 +508,19 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     if (try_newton && blocks_indefinite_ && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
       // Not convex on the dynamics' null space: the blocks shifted by the smallest delta found
       // that makes it so, else the clipped blocks.
+      // Each of these QPs gets what is left of the time budget, not what the iteration started
+      // with (a spent budget: a QP limit of 1 ns, which ends it at once with TimeLimit).
+      auto limit_qp_time = [&]() {
+        if (!std::isfinite(options_.max_time_s)) return true;
+        const double left = options_.max_time_s -
+                            std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        ipm_.set_time_limit(std::max(1e-9, std::min(left, qp_time_cap)));
+        return left > 0.0;
+      };
       bool convex = false;
       double delta = last_shift_ > 0.0 ? last_shift_ / 3.0 : options_.hessian_shift_initial;
       for (int trial = 0; trial < options_.hessian_shift_trials && !convex; ++trial, delta *= 8.0) {
+        if (!limit_qp_time()) break;
         block_shift_ = delta;
         build_qp(w);
         block_shift_ = 0.0;
@@ -520,6 +530,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       }
       if (!convex) {
         build_qp(w);
+        (void)limit_qp_time();
         qr = solve_step_qp();
       }
     }
