@@ -235,6 +235,13 @@ RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
   eqp_.x0 = qp_.x0;
   const RiccatiIpmResult er = eipm_.solve(eqp_, esol_);
   if (er.status != SolveStatus::Solved) return er;
+  // The violation the linearization leaves after the step: the slacks' sum (the dynamics and the
+  // input bounds are exact in this QP).
+  elastic_violation_ = 0.0;
+  for (int k = 0; k <= N_; ++k) {
+    const Index nv = d.nu[k], rows = d.ng[k] + d.nbx[k];
+    for (Index j = nv; j < nv + 2 * rows; ++j) elastic_violation_ += std::max(0.0, esol_.u[k][j]);
+  }
   // Back into the original QP's layout: the step, the dynamics' and the rows' multipliers.
   for (int k = 0; k <= N_; ++k) {
     const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], nbu = d.nbu[k];

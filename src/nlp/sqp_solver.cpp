@@ -78,6 +78,8 @@ std::string SqpOptions::validate() const {
   if (max_soc < 0) return "SqpOptions: max_soc must be >= 0";
   if (!(soc_decrease > 0.0 && soc_decrease < 1.0)) return "SqpOptions: soc_decrease must be in (0, 1)";
   if (!positive(elastic_penalty)) return "SqpOptions: elastic_penalty must be > 0";
+  if (!(infeasibility_reduction >= 0.0 && infeasibility_reduction < 1.0))
+    return "SqpOptions: infeasibility_reduction must be in [0, 1)";
   if (print_level < 0 || print_level > 1) return "SqpOptions: print_level must be 0 or 1";
   if (!(std::isfinite(newton_near_solution) && newton_near_solution >= 0.0))
     return "SqpOptions: newton_near_solution must be >= 0";
@@ -435,6 +437,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
   int qp_iterations_before = 0;
   const char* step_kind = "";  // how the last step was taken, for print_level
   bool step_elastic = false;    // ... and whether its QP was the elastic one
+  int stationary_violation = 0; // elastic QPs in a row that predict no lower violation
   for (int it = 0;; ++it) {
     kkt_residuals(w, lambda, z, r);
     r.objective = f;
@@ -535,6 +538,16 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       }
     }
     const bool elastic = elastic_fallback(qr, lambda, z, r);
+    // Local infeasibility (SqpOptions::infeasibility_reduction): the linearization, inconsistent,
+    // predicts no lower violation at two iterations in a row.
+    const bool no_reduction = elastic && r.violation > options_.tol_equality &&
+                              r.violation - elastic_violation_ <= options_.infeasibility_reduction * r.violation;
+    stationary_violation = no_reduction ? stationary_violation + 1 : 0;
+    if (stationary_violation >= 2) {
+      r.status = SolveStatus::Infeasible;
+      r.message = "locally infeasible: the violation is at a stationary point that the linearization cannot lower";
+      return r;
+    }
     // The watchdog's trial points are not tested: a QP that fails at one (a linearization far
     // off, a certificate made of rounding) sends the solve back to the saved point and its step.
     bool restored = false;

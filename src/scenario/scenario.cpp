@@ -53,12 +53,13 @@ const std::map<std::string, std::vector<std::string>>& schema() {
                  "bound_relax_factor"}},
       {"sweep", {"samples", "grid", "seed", "x0_min", "x0_max", "pairs", "tolerance", "plant_parameters"}},
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
-      {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver", "active_set", "active_set_warm_rounds"}},
+      {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver", "active_set", "active_set_warm_rounds",
+              "warm_start_restart_after"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "real_time_qp_tolerance", "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
                "newton_near_solution", "hessian_shift_initial", "hessian_shift_trials", "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max", "solver",
-                  "active_set", "active_set_warm_rounds"}},
+                  "active_set", "active_set_warm_rounds", "warm_start_restart_after"}},
   };
   return s;
 }
@@ -896,12 +897,14 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   qpo.tol_stationarity = qpo.tol_equality = qpo.tol_inequality = qpo.tol_complementarity = qp_tol;
   qpo.condensed_active_set = in.boolean("qp.active_set", false, qpo.condensed_active_set);
   // The active set's warm-start rounds: each costs about one interior-point iteration.
+  // And the interior point's cold restart of a warm solve (0: never).
   auto warm_rounds = [&](const std::string& key, int fallback) {
     const long long v = in.integer(key, false, fallback);
     if (v < 0 || v > 1000) in.fail(key, "must be an integer in 0 .. 1000", in.node(key));
     return static_cast<int>(v);
   };
   qpo.active_set_warm_rounds = warm_rounds("qp.active_set_warm_rounds", qpo.active_set_warm_rounds);
+  qpo.warm_start_restart_after = warm_rounds("qp.warm_start_restart_after", qpo.warm_start_restart_after);
   if (std::string err = qpo.validate(); !err.empty()) in.fail("qp", err, in.node("qp"));
 
   IpoptOptions& ip = c.ipopt;
@@ -947,6 +950,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.qp_solver = word("sqp.qp.solver", to_string(sq.qp_solver), parse_qp_solver);
   sq.qp.condensed_active_set = in.boolean("sqp.qp.active_set", false, sq.qp.condensed_active_set);
   sq.qp.active_set_warm_rounds = warm_rounds("sqp.qp.active_set_warm_rounds", sq.qp.active_set_warm_rounds);
+  sq.qp.warm_start_restart_after = warm_rounds("sqp.qp.warm_start_restart_after", sq.qp.warm_start_restart_after);
   sq.qp_tolerance_factor = in.real("sqp.qp.tolerance_factor", false, sq.qp_tolerance_factor);
   sq.qp_tolerance_max = in.real("sqp.qp.tolerance_max", false, sq.qp_tolerance_max);
   if (std::string err = sq.qp.validate(); !err.empty()) in.fail("sqp.qp", err, in.node("sqp.qp"));

@@ -65,7 +65,7 @@ struct ControllerOptions {
   /// Successive linearization with solver `qp`: shift that solution one stage forward
   /// (RiccatiIpm::shift) before the warm start, so that stage k starts from the previous plan's
   /// stage k+1. Off by default (measured on vdp / cstr in tests/regression/test_qp_warm_start_shift.cpp).
-  bool qp_warm_start_shift = false;
+  bool qp_warm_start_shift = true;
   SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
   /// The variables the solvers see (ocp/scaling.hpp): none (the problem's units, the default),
   /// automatic or given scales. The controller scales the state in and the input out.

@@ -193,6 +193,14 @@ struct SqpOptions {
   /// largest multiplier of the iterate when that is larger. Off: the infeasible QP fails the solve.
   bool elastic_mode = true;
   double elastic_penalty = 1e4;
+  /// Local infeasibility: when at two iterations in a row the elastic QP's step would lower the
+  /// linearized violation by less than this fraction of the violation (theta - sum of the slacks
+  /// <= this x theta, theta above tol_equality), the point is a stationary point of the violation
+  /// that is not feasible, and the solve ends Infeasible (IPOPT's "converged to a point of local
+  /// infeasibility"). Without the test an infeasible step (a state bound the plant has already
+  /// crossed) ran to max_iterations: theta fixed at 2.68e-4, predicted reductions of 1e-14 .. 1e-13,
+  /// steps of 6e-5 accepted as rounding noise. 0: off.
+  double infeasibility_reduction = 1e-6;
 
   /// Warm-start RiccatiIpm instead of its cold start, with a zero step guess: each QP after the
   /// first of a solve from the previous QP's multipliers; the first QP, when the multiplier guess
@@ -378,6 +386,7 @@ class SqpSolver {
   OcpQpSolution esol_;
   RiccatiIpm eipm_;
   bool elastic_ready_ = false;
+  double elastic_violation_ = 0.0;  // the last elastic QP's slack sum: its linearized violation
 
   // Step, new multipliers, KKT and line-search workspaces.
   Vector p_, lambda_qp_, z_qp_, dy_, rc_, stat_, w_trial_, g_trial_;

@@ -64,6 +64,12 @@ struct RiccatiIpmOptions {
   /// Warm start: multipliers at least this. Multipliers are in the cost's units: a problem whose
   /// active multipliers are large (an L1 penalty of 1e3) wants a larger floor (see SqpSolver).
   double warm_start_multiplier_push = 1e-6;
+  /// Warm start: a warm solve not finished after this many interior-point iterations starts
+  /// again from the cold point (then max_iterations more), as does one whose warm iterate fails
+  /// numerically. A guess far from the new QP's solution, its slacks pushed only to
+  /// warm_start_push, can take the interior point longer than a cold start does (measured:
+  /// TODO). 0: never restart.
+  int warm_start_restart_after = 15;
   /// First diagonal shift tried on a Riccati factor that is not positive definite, relative to
   /// max(1, its largest diagonal entry); multiplied by 10 until the Cholesky succeeds.
   double regularization = 1e-12;
@@ -134,6 +140,7 @@ struct RiccatiIpmResult {
   double objective = 0.0;         ///< the cost at the returned point
   double max_regularization = 0.0;///< largest diagonal shift the Riccati factors needed
   bool active_set = false;        ///< CondensedIpm: the answer is the active-set method's
+  bool cold_restart = false;      ///< a warm solve started again cold (warm_start_restart_after)
 };
 
 namespace detail {

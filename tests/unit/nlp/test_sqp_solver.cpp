@@ -103,6 +103,8 @@ TEST(SqpOptions, DefaultsAreValidAndEveryBadFieldIsNamed) {
       {"max_soc", [](SqpOptions& o) { o.max_soc = -1; }},
       {"soc_decrease", [](SqpOptions& o) { o.soc_decrease = 1.0; }},
       {"min_eigenvalue_relative", [](SqpOptions& o) { o.min_eigenvalue_relative = -1e-8; }},
+      {"infeasibility_reduction", [](SqpOptions& o) { o.infeasibility_reduction = 1.0; }},
+      {"qp: RiccatiIpmOptions: warm_start_restart_after", [](SqpOptions& o) { o.qp.warm_start_restart_after = -1; }},
       {"qp: RiccatiIpmOptions: step_fraction", [](SqpOptions& o) { o.qp.step_fraction = 1.0; }},
       // QPs looser than the SQP: it would stall above its tolerance.
       {"qp.tol_stationarity (1e-06) must not exceed tol_stationarity (1e-08)",

@@ -454,6 +454,49 @@ TEST(CondensedIpm, WarmStartOnPerturbedProblems) {
   EXPECT_LT(warm, cold);
 }
 
+// RiccatiIpm's cold restart of a warm solve (warm_start_restart_after) in the dense interior
+// point: from a far guess (the solution shifted one stage) every warm solve is solved, at the cold
+// answer; the dense interior point reaches no cap here without the restart either, but takes more
+// iterations in all (289 against 250 with it when written).
+TEST(CondensedIpm, WarmSolveFromAFarGuessRestartsCold) {
+  std::mt19937 rng(84);
+  int capped_without = 0, restarted = 0, its_without = 0, its_with = 0;
+  const int count = 12;
+  for (int n = 0; n < count; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 10, 25);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 2);
+    sp.ng_max = test::uniform_index(rng, 1, 2);
+    sp.x0_fixed = true;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    RiccatiIpmOptions never = interior_point_only();
+    never.warm_start_restart_after = 0;
+    CondensedIpm plain(never), restarting(interior_point_only());
+    plain.setup(qp.dims);
+    restarting.setup(qp.dims);
+    OcpQpSolution cold(qp.dims);
+    ASSERT_EQ(restarting.solve(qp, cold).status, SolveStatus::Solved);
+    OcpQpSolution a = cold;
+    RiccatiIpm::shift(qp.dims, a);
+    OcpQpSolution b = a;
+    const RiccatiIpmResult ra = plain.solve_warm(qp, a);
+    const RiccatiIpmResult rb = restarting.solve_warm(qp, b);
+    EXPECT_FALSE(ra.cold_restart);
+    if (ra.status == SolveStatus::MaxIterations) ++capped_without;
+    ASSERT_EQ(rb.status, SolveStatus::Solved) << "problem " << n;
+    expect_kkt(qp, b);
+    EXPECT_LE(test::primal_difference(cold, b), 1e-6 * test::primal_scale(cold)) << "problem " << n;
+    if (rb.cold_restart) ++restarted;
+    its_without += ra.iterations;
+    its_with += rb.iterations;
+  }
+  std::printf("[ restart ] %d of %d far warm starts capped without the restart; %d restarted cold; iterations %d -> %d\n",
+              capped_without, count, restarted, its_without, its_with);
+  EXPECT_GT(restarted, 0);
+  EXPECT_LE(its_with, its_without);
+}
+
 // The active set's warm start (RiccatiIpmOptions::active_set_warm_rounds): a problem solved, then
 // perturbed (the cost's linear terms and x0, as the next SQP iteration or MPC step sees it), and
 // solved again from the first answer. The warm answer must be the reference's (RiccatiIpm on the

@@ -46,6 +46,9 @@ TEST(RiccatiIpmOptions, DefaultsAreValidAndBadValuesAreNamed) {
   o.warm_start_multiplier_push = 0.0;
   EXPECT_NE(o.validate().find("warm_start_multiplier_push"), std::string::npos);
   o = {};
+  o.warm_start_restart_after = -1;
+  EXPECT_NE(o.validate().find("warm_start_restart_after"), std::string::npos);
+  o = {};
   o.max_iterations = 0;
   EXPECT_NE(o.validate().find("max_iterations"), std::string::npos);
   EXPECT_THROW(RiccatiIpm{o}, SetupError);
@@ -412,6 +415,50 @@ TEST(RiccatiIpm, WarmStartReducesIterationsOnPerturbedProblems) {
   std::printf("[ warm    ] mean iterations cold %.2f warm %.2f over %d problems\n",
               static_cast<double>(cold) / count, static_cast<double>(warm) / count, count);
   EXPECT_LT(warm, cold);
+}
+
+// A far-off guess (a random problem's own solution shifted one stage, slacks pushed to 1e-6
+// only): without the cold restart (warm_start_restart_after 0) some warm solves reach the
+// iteration cap; with it every one is solved, at the cold solve's answer.
+TEST(RiccatiIpm, WarmSolveFromAFarGuessRestartsCold) {
+  std::mt19937 rng(83);
+  int capped_without = 0, restarted = 0;
+  const int count = 12;
+  for (int n = 0; n < count; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 10, 30);
+    sp.nx_min = sp.nx_max = test::uniform_index(rng, 2, 5);
+    sp.nu_min = sp.nu_max = test::uniform_index(rng, 1, 3);
+    sp.ng_max = test::uniform_index(rng, 1, 2);
+    sp.x0_fixed = n % 3 != 0;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    OcpQpSolution cold(qp.dims);
+    ASSERT_EQ(solve_cold(qp, cold).status, SolveStatus::Solved);
+    OcpQpSolution guess = cold;
+    RiccatiIpm::shift(qp.dims, guess);
+    RiccatiIpmOptions never;
+    never.warm_start_restart_after = 0;
+    RiccatiIpm plain(never), restarting;
+    plain.setup(qp.dims);
+    restarting.setup(qp.dims);
+    OcpQpSolution a = guess, b = guess;
+    const RiccatiIpmResult ra = plain.solve_warm(qp, a);
+    const RiccatiIpmResult rb = restarting.solve_warm(qp, b);
+    EXPECT_FALSE(ra.cold_restart);
+    if (ra.status == SolveStatus::MaxIterations) ++capped_without;
+    ASSERT_EQ(rb.status, SolveStatus::Solved) << "problem " << n;
+    expect_kkt(qp, b);
+    EXPECT_LE(test::primal_difference(cold, b), 1e-6 * test::primal_scale(cold)) << "problem " << n;
+    if (rb.cold_restart) {
+      ++restarted;
+      // The restart comes after warm_start_restart_after iterations; the cold part has its own cap.
+      EXPECT_GT(rb.iterations, RiccatiIpmOptions{}.warm_start_restart_after);
+    }
+  }
+  std::printf("[ restart ] %d of %d far warm starts capped without the restart; %d restarted cold\n",
+              capped_without, count, restarted);
+  EXPECT_GT(capped_without, 0);  // the guesses are far enough to matter
+  EXPECT_GE(restarted, capped_without);
 }
 
 // Receding horizon: a sequence of MPC steps on one LTI problem, x0 of each step the previous

@@ -96,13 +96,19 @@ TEST(Scenario, ElasticScalingAndShiftKeysAreRead) {
   const Scenario d = parse_scenario(kValid, "mini.toml");
   EXPECT_TRUE(d.controller.sqp.elastic_mode);
   EXPECT_EQ(d.controller.scaling.mode, ScalingMode::None);
-  EXPECT_FALSE(d.controller.qp_warm_start_shift);
+  EXPECT_TRUE(d.controller.qp_warm_start_shift);
+  EXPECT_EQ(d.controller.qp.warm_start_restart_after, RiccatiIpmOptions{}.warm_start_restart_after);
+  EXPECT_EQ(d.controller.sqp.qp.warm_start_restart_after, RiccatiIpmOptions{}.warm_start_restart_after);
   const Scenario s = parse_scenario(kValid + std::string("[sqp]\nelastic_mode = false\nelastic_penalty = 5e3\n"
-                                                         "[qp]\nwarm_start_shift = true\n[scaling]\nmode = \"auto\"\n"),
+                                                         "[sqp.qp]\nwarm_start_restart_after = 0\n"
+                                                         "[qp]\nwarm_start_shift = false\nwarm_start_restart_after = 7\n"
+                                                         "[scaling]\nmode = \"auto\"\n"),
                                     "keys.toml");
   EXPECT_FALSE(s.controller.sqp.elastic_mode);
   EXPECT_EQ(s.controller.sqp.elastic_penalty, 5e3);
-  EXPECT_TRUE(s.controller.qp_warm_start_shift);
+  EXPECT_FALSE(s.controller.qp_warm_start_shift);
+  EXPECT_EQ(s.controller.qp.warm_start_restart_after, 7);
+  EXPECT_EQ(s.controller.sqp.qp.warm_start_restart_after, 0);
   EXPECT_EQ(s.controller.scaling.mode, ScalingMode::Automatic);
   const Scenario g = parse_scenario(kValid + std::string("[scaling]\nx = [2.0, 3.0]\nu = [0.5]\n"), "given.toml");
   EXPECT_EQ(g.controller.scaling.mode, ScalingMode::Given);
@@ -211,6 +217,10 @@ std::vector<BadCase> bad_cases() {
        "qp.active_set_warm_rounds: must be an integer in 0 .. 1000"},
       {"huge_sqp_warm_rounds", kValid + std::string("[sqp.qp]\nactive_set_warm_rounds = 99999999999\n"),
        "sqp.qp.active_set_warm_rounds: must be an integer in 0 .. 1000"},
+      {"bad_restart_after", kValid + std::string("[qp]\nwarm_start_restart_after = -3\n"),
+       "qp.warm_start_restart_after: must be an integer in 0 .. 1000"},
+      {"fractional_sqp_restart_after", kValid + std::string("[sqp.qp]\nwarm_start_restart_after = 2.5\n"),
+       "sqp.qp.warm_start_restart_after"},
       {"bad_degree", kValid + std::string("[collocation]\ndegree = 12\n"), "collocation.degree: must be in 1..9"},
       {"bad_points", kValid + std::string("[collocation]\npoints = \"chebyshev\"\n"), "collocation.points"},
       {"bad_parameter", with("steps = 5", "steps = 5\n[parameters]\nmu = 1.0"), "parameters.mu: model 'van-der-pol' has no parameter"},
