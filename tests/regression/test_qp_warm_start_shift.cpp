@@ -1,7 +1,7 @@
 // Successive linearization with our QP warm-started from the previous plan shifted one stage
-// (ControllerOptions::qp_warm_start_shift) against the unshifted warm start of the default: the
-// same closed loops on both paper scenarios, and the QP iterations of each, printed for the
-// record (the option's default follows from them).
+// (ControllerOptions::qp_warm_start_shift, the default since session 12) against the unshifted
+// warm start: the same closed loops on both paper scenarios, and the QP iterations of each,
+// printed for the record (docs/qp_kernels.md has them for 13 plants).
 #include "support/closed_loop_runs.hpp"
 
 #include <gtest/gtest.h>

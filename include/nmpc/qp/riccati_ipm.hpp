@@ -68,7 +68,8 @@ struct RiccatiIpmOptions {
   /// again from the cold point (then max_iterations more), as does one whose warm iterate fails
   /// numerically. A guess far from the new QP's solution, its slacks pushed only to
   /// warm_start_push, can take the interior point longer than a cold start does (measured:
-  /// TODO). 0: never restart.
+  /// successive linearization on an unseen plant, two QPs at the cap of 50 that a cold start
+  /// solves in 11; docs/qp_kernels.md). 0: never restart.
   int warm_start_restart_after = 15;
   /// First diagonal shift tried on a Riccati factor that is not positive definite, relative to
   /// max(1, its largest diagonal entry); multiplied by 10 until the Cholesky succeeds.
