@@ -25,8 +25,18 @@ void OcpQpSolver::setup(const OcpQpDims& dims) {
   if (kind_ == QpSolverKind::Auto) {
     Index dense_variables = 0;
     for (Index nu : dims.nu) dense_variables += nu;
-    kind_ = dims.x0_fixed && dense_variables <= kAutoCondensedVariables ? QpSolverKind::Condensed : QpSolverKind::Riccati;
+    // Above kAutoCondensedVariables only a QP whose rows are its input boxes: condensed, a state
+    // bound or a general row is a dense row over the inputs before it (x_0's bounds, fixed, drop).
+    bool input_boxes_only = true;
+    for (Index k = 0; k <= dims.N; ++k) {
+      const auto ku = static_cast<std::size_t>(k);
+      if (dims.ng[ku] > 0 || (k > 0 && dims.nbx[ku] > 0)) input_boxes_only = false;
+    }
+    const Index bound = riccati_.options().condensed_active_set && input_boxes_only ? kAutoActiveSetVariables
+                                                                                    : kAutoCondensedVariables;
+    kind_ = dims.x0_fixed && dense_variables <= bound ? QpSolverKind::Condensed : QpSolverKind::Riccati;
     fallback_ = kind_ == QpSolverKind::Condensed;
+    resting_to_riccati_ = fallback_ && dense_variables > kAutoCondensedVariables;
   }
   if (kind_ == QpSolverKind::Riccati || fallback_) riccati_.setup(dims);
   if (kind_ == QpSolverKind::Condensed) condensed_.setup(dims);

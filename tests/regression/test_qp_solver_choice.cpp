@@ -115,22 +115,27 @@ TEST(QpSolverChoice, AutoFallsBackToRiccatiWhereACondensedQpFails) {
               condensed.status[0].c_str());
 }
 
-// Auto decides at setup from the dense QP's size (x_0 fixed, sum of nu <= 30); words are checked.
+// Auto decides at setup from the dense QP's size (x_0 fixed, sum of nu <= 30, or <= 80 with input
+// boxes as its only rows); words are checked.
 TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
-  auto chosen = [](Index N, Index nu, bool x0_fixed) {
+  auto chosen = [](Index N, Index nu, bool x0_fixed, bool state_bound = false) {
     OcpQpSolver solver(QpSolverKind::Auto);
     EXPECT_EQ(solver.kind(), QpSolverKind::Auto);
     OcpQpDims dims = OcpQpDims::uniform(N, 2, nu, x0_fixed);
+    if (state_bound) dims.nbx[1] = 1;
     solver.setup(dims);
     // Auto's condensing keeps the Riccati recursion as its fallback; a chosen Riccati needs none.
     EXPECT_EQ(solver.riccati_fallback(), solver.kind() == QpSolverKind::Condensed);
     return solver.kind();
   };
-  EXPECT_EQ(chosen(10, 1, true), QpSolverKind::Condensed);  // VdP
-  EXPECT_EQ(chosen(15, 2, true), QpSolverKind::Condensed);  // the CSTR's 30
-  EXPECT_EQ(chosen(40, 1, true), QpSolverKind::Riccati);    // the cart-pole's 40
-  EXPECT_EQ(chosen(15, 3, true), QpSolverKind::Riccati);    // the chain of masses' 45
-  EXPECT_EQ(chosen(10, 1, false), QpSolverKind::Riccati);   // x_0 free: no condensing
+  EXPECT_EQ(chosen(10, 1, true), QpSolverKind::Condensed);        // VdP
+  EXPECT_EQ(chosen(15, 2, true, true), QpSolverKind::Condensed);  // the CSTR's 30
+  EXPECT_EQ(chosen(40, 1, true), QpSolverKind::Condensed);        // the cart-pole's 40, input boxes only
+  EXPECT_EQ(chosen(40, 1, true, true), QpSolverKind::Riccati);    // 40 with a state bound
+  EXPECT_EQ(chosen(15, 3, true, true), QpSolverKind::Riccati);    // the chain of masses' 45, bounded
+  EXPECT_EQ(chosen(40, 2, true), QpSolverKind::Condensed);        // 80, input boxes only
+  EXPECT_EQ(chosen(41, 2, true), QpSolverKind::Riccati);          // 82
+  EXPECT_EQ(chosen(10, 1, false), QpSolverKind::Riccati);         // x_0 free: no condensing
   EXPECT_EQ(parse_qp_solver("auto"), QpSolverKind::Auto);
   EXPECT_EQ(parse_qp_solver(to_string(QpSolverKind::Condensed)), QpSolverKind::Condensed);
   EXPECT_THROW(parse_qp_solver("dense"), SetupError);

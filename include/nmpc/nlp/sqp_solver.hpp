@@ -211,7 +211,8 @@ struct SqpOptions {
   /// Which solver the QP subproblems go to (the elastic QP always to RiccatiIpm): the Riccati
   /// recursion, full condensing, or Auto (the default): condensing when the dense QP has at most
   /// kAutoCondensedVariables = 30 variables (N nu), where it was faster in closed loop (VdP ms/sqp 14%, CSTR 18%;
-  /// docs/qp_kernels.md), with the Riccati recursion where a condensed solve fails (the Monte
+  /// docs/qp_kernels.md), or up to kAutoActiveSetVariables = 80 when its only rows are input
+  /// boxes (the cart-pole: 0.80x the Riccati recursion's instructions; qp_solver.hpp), with the Riccati recursion where a condensed solve fails (the Monte
   /// Carlo VdP starts of tests/regression/test_faults.cpp: the same statuses as Riccati alone).
   QpSolverKind qp_solver = QpSolverKind::Auto;
   /// Inexact QPs far from a solution: with r the iterate's largest KKT residual, each QP's four

@@ -70,6 +70,14 @@ class CondensedIpm {
   /// overwrites the guess.
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution);
 
+  /// Whether the active set is resting (a recent solve exceeded its budget or gave no answer:
+  /// the next solves go to the interior point; RiccatiIpmOptions::active_set_retry_after), and a
+  /// solve made by another solver counted against that rest (OcpQpSolver's Auto).
+  bool active_set_resting() const { return options_.condensed_active_set && as_wait_ > 0; }
+  void count_solve_elsewhere() {
+    if (as_wait_ > 0) --as_wait_;
+  }
+
   /// The real-time iteration's split: prepare() condenses what does not depend on x0, b, q, r or
   /// the bounds (Gamma, H, the rows of G: the O(N^2) part) while the plant moves; then
   /// solve_prepared() reads only those vectors of `qp` (x0 measured meanwhile), condenses them

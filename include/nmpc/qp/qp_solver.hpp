@@ -22,10 +22,13 @@ enum class QpSolverKind {
   Riccati,    ///< RiccatiIpm: the stage-wise Riccati recursion
   Condensed,  ///< CondensedIpm: the states eliminated, a dense interior point (x_0 fixed only)
   /// Chosen at setup from the sizes: Condensed when x_0 is fixed and the dense QP has at most
-  /// kAutoCondensedVariables variables (sum of nu), else Riccati (docs/qp_kernels.md). Where it
-  /// condenses, a solve that ends without an answer or a certificate (MaxIterations,
-  /// NumericalFailure, Failed: a dense QP made ill-conditioned by condensing an unstable
-  /// linearization) is solved again, cold, by the Riccati recursion, set up beside it.
+  /// kAutoCondensedVariables variables (sum of nu), or at most kAutoActiveSetVariables when its
+  /// only rows are input boxes and the active set is on, else Riccati (docs/qp_kernels.md). Where it condenses, a solve that ends
+  /// without an answer or a certificate (MaxIterations, NumericalFailure, Failed: a dense QP made
+  /// ill-conditioned by condensing an unstable linearization) is solved again, cold, by the
+  /// Riccati recursion, set up beside it; and above kAutoCondensedVariables, while the active set
+  /// rests (CondensedIpm::active_set_resting: many active bounds), the solves go to the Riccati
+  /// recursion instead of the dense interior point, which is slower than Riccati's there.
   Auto,
 };
 /// Auto's bound on the condensed QP's variables: measured in closed loop, condensing was faster
@@ -37,6 +40,13 @@ enum class QpSolverKind {
 /// (0.10 -> 0.22 and 0.10 -> 0.31 ms: the dense interior point, which takes over there, is slower
 /// than Riccati's at 40). Kept at 30 (2026-12-21).
 constexpr Index kAutoCondensedVariables = 30;
+/// Auto's bound for a QP with input boxes only and the active set on; above
+/// kAutoCondensedVariables the dense interior point is replaced by Riccati's while the active set
+/// rests. Measured (session 12, controller instructions of one closed loop, Riccati -> condensed
+/// at 40 variables): the cart-pole converged SQP 0.80x, real-time iteration 0.96x, successive
+/// linearization 0.83x. With state bounds or general rows the same bound lost on 6 of 10 plants
+/// (the cart-pendulum on its speed bound 2.9x, Van de Vusse at 80 1.2-1.6x): those keep 30.
+constexpr Index kAutoActiveSetVariables = 80;
 /// "riccati" / "condensed" / "auto"; throws SetupError naming the word otherwise.
 QpSolverKind parse_qp_solver(const std::string& word);
 const char* to_string(QpSolverKind kind);
@@ -50,22 +60,26 @@ class OcpQpSolver {
   /// Auto picks its solver here; kind() then names it.
   void setup(const OcpQpDims& dims);
   RiccatiIpmResult solve(const OcpQp& qp, OcpQpSolution& solution) {
-    if (kind_ == QpSolverKind::Riccati) return riccati_.solve(qp, solution);
+    if (kind_ == QpSolverKind::Riccati || riccati_while_resting()) return riccati_.solve(qp, solution);
     return or_riccati(condensed_.solve(qp, solution), qp, solution);
   }
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
-    if (kind_ == QpSolverKind::Riccati) return riccati_.solve_warm(qp, solution);
+    if (kind_ == QpSolverKind::Riccati || riccati_while_resting()) return riccati_.solve_warm(qp, solution);
     return or_riccati(condensed_.solve_warm(qp, solution), qp, solution);
   }
   /// The real-time iteration's preparation: condenses what does not depend on x0 (CondensedIpm::
-  /// prepare); nothing for Riccati, whose factors depend on the interior point's iterates.
+  /// prepare); nothing for Riccati, whose factors depend on the interior point's iterates (nor
+  /// while the feedback will go to Riccati: Auto above kAutoCondensedVariables, the active set
+  /// resting).
   void prepare(const OcpQp& qp) {
-    if (kind_ == QpSolverKind::Condensed) (void)condensed_.prepare(qp);
+    if (kind_ == QpSolverKind::Condensed && !(resting_to_riccati_ && condensed_.active_set_resting()))
+      (void)condensed_.prepare(qp);
   }
   /// The feedback: solve (warm or cold) the QP whose matrices prepare() saw, for its current
   /// x0 and vectors. Riccati: solve() / solve_warm().
   RiccatiIpmResult solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
-    if (kind_ == QpSolverKind::Condensed) return or_riccati(condensed_.solve_prepared(qp, solution, warm), qp, solution);
+    if (kind_ == QpSolverKind::Condensed && !riccati_while_resting())
+      return or_riccati(condensed_.solve_prepared(qp, solution, warm), qp, solution);
     return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
   }
   /// A warm solve (solve_prepared(qp, solution, true) when `prepared`, else solve_warm) and, when
@@ -73,7 +87,7 @@ class OcpQpSolver {
   /// can stall), a cold one; where Auto condenses, its Riccati fallback comes once, after both.
   /// The iterations of every solve add up.
   RiccatiIpmResult solve_warm_then_cold(const OcpQp& qp, OcpQpSolution& solution, bool prepared) {
-    const bool condensed = kind_ == QpSolverKind::Condensed;
+    const bool condensed = kind_ == QpSolverKind::Condensed && !riccati_while_resting();
     const auto run = [&](bool warm) {
       if (!condensed) return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
       if (prepared) return condensed_.solve_prepared(qp, solution, warm);
@@ -97,6 +111,8 @@ class OcpQpSolver {
   }
   /// The solver in use (Auto before setup()).
   QpSolverKind kind() const { return kind_; }
+  /// Whether Auto sent the last solve to the Riccati recursion because the active set rested.
+  bool routed_to_riccati() const { return routed_; }
   /// Whether Auto condensed with the Riccati recursion as its fallback.
   bool riccati_fallback() const { return fallback_; }
   const RiccatiIpmOptions& options() const { return riccati_.options(); }
@@ -112,8 +128,17 @@ class OcpQpSolver {
     r.iterations += condensed.iterations;
     return r;
   }
+  /// Auto above kAutoCondensedVariables: while the active set rests, this solve is Riccati's
+  /// (and counts against the rest, so that the active set is tried again after it).
+  bool riccati_while_resting() {
+    routed_ = resting_to_riccati_ && condensed_.active_set_resting();
+    if (routed_) condensed_.count_solve_elsewhere();
+    return routed_;
+  }
   QpSolverKind kind_;
   bool fallback_ = false;
+  bool resting_to_riccati_ = false;
+  bool routed_ = false;
   RiccatiIpm riccati_;
   CondensedIpm condensed_;
 };

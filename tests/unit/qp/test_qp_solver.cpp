@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <random>
 #include <string>
+#include <vector>
 
 namespace nmpc {
 namespace {
@@ -60,6 +61,60 @@ TEST(OcpQpSolver, AWarmStartThatFailsIsSolvedAgainColdWithBothSolvesIterations) 
     std::printf("%s: %d of 20 spoiled warm starts failed and were solved cold\n", to_string(kind), rescued);
     EXPECT_GE(rescued, 5) << to_string(kind);  // the case is exercised
   }
+}
+
+// Auto between kAutoCondensedVariables and kAutoActiveSetVariables: condensed, and while the
+// active set rests (a solve over its budget: many active input bounds) the solves go to the
+// Riccati recursion instead of the dense interior point; the answers are the same.
+TEST(OcpQpSolver, AutoAboveTheDenseInteriorPointsSizeRestsOnRiccati) {
+  const Index N = 40;  // 40 dense variables: above 30, at most 80
+  static_assert(N > kAutoCondensedVariables && N <= kAutoActiveSetVariables);
+  OcpQpDims dims = OcpQpDims::uniform(N, 2, 1);
+  for (Index k = 0; k < N; ++k) dims.nbu[k] = 1;
+  OcpQp qp(dims);
+  for (Index k = 0; k <= N; ++k) {
+    qp.Q[k].setIdentity();
+    if (k == N) break;
+    qp.A[k] << 1.0, 0.1, 0.0, 1.0;
+    qp.B[k] << 0.0, 0.1;
+    qp.R[k](0, 0) = 0.01;
+    qp.lbu[k][0] = -0.1;  // a far start and tight inputs: most input bounds active
+    qp.ubu[k][0] = 0.1;
+  }
+  qp.x0 << 5.0, 0.0;
+  qp.validate();
+  RiccatiIpmOptions o;
+  o.active_set_retry_after = 2;
+  OcpQpSolver solver(QpSolverKind::Auto, o);
+  solver.setup(dims);
+  ASSERT_EQ(solver.kind(), QpSolverKind::Condensed);
+  OcpQpSolver riccati(QpSolverKind::Riccati, o);
+  riccati.setup(dims);
+  OcpQpSolution reference(dims);
+  ASSERT_EQ(riccati.solve(qp, reference).status, SolveStatus::Solved);
+  std::vector<bool> routed;
+  for (int i = 0; i < 5; ++i) {
+    OcpQpSolution sol(dims);
+    const RiccatiIpmResult r = solver.solve(qp, sol);
+    ASSERT_EQ(r.status, SolveStatus::Solved) << r.message;
+    routed.push_back(solver.routed_to_riccati());
+    EXPECT_LE(test::primal_difference(sol, reference), 1e-6 * test::primal_scale(reference)) << "solve " << i;
+  }
+  // The first solve's active set exceeds its budget (max(10, 40 / 3) changes): two solves rest on
+  // Riccati, then the active set is tried again, and rests again.
+  EXPECT_EQ(routed, (std::vector<bool>{false, true, true, false, true}));
+  // With a state bound (a dense row once condensed), or the active set off, Auto keeps the dense
+  // interior point's bound: Riccati at 40.
+  OcpQpDims bounded = dims;
+  bounded.nbx[N / 2] = 1;
+  OcpQpSolver with_state_bound(QpSolverKind::Auto, o);
+  with_state_bound.setup(bounded);
+  EXPECT_EQ(with_state_bound.kind(), QpSolverKind::Riccati);
+  RiccatiIpmOptions off = o;
+  off.condensed_active_set = false;
+  OcpQpSolver without(QpSolverKind::Auto, off);
+  without.setup(dims);
+  EXPECT_EQ(without.kind(), QpSolverKind::Riccati);
 }
 
 }  // namespace
