@@ -116,13 +116,13 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
     md << "| | |\n|---|---|\n";
     md << "| model | `" << mi.name << "`: states " << names(mi.state_names, mi.state_units) << "; inputs "
        << names(mi.control_names, mi.control_units) << " |\n";
+    // The expressions passed the parser: no character that could break the table.
+    const auto one_line = [](const std::string& e) {
+      std::string out;
+      for (char c : e) out += (c == '\n' || c == '\r' || c == '\t') ? ' ' : c;
+      return out;
+    };
     if (s.text_model) {
-      // The expressions passed the parser: no character that could break the table.
-      const auto one_line = [](const std::string& e) {
-        std::string out;
-        for (char c : e) out += (c == '\n' || c == '\r' || c == '\t') ? ' ' : c;
-        return out;
-      };
       md << "| text model | from the scenario file, " << (s.model_load.cache_hit ? "loaded from the cache" : "compiled")
          << " in " << fmt("%.3f", s.model_load.seconds) << " s |\n";
       for (const auto& [name, expr] : s.text_model->definitions)
@@ -158,6 +158,20 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
        << (p.soft_state_bounds ? " (soft: L1 " + fmt("%g", p.soft_l1) + ", quadratic " + fmt("%g", p.soft_l2) + ")"
                                : std::string())
        << " |\n";
+    // The nonlinear rows: name, bounds, expression where the scenario file gave one.
+    const auto rows = [&](const NonlinearConstraints& c, const char* kind) {
+      for (int i = 0; i < c.size(); ++i) {
+        const auto ui = static_cast<std::size_t>(i);
+        md << "| " << kind << " constraint | " << c.name(i) << ": ";
+        if (std::isfinite(c.lower[i])) md << fmt("%g", c.lower[i]) << " <= ";
+        md << (ui < c.expressions.size() ? "`" + one_line(c.expressions[ui]) + "`" : std::string("h(x, u)"));
+        if (std::isfinite(c.upper[i])) md << " <= " << fmt("%g", c.upper[i]);
+        md << (c.is_soft(i) ? " (soft: L1 " + fmt("%g", p.soft_l1) + ", quadratic " + fmt("%g", p.soft_l2) + ")" : std::string())
+           << " |\n";
+      }
+    };
+    rows(p.path, "path");
+    rows(p.terminal, "terminal");
     md << "| initial guess | " << to_string(s.controller.initial_guess)
        << (s.controller.retry_from_rollout && s.controller.initial_guess != InitialGuess::Rollout
                ? "; multiple shooting and collocation retry a failed solve from `rollout` when their guess was no "

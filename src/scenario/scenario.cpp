@@ -415,6 +415,7 @@ NonlinearConstraints read_nonlinear_constraints(const Reader& in, const std::str
     if (lo > hi) in.fail(key + ".min", "exceeds max", in.node(key + ".min"));
     c.soft.push_back(in.boolean(key + ".soft", false, false));
     c.names.push_back(name);
+    c.expressions.push_back(expr);
     lower.push_back(lo);
     upper.push_back(hi);
     function.outputs.emplace_back(key + ".expr", expr);

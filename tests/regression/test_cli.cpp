@@ -160,6 +160,30 @@ TEST(Cli, PaperOnShortenedScenariosWritesReportTablesFiguresAndRuns) {
   fs::remove_all(out);
 }
 
+// The report's setup names every nonlinear row with its bounds and expression (the scenario's
+// text), so a reader sees what the closed loops were held to.
+TEST(Cli, CompareReportListsThePathAndTerminalConstraints) {
+  const fs::path out = fresh_dir("compare_rows");
+  const fs::path scenario = out.parent_path() / "compare_rows.toml";
+  {
+    std::ifstream in(example("vdp_keep_out.toml"));
+    std::string text((std::istreambuf_iterator<char>(in)), {});
+    text += "\n[constraints.terminal.near_origin]\nexpr = \"x1^2 + x2^2\"\nmax = 0.5\nsoft = true\n";
+    std::ofstream(scenario) << text;
+  }
+  const Outcome o = nmpc("compare " + scenario.string() + " --steps 2 --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  std::ifstream f(out / "report.md");
+  const std::string report((std::istreambuf_iterator<char>(f)), {});
+  EXPECT_NE(report.find("| path constraint | keep_out: 0.01 <= `(x1 + 0.5)^2 + (x2 - 0.5)^2` |"), std::string::npos)
+      << report.substr(0, 3000);
+  EXPECT_NE(report.find("| terminal constraint | near_origin: `x1^2 + x2^2` <= 0.5 (soft: L1 1000, quadratic 100) |"),
+            std::string::npos)
+      << report.substr(0, 3000);
+  fs::remove_all(out);
+  fs::remove(scenario);
+}
+
 TEST(Cli, CompareRunsEveryMethodOnAUserScenario) {
   const fs::path out = fresh_dir("compare");
   const Outcome o = nmpc("compare " + example("vdp.toml") + " --steps 3 --out " + out.string());

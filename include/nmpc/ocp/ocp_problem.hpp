@@ -50,6 +50,9 @@ struct NonlinearConstraints {
   Vector lower, upper;             ///< function->ny() entries; -kInf / +kInf where a side is absent
   std::vector<bool> soft;          ///< per row; empty: every row hard
   std::vector<std::string> names;  ///< per row, for messages and reports; empty: "h1", "h2", ...
+  /// Per row, the expression's text where it came from a scenario file (for reports); empty
+  /// when h was written in C++.
+  std::vector<std::string> expressions;
   int size() const { return function ? function->ny() : 0; }
   bool is_soft(int row) const { return !soft.empty() && soft[static_cast<std::size_t>(row)]; }
   /// The soft rows' count.
