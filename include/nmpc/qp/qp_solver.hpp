@@ -23,12 +23,13 @@ enum class QpSolverKind {
   Condensed,  ///< CondensedIpm: the states eliminated, a dense interior point (x_0 fixed only)
   /// Chosen at setup from the sizes: Condensed when x_0 is fixed and the dense QP has at most
   /// kAutoCondensedVariables variables (sum of nu), or at most kAutoActiveSetVariables when its
-  /// only rows are input boxes and the active set is on, else Riccati (docs/qp_kernels.md). Where it condenses, a solve that ends
-  /// without an answer or a certificate (MaxIterations, NumericalFailure, Failed: a dense QP made
-  /// ill-conditioned by condensing an unstable linearization) is solved again, cold, by the
-  /// Riccati recursion, set up beside it; and above kAutoCondensedVariables, while the active set
-  /// rests (CondensedIpm::active_set_resting: many active bounds), the solves go to the Riccati
-  /// recursion instead of the dense interior point, which is slower than Riccati's there.
+  /// only rows are input boxes and the active set is on, else Riccati (docs/qp_kernels.md).
+  /// Where it condenses, a solve that ends without an answer or a certificate (MaxIterations,
+  /// NumericalFailure, Failed: a dense QP made ill-conditioned by condensing an unstable
+  /// linearization) is solved again, cold, by the Riccati recursion, set up beside it; and above
+  /// kAutoCondensedVariables, while the active set rests (CondensedIpm::active_set_resting: many
+  /// active bounds), the solves go to the Riccati recursion instead of the dense interior point,
+  /// which is slower than Riccati's there.
   Auto,
 };
 /// Auto's bound on the condensed QP's variables: measured in closed loop, condensing was faster

@@ -339,4 +339,25 @@ inline OcpQp perturbed(std::mt19937& rng, const OcpQp& qp, double cost_step, dou
   return next;
 }
 
+// A double integrator driven far from its start (x0 = (5, 0)) through tight input bounds
+// (|u| <= 0.1): most input bounds are active, so the condensed active set needs many changes
+// (more than its budget of max(10, N / 3) for N >= 24). x0 fixed, input boxes only.
+inline OcpQp tight_input_lq(Index N) {
+  OcpQpDims dims = OcpQpDims::uniform(N, 2, 1);
+  for (Index k = 0; k < N; ++k) dims.nbu[k] = 1;
+  OcpQp qp(dims);
+  for (Index k = 0; k <= N; ++k) {
+    qp.Q[k].setIdentity();
+    if (k == N) break;
+    qp.A[k] << 1.0, 0.1, 0.0, 1.0;
+    qp.B[k] << 0.0, 0.1;
+    qp.R[k](0, 0) = 0.01;
+    qp.lbu[k][0] = -0.1;
+    qp.ubu[k][0] = 0.1;
+  }
+  qp.x0 << 5.0, 0.0;
+  qp.validate();
+  return qp;
+}
+
 }  // namespace nmpc::test

@@ -271,21 +271,8 @@ INSTANTIATE_TEST_SUITE_P(CondensedIpm, CondensedBothMethods, ::testing::Bool(),
 // budget (max(10, n / 3)): the next active_set_retry_after solves go to the interior point, then
 // the active set is tried again; every answer is the same.
 TEST(CondensedIpm, AnActiveSetOverItsBudgetIsSkippedForTheNextSolves) {
-  const Index N = 24;
-  OcpQpDims dims = OcpQpDims::uniform(N, 2, 1);
-  for (Index k = 0; k < N; ++k) dims.nbu[k] = 1;
-  OcpQp qp(dims);
-  for (Index k = 0; k <= N; ++k) {
-    qp.Q[k].setIdentity();
-    if (k == N) break;
-    qp.A[k] << 1.0, 0.1, 0.0, 1.0;
-    qp.B[k] << 0.0, 0.1;
-    qp.R[k](0, 0) = 0.01;
-    qp.lbu[k][0] = -0.1;
-    qp.ubu[k][0] = 0.1;
-  }
-  qp.x0 << 5.0, 0.0;
-  qp.validate();
+  const OcpQp qp = test::tight_input_lq(24);
+  const OcpQpDims& dims = qp.dims;
   RiccatiIpmOptions o = tight();
   o.active_set_retry_after = 2;
   CondensedIpm solver(o);

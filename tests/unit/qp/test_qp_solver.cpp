@@ -69,20 +69,8 @@ TEST(OcpQpSolver, AWarmStartThatFailsIsSolvedAgainColdWithBothSolvesIterations) 
 TEST(OcpQpSolver, AutoAboveTheDenseInteriorPointsSizeRestsOnRiccati) {
   const Index N = 40;  // 40 dense variables: above 30, at most 80
   static_assert(N > kAutoCondensedVariables && N <= kAutoActiveSetVariables);
-  OcpQpDims dims = OcpQpDims::uniform(N, 2, 1);
-  for (Index k = 0; k < N; ++k) dims.nbu[k] = 1;
-  OcpQp qp(dims);
-  for (Index k = 0; k <= N; ++k) {
-    qp.Q[k].setIdentity();
-    if (k == N) break;
-    qp.A[k] << 1.0, 0.1, 0.0, 1.0;
-    qp.B[k] << 0.0, 0.1;
-    qp.R[k](0, 0) = 0.01;
-    qp.lbu[k][0] = -0.1;  // a far start and tight inputs: most input bounds active
-    qp.ubu[k][0] = 0.1;
-  }
-  qp.x0 << 5.0, 0.0;
-  qp.validate();
+  const OcpQp qp = test::tight_input_lq(N);  // most input bounds active
+  const OcpQpDims& dims = qp.dims;
   RiccatiIpmOptions o;
   o.active_set_retry_after = 2;
   OcpQpSolver solver(QpSolverKind::Auto, o);
