@@ -64,8 +64,9 @@ struct ControllerOptions {
   bool qp_warm_start = true;       ///< start the QP solver from the previous step's solution (primal and dual)
   /// Successive linearization with solver `qp`: shift that solution one stage forward
   /// (RiccatiIpm::shift) before the warm start, so that stage k starts from the previous plan's
-  /// stage k+1. On by default since session 12: fewer QP iterations on all 13 plants measured
-  /// (the cart-pole 1218 -> 802 per closed loop, the quadrotor 234 -> 151; docs/qp_kernels.md).
+  /// stage k+1. On by default since session 12: fewer QP iterations on 11 of 13 plants measured
+  /// (as many on VdP and the CSTR setpoint change; the cart-pole 1218 -> 802 per closed loop, the
+  /// quadrotor 234 -> 151; docs/qp_kernels.md).
   bool qp_warm_start_shift = true;
   SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
   /// The variables the solvers see (ocp/scaling.hpp): none (the problem's units, the default),
