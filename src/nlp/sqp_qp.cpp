@@ -1,6 +1,8 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
 #include "detail/sqp_internal.hpp"
+#include <cstdio>
+#include <limits>
 
 // Notation of docs/formulation.md, "SQP". Interval k's NLP block is y_k = (x_k, c_k, u_k) (c_k the
 // collocation states, empty for multiple shooting) with dynamics rows g_k(y_k, x_{k+1}) = 0 and
@@ -170,13 +172,31 @@ RiccatiIpmResult SqpSolver::solve_qp(bool warm, SqpResult& r, bool prepared) {
 }
 
 bool SqpSolver::elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, const Vector& z, SqpResult& r) {
-  if (!options_.elastic_mode || (qr.status != SolveStatus::Infeasible && qr.status != SolveStatus::MaxIterations)) {
+  if (!options_.elastic_mode || (qr.status != SolveStatus::Infeasible && qr.status != SolveStatus::MaxIterations &&
+                                 qr.status != SolveStatus::NumericalFailure)) {
     return false;
   }
-  // The penalty must exceed the multipliers of the consistent problem (exact penalty).
-  const double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
+  // The penalty must exceed the multipliers of the consistent problem (exact penalty): at a
+  // solve's first elastic QP, 10 x the iterate's largest. After an elastic step the multipliers
+  // are about that penalty (the relaxed rows'), and the same rule raised it 10x per elastic
+  // iteration; on QPs at the edge of feasibility (multipliers unbounded) it ran 1e4 -> 1e19 in 15
+  // iterations, and at 2e9 the stationarity's rounding floor (1e-6) was above the tolerance. So
+  // a later elastic QP keeps the last penalty while it does its work, raising it 10x only when
+  // the last elastic QP left more than a tenth of its iterate's violation (its slacks' sum) and
+  // the iterate is not yet feasible to tol_inequality (a steering rule, after Byrd, Nocedal and
+  // Waltz).
+  double rho = std::max({options_.elastic_penalty, 10.0 * detail::inf_norm(lambda), 10.0 * detail::inf_norm(z)});
+  if (last_elastic_rho_ > 0.0) {
+    const bool raise = !last_elastic_progress_ && r.violation > options_.tol_inequality;
+    rho = raise ? std::max(rho, 10.0 * last_elastic_rho_) : last_elastic_rho_;
+  }
+  last_elastic_rho_ = rho;
   const RiccatiIpmResult er = solve_elastic(rho);
   r.qp_iterations += er.iterations;
+  last_elastic_progress_ = er.status == SolveStatus::Solved && elastic_violation_ <= 0.1 * r.violation;
+  if (options_.print_level > 0 && er.status != SolveStatus::Solved)
+    std::fprintf(stderr, "sqp      the elastic QP (penalty %.3g) failed after %d iterations: %s\n", rho, er.iterations,
+                 to_string(er.status));
   if (er.status != SolveStatus::Solved) return false;  // the QP's own status names the failure
   qr = er;
   ++r.elastic_qps;
@@ -233,6 +253,19 @@ RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
     }
   }
   eqp_.x0 = qp_.x0;
+  // The QP solver's stationarity tolerance is relative to the largest cost entry, which here is
+  // the penalty: 1e-10 relative to 1e4 left the SQP's stationarity at 1.4e-6 with a zero step,
+  // iterate after iterate, to the cap. The elastic QP is held to the plain QP's absolute
+  // tolerance instead, down to the rounding floor of terms of size rho.
+  double scale = 1.0, elastic_scale = 2.0 * l2;
+  auto amax = [](const Matrix& m) { return m.size() > 0 ? m.cwiseAbs().maxCoeff() : 0.0; };
+  for (int k = 0; k <= N_; ++k)
+    scale = std::max({scale, detail::inf_norm(qp_.q[k]), detail::inf_norm(qp_.r[k]), amax(qp_.Q[k]), amax(qp_.S[k]),
+                      amax(qp_.R[k])});
+  elastic_scale = std::max({elastic_scale, scale, rho});
+  constexpr double rounding = 100.0 * std::numeric_limits<double>::epsilon();
+  eipm_.set_tolerances(std::max(qp_tolerances_[0] * scale / elastic_scale, rounding), qp_tolerances_[1],
+                       qp_tolerances_[2], qp_tolerances_[3]);
   const RiccatiIpmResult er = eipm_.solve(eqp_, esol_);
   if (er.status != SolveStatus::Solved) return er;
   // The violation the linearization leaves after the step: the slacks' sum (the dynamics and the

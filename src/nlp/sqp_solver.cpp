@@ -154,11 +154,15 @@ const SqpOptions& checked(const SqpOptions& options) {
   return options;
 }
 
-// |m| times the distance to the side m belongs to (m > 0: upper, m < 0: lower); a multiplier on
-// an absent side counts in full.
+// |m| times the slack of the side m belongs to (m > 0: upper, m < 0: lower), the slack clamped at
+// zero: a side violated by v - ub > 0 has no slack left, and the violation is the inequality
+// residual's (IPOPT measures complementarity on its relaxed bounds, the same at a violation below
+// its relaxation). Counting m x violation here would make a step at the edge of feasibility, with
+// multipliers of 1e4 on a side violated by 1.5e-9 (within tol_inequality), fail the test forever.
+// A multiplier on an absent side counts in full.
 double complementarity(double m, double v, double lb, double ub) {
-  if (m > 0.0) return std::isfinite(ub) ? m * std::abs(ub - v) : m;
-  if (m < 0.0) return std::isfinite(lb) ? -m * std::abs(v - lb) : -m;
+  if (m > 0.0) return std::isfinite(ub) ? m * std::max(0.0, ub - v) : m;
+  if (m < 0.0) return std::isfinite(lb) ? -m * std::max(0.0, v - lb) : -m;
   return 0.0;
 }
 
@@ -264,6 +268,8 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
   for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_}) v->setZero(nw_);
   for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_}) v->setZero(ng_);
+  qp_tolerances_ = {options_.qp.tol_stationarity, options_.qp.tol_equality, options_.qp.tol_inequality,
+                    options_.qp.tol_complementarity};
   if (options_.elastic_mode) setup_elastic();  // here, so that no solve allocates
 }
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
@@ -374,7 +380,8 @@ void SqpSolver::set_qp_tolerances(const SqpResult* r) {
     if (rti) return std::max(floor, options_.real_time_qp_tolerance);
     return std::clamp(factor * kkt * kkt, floor, std::max(floor, options_.qp_tolerance_max));
   };
-  ipm_.set_tolerances(tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity));
+  qp_tolerances_ = {tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity)};
+  ipm_.set_tolerances(qp_tolerances_[0], qp_tolerances_[1], qp_tolerances_[2], qp_tolerances_[3]);
 }
 
 SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
@@ -431,6 +438,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
   theta_min_ = options_.filter_theta_min * std::max(1.0, theta0);
   filter_.clear();
   last_shift_ = 0.0;
+  last_elastic_rho_ = 0.0;
   // Watchdog: consecutive refused full steps (negative after a failed watchdog), full steps left.
   int refused = 0, watchdog_left = 0;
   const double qp_time_cap = options_.qp.max_time_s;
@@ -508,7 +516,13 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       return solve_qp(warm, r);
     };
     RiccatiIpmResult qr = solve_step_qp();
-    if (try_newton && blocks_indefinite_ && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
+    // An infeasible QP, or one whose multipliers diverge (at the edge of feasibility), says
+    // nothing about convexity: the shifted blocks would fail the same way, so the elastic QP
+    // comes first, on the blocks as they are (Newton's step where its reduced Hessian is positive
+    // definite), and the clipped blocks only if that fails.
+    const bool inconsistent = qr.status == SolveStatus::Infeasible || qr.diverged;
+    const bool unregularized = try_newton && blocks_indefinite_;
+    if (unregularized && !inconsistent && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
       // Not convex on the dynamics' null space: the blocks shifted by the smallest delta found
       // that makes it so, else the clipped blocks.
       // Each of these QPs gets what is left of the time budget, not what the iteration started
@@ -537,7 +551,12 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
         qr = solve_step_qp();
       }
     }
-    const bool elastic = elastic_fallback(qr, lambda, z, r);
+    bool elastic = elastic_fallback(qr, lambda, z, r);
+    if (!elastic && qr.status != SolveStatus::Solved && unregularized && inconsistent) {
+      build_qp(w);
+      qr = solve_step_qp();
+      elastic = elastic_fallback(qr, lambda, z, r);
+    }
     // Local infeasibility (SqpOptions::infeasibility_reduction): the linearization, inconsistent,
     // predicts no lower violation at two iterations in a row.
     const bool no_reduction = elastic && r.violation > options_.tol_equality &&
@@ -562,6 +581,8 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       r.status = qr.status;
       r.message = detail::qp_failure_message(qr.status);
       r.qp_failed = true;
+      if (options_.print_level > 0)
+        std::fprintf(stderr, "sqp %3d  the QP failed after %d iterations: %s\n", it, qr.iterations, to_string(qr.status));
       return r;
     }
     if (!restored) expand_step();

@@ -1087,6 +1087,7 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
       if (stalled() && infeasibility_certificate(false)) {
         return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
       }
+      res.diverged = true;
       return finish(SolveStatus::NumericalFailure, "iterates diverge without a certificate");
     }
   }

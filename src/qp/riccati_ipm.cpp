@@ -1103,6 +1103,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
       if (stalled() && infeasibility_certificate(false)) {
         return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
       }
+      res.diverged = true;
       return finish(SolveStatus::NumericalFailure, "iterates diverge without a certificate");
     }
   }

@@ -34,10 +34,16 @@ TEST(MotorPendulum, TheSqpReportsTheInfeasibleStepThatIpoptReports) {
   // Measured: 6 iterations reported for the step (IPOPT: 26); without the test, the cap.
   std::printf("[ infeas  ] step 2: SQP %d iterations, IPOPT %d\n", sqp.iterations[2], ipopt.iterations[2]);
   EXPECT_LE(sqp.iterations[2], 40);
-  s.controller.sqp.infeasibility_reduction = 0.0;  // without the test: the iteration cap
-  const ClosedLoopLog capped = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
-  ASSERT_EQ(capped.steps(), 3);
-  EXPECT_EQ(capped.status[2], "max_iterations");
+  s.controller.sqp.infeasibility_reduction = 0.0;  // without the test
+  const ClosedLoopLog untested = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(untested.steps(), 3);
+  std::printf("[ infeas  ] step 2 without the test: %s after %d iterations\n", untested.status[2].c_str(),
+              untested.iterations[2]);
+  // Measured: infeasible after 32 iterations, the line search's failure after the elastic QPs
+  // (until session 13, when the complementarity of a violated side counted m x violation and
+  // rose with the penalty, the iteration cap).
+  EXPECT_EQ(untested.status[2], "infeasible");
+  EXPECT_GT(untested.iterations[2], sqp.iterations[2]);
 }
 
 TEST(MotorPendulum, SuccessiveLinearizationWithOurQpSolvesWhatIpoptSolves) {

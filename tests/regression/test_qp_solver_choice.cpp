@@ -99,7 +99,11 @@ TEST(QpSolverChoice, AutoFallsBackToRiccatiWhereACondensedQpFails) {
     s.x0 << x1, x2;
   }
   const ClosedLoopLog riccati = run(s, Method::MultipleShooting, QpSolverKind::Riccati);
-  const ClosedLoopLog condensed = run(s, Method::MultipleShooting, QpSolverKind::Condensed);
+  // The premise without the SQP's own rescue (the elastic QP, tried on a QP's numerical failure
+  // since session 13, goes to the Riccati recursion and solves the step too).
+  Scenario plain = s;
+  plain.controller.sqp.elastic_mode = false;
+  const ClosedLoopLog condensed = run(plain, Method::MultipleShooting, QpSolverKind::Condensed);
   const ClosedLoopLog automatic = run(s, Method::MultipleShooting, QpSolverKind::Auto);
   ASSERT_EQ(riccati.steps(), s.steps);
   ASSERT_EQ(automatic.steps(), s.steps);

@@ -42,6 +42,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 
+#include <array>
 #include <chrono>
 #include <limits>
 #include <string>
@@ -183,14 +184,18 @@ struct SqpOptions {
   double real_time_qp_tolerance = 1e-8;
 
   /// Elastic mode (Gill, Murray and Saunders' SNOPT; Nocedal and Wright 18.3): when the QP of a
-  /// linearization has no solution (infeasible, or the interior point's iteration cap, which an
-  /// infeasible QP often reaches first), the same QP is solved with every inequality row
+  /// linearization has no solution (infeasible, the interior point's iteration cap, which an
+  /// infeasible QP often reaches first, or a numerical failure: at the edge of feasibility the
+  /// multipliers diverge), the same QP is solved with every inequality row
   /// relaxed by two slacks e+, e- >= 0 costing elastic_penalty (e+ + e-) (+ (e+^2 + e-^2), which
   /// keeps the QP strictly convex): the state bounds, the rate rows, the collocation-state
   /// bounds and the soft, path and terminal rows; the dynamics and the input bounds stay exact,
   /// so that QP always has a solution. Its step, which reduces the linearized violation as far as
   /// the inputs allow, goes to the line search as any other. The penalty is raised to 10 x the
-  /// largest multiplier of the iterate when that is larger. Off: the infeasible QP fails the solve.
+  /// largest multiplier of the iterate when that is larger at a solve's first elastic QP, then
+  /// kept, raised 10x only when the last elastic QP left more than a tenth of the violation and
+  /// the iterate is not feasible to tol_inequality (docs/formulation.md, "At the edge of
+  /// feasibility"). Off: the infeasible QP fails the solve.
   bool elastic_mode = true;
   double elastic_penalty = 1e4;
   /// Local infeasibility: when at two iterations in a row the elastic QP's step would lower the
@@ -388,6 +393,9 @@ class SqpSolver {
   RiccatiIpm eipm_;
   bool elastic_ready_ = false;
   double elastic_violation_ = 0.0;  // the last elastic QP's slack sum: its linearized violation
+  double last_elastic_rho_ = 0.0;   // the last elastic QP's penalty in this solve (0: none yet)
+  bool last_elastic_progress_ = false;  // ... and whether it left at most a tenth of the violation
+  std::array<double, 4> qp_tolerances_{};  // the QPs' current KKT tolerances (set_qp_tolerances)
 
   // Step, new multipliers, KKT and line-search workspaces.
   Vector p_, lambda_qp_, z_qp_, dy_, rc_, stat_, w_trial_, g_trial_;

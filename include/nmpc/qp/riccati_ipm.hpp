@@ -142,6 +142,10 @@ struct RiccatiIpmResult {
   double max_regularization = 0.0;///< largest diagonal shift the Riccati factors needed
   bool active_set = false;        ///< CondensedIpm: the answer is the active-set method's
   bool cold_restart = false;      ///< a warm solve started again cold (warm_start_restart_after)
+  /// NumericalFailure because the iterates grew past divergence_limit without a certificate: seen
+  /// on QPs at the edge of feasibility (infeasible by 1.5e-9, below the Farkas test's reach),
+  /// whose multipliers are unbounded; not a sign of an indefinite Hessian.
+  bool diverged = false;
 };
 
 namespace detail {
