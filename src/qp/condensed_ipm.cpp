@@ -974,23 +974,19 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
   detail::ipm::StallMonitor stall;
   auto dual_stalled = [&]() { return stall.dual_stalled(res_stat_, o.tol_stationarity * cost_scale_); };
   auto stalled = [&]() { return stall.primal_stalled(res_ineq_, o.tol_inequality); };
-  // RiccatiIpm::run's cold restart of a warm solve (warm_start_restart_after); `base` is where the
-  // cold part began.
-  bool warm_phase = warm && o.warm_start_restart_after > 0;
-  int base = 0;
+  // A warm solve not finished after warm_start_restart_after iterations, or whose warm iterate
+  // fails numerically, starts again from the cold point (detail::ipm::WarmRestart).
+  detail::ipm::WarmRestart restart(warm, o.warm_start_restart_after);
   auto restart_cold = [&](int it) {
     init_cold();
-    stall = detail::ipm::StallMonitor{};
-    warm_phase = false;
-    base = it;
-    res.cold_restart = true;
+    restart.begin_cold(it, stall, res.cold_restart);
   };
   for (int it = 0;; ++it) {
     residuals();
     res.iterations = it;
     stall.record(res_ineq_, res_stat_);
     if (!(std::isfinite(res_stat_) && std::isfinite(res_ineq_) && std::isfinite(res_comp_))) {
-      if (warm_phase) {
+      if (restart.warm()) {
         restart_cold(it--);  // the loop's ++it: the cold point is iterate `it` again
         continue;
       }
@@ -1003,18 +999,18 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     if (stalled() && infeasibility_certificate(false)) {
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
-    if (warm_phase && it >= o.warm_start_restart_after) {
+    if (restart.due(it)) {
       restart_cold(it--);
       continue;
     }
-    if (it - base >= o.max_iterations) return finish(SolveStatus::MaxIterations, "iteration limit");
+    if (restart.capped(it, o.max_iterations)) return finish(SolveStatus::MaxIterations, "iteration limit");
     if (std::isfinite(o.max_time_s) &&
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
       return finish(SolveStatus::TimeLimit, "time budget exhausted");
     // Factored only now: a converged or stopped iterate needs no factor.
     double reg_now = 0.0;
     if (!factor(reg_now)) {
-      if (warm_phase) {
+      if (restart.warm()) {
         restart_cold(it--);
         continue;
       }
@@ -1078,7 +1074,7 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     }
     const double zmax = nanmax(sd::amax(n_, u_.data()), sd::amax(ns, lam_.data()));
     if (!(zmax <= o.divergence_limit)) {
-      if (warm_phase) {
+      if (restart.warm()) {
         restart_cold(it + 1);
         continue;
       }

@@ -987,17 +987,12 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
   auto stalled = [&]() {
     return stall.primal_stalled(std::max(res_eq_, res_ineq_), std::max(o.tol_equality, o.tol_inequality));
   };
-  // A warm solve that has not finished after warm_start_restart_after iterations, or whose warm
-  // iterate fails numerically, starts again from the cold point; `base` is where the cold part
-  // began, so that max_iterations caps the cold part alone.
-  bool warm_phase = warm && o.warm_start_restart_after > 0;
-  int base = 0;
+  // A warm solve not finished after warm_start_restart_after iterations, or whose warm iterate
+  // fails numerically, starts again from the cold point (detail::ipm::WarmRestart).
+  detail::ipm::WarmRestart restart(warm, o.warm_start_restart_after);
   auto restart_cold = [&](int it) {
     init_cold(qp);
-    stall = detail::ipm::StallMonitor{};
-    warm_phase = false;
-    base = it;
-    res.cold_restart = true;
+    restart.begin_cold(it, stall, res.cold_restart);
   };
   for (int it = 0;; ++it) {
     // Sweep 1: residuals, factorization and the predictor's recursion. On the last iteration the
@@ -1009,7 +1004,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     stall.record(std::max(res_eq_, res_ineq_), res_stat_);
     if (!(std::isfinite(res_stat_) && std::isfinite(res_eq_) && std::isfinite(res_ineq_) &&
           std::isfinite(res_comp_))) {
-      if (warm_phase) {
+      if (restart.warm()) {
         restart_cold(it--);  // the loop's ++it: the cold point is iterate `it` again
         continue;
       }
@@ -1023,11 +1018,11 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     if (stalled() && infeasibility_certificate(false)) {
       return finish(SolveStatus::Infeasible, "primal infeasible (Farkas certificate)");
     }
-    if (warm_phase && (it >= o.warm_start_restart_after || !factored)) {
+    if (restart.warm() && (restart.due(it) || !factored)) {
       restart_cold(it--);
       continue;
     }
-    if (it - base >= o.max_iterations) return finish(SolveStatus::MaxIterations, "iteration limit");
+    if (restart.capped(it, o.max_iterations)) return finish(SolveStatus::MaxIterations, "iteration limit");
     if (std::isfinite(o.max_time_s) &&  // no clock read without a budget
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > o.max_time_s)
       return finish(SolveStatus::TimeLimit, "time budget exhausted");
@@ -1093,7 +1088,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     const double zmax =
         nanmax(nanmax(sd::amax(nz_all_, z_), sd::amax(np_all_, pi_)), sd::amax(ni_all_, lam_));
     if (!(zmax <= o.divergence_limit)) {
-      if (warm_phase) {
+      if (restart.warm()) {
         restart_cold(it + 1);
         continue;
       }

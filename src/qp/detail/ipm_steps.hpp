@@ -5,6 +5,7 @@
 #include "nmpc/core/types.hpp"
 
 #include <algorithm>
+#include <array>
 #include <limits>
 
 namespace nmpc::detail::ipm {
@@ -91,6 +92,32 @@ class StallMonitor {
  private:
   static constexpr double kNone = 1e300;  // before kWindow iterations: nothing stalls
   std::array<double, kWindow> primal_{}, dual_{};
+};
+
+/// A warm solve's cold restart (RiccatiIpmOptions::warm_start_restart_after), for both interior
+/// points: while in its warm phase the loop may go back to the cold point once, after
+/// `restart_after` iterations or when the warm iterate fails numerically; `base` is the iteration
+/// at which the cold part began, so that max_iterations caps the cold part alone.
+class WarmRestart {
+ public:
+  WarmRestart(bool warm_start, int restart_after) : warm_(warm_start && restart_after > 0), after_(restart_after) {}
+  /// Still warm: a failure of the iterate restarts instead of ending the solve.
+  bool warm() const { return warm_; }
+  /// The warm phase has had its iterations.
+  bool due(int it) const { return warm_ && it >= after_; }
+  /// The cold part begins at iteration `it` (the caller has reset the iterate to the cold point).
+  void begin_cold(int it, StallMonitor& stall, bool& cold_restart) {
+    warm_ = false;
+    base_ = it;
+    stall = StallMonitor{};
+    cold_restart = true;
+  }
+  bool capped(int it, int max_iterations) const { return it - base_ >= max_iterations; }
+
+ private:
+  bool warm_;
+  int after_;
+  int base_ = 0;
 };
 
 }  // namespace nmpc::detail::ipm
