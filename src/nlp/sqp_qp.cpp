@@ -1,6 +1,7 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
 #include "detail/sqp_internal.hpp"
+
 #include <cstdio>
 #include <limits>
 
