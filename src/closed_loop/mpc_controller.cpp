@@ -98,12 +98,18 @@ class NlpIpoptController final : public detail::ControllerBase {
     ipopt_.solve(*nlp_, w0_, result_);
     out.status = result_.status;
     out.iterations = result_.iterations;
+    // IPOPT's point of local infeasibility (a stationary point of the violation; not a failed
+    // restoration, which IPOPT reports as infeasible too): ControllerOptions::apply_least_violation.
+    least_violation_ = options_.apply_least_violation && result_.status == SolveStatus::Infeasible &&
+                       result_.message == "Infeasible_Problem_Detected" && result_.iterations > 0 &&
+                       result_.w.size() == nlp_->num_variables() && result_.w.allFinite();
   }
 
   bool usable(const ControlStep&) const override {
     return result_.status == SolveStatus::Solved && result_.w.size() == nlp_->num_variables() &&
            result_.w.allFinite();
   }
+  bool improved(const ControlStep&) const override { return least_violation_; }
 
   Eigen::VectorBlock<const Vector> planned_control(int k) const override { return nlp_->control(result_.w, k); }
 
@@ -115,6 +121,7 @@ class NlpIpoptController final : public detail::ControllerBase {
   IpoptSolver ipopt_;
   NlpResult result_;
   Vector w0_;
+  bool least_violation_ = false;  // the last solve ended at a point of local infeasibility
 };
 
 // The L1 weight of the problem's slacks (soft state bounds, soft path and terminal rows), 0

@@ -74,11 +74,16 @@ class SqpController final : public detail::ControllerBase {
   // that guess is the fallback plan (the previous solution moved on by one sample); an iterate
   // that dominates it (no larger violation, no larger cost) is the better plan and is applied,
   // clipped to the input and rate bounds. The step's status still says time_limit.
+  // A solve that ends Infeasible through its elastic QPs (a stationary point of the violation, or
+  // no step from it that the line search accepts) returns the plan that violates the constraints
+  // least from its guess (ControllerOptions::apply_least_violation); the status still says
+  // infeasible. Not a QP found infeasible without elastic mode: its point is the guess.
   bool improved(const ControlStep&) const override {
     const SqpResult& r = result_;
-    return r.status == SolveStatus::TimeLimit && r.iterations > 0 && have_solution() &&
-           options_.initial_guess == InitialGuess::Shift && w_.allFinite() && r.violation <= r.initial_violation &&
-           r.objective <= r.initial_objective;
+    if (!(r.iterations > 0 && w_.allFinite())) return false;
+    if (r.status == SolveStatus::Infeasible) return options_.apply_least_violation && r.elastic_qps > 0;
+    return r.status == SolveStatus::TimeLimit && have_solution() && options_.initial_guess == InitialGuess::Shift &&
+           r.violation <= r.initial_violation && r.objective <= r.initial_objective;
   }
 
   Eigen::VectorBlock<const Vector> planned_control(int k) const override { return nlp_->control(w_, k); }

@@ -178,6 +178,12 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
                  "previous solution"
                : "")
        << " |\n";
+    md << "| an infeasible step | "
+       << (s.controller.apply_least_violation
+               ? "multiple shooting and collocation apply the plan that violates the constraints least where their "
+                 "solver ends at a point of local infeasibility; else the fallback"
+               : "the fallback (the previous plan's next input, or the reference input)")
+       << " |\n";
     const SqpOptions& sq = s.controller.sqp;
     md << "| our SQP | " << to_string(sq.hessian) << " Hessian, " << to_string(sq.globalization)
        << (sq.real_time_iteration ? ", real-time iteration" : "") << " |\n\n";

@@ -40,7 +40,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "retry_from_rollout", "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference", "scaling"}},
+            "retry_from_rollout", "apply_least_violation", "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference", "scaling"}},
       {"scaling", {"mode", "x", "u"}},
       {"reference", {"changes", "file"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
@@ -859,6 +859,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   c.initial_guess = word("initial_guess", "shift", parse_initial_guess);
   // The retry can double a failing step's time: off under a time budget unless asked for.
   c.retry_from_rollout = in.boolean("retry_from_rollout", false, !in.has("time_budget"));
+  c.apply_least_violation = in.boolean("apply_least_violation", false, true);
 
   const long long rk4 = in.integer("multiple_shooting.rk4_steps", false, 1);
   if (rk4 < 1 || rk4 > 1000)

@@ -340,16 +340,24 @@ TEST(Faults, SoftStateBoundsSteerAnInfeasibleStartBackWithEveryNlpMethod) {
   EXPECT_LT((logs[2].U - logs[3].U).cwiseAbs().maxCoeff(), 1e-5);
 }
 
-TEST(Faults, HardStateBoundsFromAnInfeasibleStartFailAndFallBackWithEveryNlpMethod) {
+// The first step's NLP has no feasible point. Its failure is reported either way; the input is
+// the least-violation plan's (ControllerOptions::apply_least_violation: u_max, the input the soft
+// bounds' closed loop above starts with too), or with that off the fallback's (no plan yet: the
+// reference input 0).
+TEST(Faults, HardStateBoundsFromAnInfeasibleStartFailWithEveryNlpMethod) {
   for (const NlpRun& r : kNlpRuns) {
-    Scenario s = with(vdp_outside_state_bound(false), r);
-    s.steps = 3;
-    SCOPED_TRACE(std::string(to_string(r.method)) + "/" + to_string(r.solver));
-    const ClosedLoopLog log = run(s);
-    ASSERT_EQ(log.steps(), 3);
-    EXPECT_NE(log.status[0], "ok");
-    EXPECT_EQ(log.U(0, 0), 0.0);  // no plan yet: the reference
-    expect_inputs_admissible(s.problem, log);
+    for (bool least_violation : {true, false}) {
+      Scenario s = with(vdp_outside_state_bound(false), r);
+      s.steps = 3;
+      s.controller.apply_least_violation = least_violation;
+      SCOPED_TRACE(std::string(to_string(r.method)) + "/" + to_string(r.solver) +
+                   (least_violation ? " least violation" : " fallback"));
+      const ClosedLoopLog log = run(s);
+      ASSERT_EQ(log.steps(), 3);
+      EXPECT_EQ(log.status[0], "infeasible");
+      EXPECT_NEAR(log.U(0, 0), least_violation ? s.problem.u_max[0] : 0.0, 1e-6);
+      expect_inputs_admissible(s.problem, log);
+    }
   }
 }
 

@@ -50,5 +50,30 @@ TEST(ShortTrack, TheCollocationSqpSolvesEveryStepIpoptSolves) {
   EXPECT_LE(sqp.X.col(0).cwiseAbs().maxCoeff(), 0.6 + 1e-6);
 }
 
+// Multiple shooting bounds the track only at the shooting nodes, and there the plant does land
+// where no plan can stop the cart in time: both solvers report steps 15-17 infeasible. Applying
+// the plan that violates the track least (ControllerOptions::apply_least_violation) instead of the
+// stale plan's next input is what lets the swing-up finish: measured 9 failed steps, all of them
+// infeasible, cost 2187.5, upright; with the fallback 20 failed steps, 7470.6, never upright.
+TEST(ShortTrack, MultipleShootingSwingsUpThroughItsInfeasibleSteps) {
+  Scenario s = short_track();
+  const ClosedLoopLog sqp = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(sqp.steps(), s.steps);
+  int failed = 0;
+  for (int k = 0; k < s.steps; ++k) {
+    if (sqp.status[k] == "ok") continue;
+    ++failed;
+    EXPECT_EQ(sqp.status[k], "infeasible") << "step " << k;
+  }
+  EXPECT_TRUE(upright_at_end(sqp));
+  EXPECT_LE(failed, 12);
+  s.controller.apply_least_violation = false;
+  const ClosedLoopLog stale = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(stale.steps(), s.steps);
+  EXPECT_FALSE(upright_at_end(stale));
+  std::printf("[ track   ] multiple shooting: %d failed steps, cost %.1f (with the fallback: cost %.1f)\n", failed,
+              compute_metrics(s.problem, sqp).closed_loop_cost, compute_metrics(s.problem, stale).closed_loop_cost);
+}
+
 }  // namespace
 }  // namespace nmpc

@@ -52,6 +52,17 @@ struct ControllerOptions {
   /// is the rollout already. Can double a failing step's time: scenarios with a time_budget
   /// turn it off unless they set it.
   bool retry_from_rollout = true;
+  /// Multiple shooting and collocation (IPOPT and our SQP): a step whose solve ends at a point of
+  /// local infeasibility (our SQP: Infeasible through its elastic QPs; IPOPT:
+  /// Infeasible_Problem_Detected) applies that plan's first input (clipped to the input and rate
+  /// bounds) and keeps the plan as the next warm start; the step's status stays "infeasible".
+  /// Where no plan satisfies the constraints (the plant already past what they allow) the plan
+  /// that violates them least is the best input there is. false: such a step falls back (the
+  /// previous plan's next input, or the reference input), as every failed step does. Measured
+  /// (session 13; docs/methods.md): the short-track cart-pole with multiple shooting and our SQP,
+  /// 20 failed steps, closed-loop cost 7470.6, never upright -> 9, 2187.5, upright (IPOPT there:
+  /// 8 -> 26 failed steps).
+  bool apply_least_violation = true;
   MultipleShootingOptions multiple_shooting;
   DirectCollocationOptions collocation;
   SuccessiveLinearizationOptions successive_linearization;

@@ -205,6 +205,8 @@ std::vector<BadCase> bad_cases() {
       {"bad_method", with("steps = 5", "steps = 5\nmethod = \"single-shooting\""), "method: unknown method"},
       {"bad_guess", with("steps = 5", "steps = 5\ninitial_guess = \"random\""), "initial_guess: initial guess must be"},
       {"bad_retry", with("steps = 5", "steps = 5\nretry_from_rollout = \"yes\""), "retry_from_rollout: must be true or false"},
+      {"bad_least_violation", with("steps = 5", "steps = 5\napply_least_violation = 1"),
+       "apply_least_violation: must be true or false"},
       {"bad_active_set", kValid + std::string("[qp]\nactive_set = 1\n"), "qp.active_set: must be true or false"},
       {"bad_sqp_active_set", kValid + std::string("[sqp.qp]\nactive_set = \"no\"\n"), "sqp.qp.active_set: must be true or false"},
       {"wrapping_max_iterations", kValid + std::string("[qp]\nmax_iterations = 4294967297\n"),
@@ -246,6 +248,10 @@ TEST(Scenario, RolloutGuessAndItsRetryAreRead) {
   const Scenario a = parse_scenario(with("steps = 5", "steps = 5\ntime_budget = 0.01\nretry_from_rollout = true"),
                                     "asked.toml");
   EXPECT_TRUE(a.controller.retry_from_rollout);
+  // The least-violation input of an infeasible step: on unless turned off.
+  EXPECT_TRUE(d.controller.apply_least_violation);
+  const Scenario off = parse_scenario(with("steps = 5", "steps = 5\napply_least_violation = false"), "off.toml");
+  EXPECT_FALSE(off.controller.apply_least_violation);
 }
 
 class BadScenario : public ::testing::TestWithParam<BadCase> {};
