@@ -40,7 +40,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
   static const std::map<std::string, std::vector<std::string>> s = {
       {"", {"name", "model", "method", "solver", "Ts", "N", "steps", "x0", "parameters", "cost",
             "constraints", "multiple_shooting", "collocation", "successive_linearization", "initial_guess",
-            "retry_from_rollout", "apply_least_violation", "time_budget", "ipopt", "qp", "sqp", "plant", "sweep", "reference", "scaling"}},
+            "retry_from_rollout", "apply_least_violation", "time_budget", "ipopt", "qp", "sqp", "plant", "sweep",
+            "reference", "scaling"}},
       {"scaling", {"mode", "x", "u"}},
       {"reference", {"changes", "file"}},
       {"cost", {"Q", "R", "QN", "xs", "us"}},
