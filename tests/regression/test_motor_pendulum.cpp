@@ -31,7 +31,7 @@ TEST(MotorPendulum, TheSqpReportsTheInfeasibleStepThatIpoptReports) {
   }
   ASSERT_EQ(ipopt.status[2], "infeasible");  // the premise: the step has no feasible plan
   EXPECT_EQ(sqp.status[2], "infeasible");
-  // Measured: 6 iterations reported for the step (IPOPT: 26); without the test, the cap.
+  // Measured: 6 iterations reported for the step (IPOPT: 26); without the test, 32 (below).
   std::printf("[ infeas  ] step 2: SQP %d iterations, IPOPT %d\n", sqp.iterations[2], ipopt.iterations[2]);
   EXPECT_LE(sqp.iterations[2], 40);
   s.controller.sqp.infeasibility_reduction = 0.0;  // without the test
