@@ -1,6 +1,7 @@
 #include "nmpc/closed_loop/mpc_controller.hpp"
 
 #include "nmpc/closed_loop/sqp_controller.hpp"
+#include "nmpc/qp/elastic_qp.hpp"
 #include "nmpc/qp/ocp_qp_nlp.hpp"
 
 #include "detail/controller_base.hpp"
@@ -142,6 +143,15 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
         solution_(sl_.dims()),
         ipm_(options.qp_solver, with_soft_row_warm_start(options.qp, slack_l1_weight(problem))) {
     ipm_.setup(sl_.dims());
+    if (options_.solver == SolverKind::Qp && options_.qp_elastic_fallback) {
+      if (!(options_.qp_elastic_penalty > 0.0) || !(options_.qp_elastic_penalty <= options_.qp_elastic_penalty_max) ||
+          !std::isfinite(options_.qp_elastic_penalty_max))
+        throw SetupError("qp_elastic_penalty must be > 0 and at most qp_elastic_penalty_max (finite)");
+      if (!(options_.qp_relaxed_feasibility >= 0.0) || !std::isfinite(options_.qp_relaxed_feasibility))
+        throw SetupError("qp_relaxed_feasibility must be finite and >= 0");
+      elastic_ = ElasticQp(options_.qp);
+      elastic_.setup(sl_.dims());
+    }
     if (options_.solver == SolverKind::Ipopt) {
       sl_.prepare(sl_.problem().xs, sl_.problem().us, qp_);  // the structure only (a model with sqrt(x) has no derivative at 0)
       nlp_ = std::make_unique<OcpQpNlp>(qp_);
@@ -166,6 +176,13 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
       const RiccatiIpmResult r = warm ? ipm_.solve_warm(qp_, solution_) : ipm_.solve(qp_, solution_);
       out.status = r.status;
       out.iterations = r.iterations;
+      least_violation_ = false;
+      if (r.status == SolveStatus::Solved) {
+        multiplier_max_ = largest_multiplier(qp_.dims, solution_);
+      } else if (elastic_.is_setup() && (r.status == SolveStatus::Infeasible || r.status == SolveStatus::NumericalFailure ||
+                                         r.status == SolveStatus::MaxIterations)) {
+        solve_elastic(out);
+      }
     } else {
       nlp_->update(qp_);
       w0_ = nlp_->pack(solution_);
@@ -177,9 +194,54 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
     }
   }
 
+  // ControllerOptions::qp_elastic_fallback: the elastic form of a QP our solver did not solve.
+  void solve_elastic(ControlStep& out) {
+    // The penalty must exceed the QP's multipliers for the elastic QP to keep a feasible QP's
+    // answer (exact penalty); a linearization at the edge of feasibility can have multipliers of
+    // 1e6 where the last step's were 1e3 (measured: the rotary pendulum at its arm bound, whose
+    // elastic QP at 1e5 traded a 0.06 violation for cost). So it is raised 10x while the largest
+    // violation is above qp_relaxed_feasibility and the last raise at least halved the slacks'
+    // sum, up to qp_elastic_penalty_max.
+    double rho = std::max(options_.qp_elastic_penalty, 10.0 * multiplier_max_);
+    double last_sum = kInf;
+    bool solved = false;
+    for (;; rho *= 10.0) {
+      const RiccatiIpmResult er = elastic_.solve(qp_, rho, ipm_.options(), solution_);
+      out.iterations += er.iterations;
+      if (er.status != SolveStatus::Solved) break;  // keeps the last solved elastic answer, if any
+      solved = true;
+      const double sum = elastic_.violation_sum();
+      if (elastic_.max_violation() <= options_.qp_relaxed_feasibility || !(sum <= 0.5 * last_sum) ||
+          10.0 * rho > options_.qp_elastic_penalty_max)
+        break;
+      last_sum = sum;
+    }
+    if (!solved) return;  // the plain QP's status names the failure
+    if (elastic_.max_violation() <= options_.qp_relaxed_feasibility) {
+      out.status = SolveStatus::Solved;
+      multiplier_max_ = largest_multiplier(qp_.dims, solution_);
+    } else {
+      out.status = SolveStatus::Infeasible;
+      least_violation_ = options_.apply_least_violation;
+    }
+  }
+
+  static double largest_multiplier(const OcpQpDims& d, const OcpQpSolution& s) {
+    double m = 0.0;
+    auto amax = [&m](const Vector& v) {
+      for (Index i = 0; i < v.size(); ++i) m = std::max(m, std::abs(v[i]));
+    };
+    for (Index k = 0; k <= d.N; ++k) {
+      for (const Vector* v : {&s.lam_lbx[k], &s.lam_ubx[k], &s.lam_lbu[k], &s.lam_ubu[k], &s.lam_lg[k], &s.lam_ug[k]})
+        amax(*v);
+    }
+    return m;
+  }
+
   bool usable(const ControlStep& out) const override {
     return out.status == SolveStatus::Solved && sl_.control(solution_, 0).allFinite();
   }
+  bool improved(const ControlStep&) const override { return least_violation_ && sl_.control(solution_, 0).allFinite(); }
 
   Eigen::VectorBlock<const Vector> planned_control(int k) const override { return sl_.control(solution_, k); }
   void accept() override { sl_.accept(solution_); }
@@ -203,6 +265,9 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
   std::unique_ptr<IpoptSolver> ipopt_;
   NlpResult nlp_result_;
   Vector w0_;
+  ElasticQp elastic_;            // set up when qp_elastic_fallback
+  double multiplier_max_ = 0.0;  // the last solved QP's largest multiplier (the elastic penalty's floor)
+  bool least_violation_ = false; // this step's answer is the elastic QP's least-violation plan
 };
 
 }  // namespace

@@ -146,23 +146,6 @@ void SqpSolver::build_qp(const Vector& w) {
   }
 }
 
-void SqpSolver::setup_elastic() {
-  const OcpQpDims& d = qp_.dims;
-  OcpQpDims e = d;
-  for (int k = 0; k <= N_; ++k) {
-    const Index rows = d.ng[k] + d.nbx[k];
-    e.nu[k] = d.nu[k] + 2 * rows;
-    e.nbu[k] = d.nbu[k] + 2 * rows;
-    e.nbx[k] = 0;
-    e.ng[k] = rows;
-  }
-  eqp_ = OcpQp(e);
-  esol_ = OcpQpSolution(e);
-  eipm_ = RiccatiIpm(options_.qp);
-  eipm_.setup(e);
-  elastic_ready_ = true;
-}
-
 RiccatiIpmResult SqpSolver::solve_qp(bool warm, SqpResult& r, bool prepared) {
   // A warm start far from the QP's central path can stall the interior point (multipliers of
   // 1e3 on soft rows that the new linearization makes inactive, say): it is retried cold.
@@ -192,9 +175,10 @@ bool SqpSolver::elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, con
     rho = raise ? std::max(rho, 10.0 * last_elastic_rho_) : last_elastic_rho_;
   }
   last_elastic_rho_ = rho;
-  const RiccatiIpmResult er = solve_elastic(rho);
+  // Held to the plain QP's tolerances (and what is left of the time budget) of this iteration.
+  const RiccatiIpmResult er = elastic_.solve(qp_, rho, ipm_.options(), sol_);
   r.qp_iterations += er.iterations;
-  last_elastic_progress_ = er.status == SolveStatus::Solved && elastic_violation_ <= 0.1 * r.violation;
+  last_elastic_progress_ = er.status == SolveStatus::Solved && elastic_.violation_sum() <= 0.1 * r.violation;
   if (options_.print_level > 0 && er.status != SolveStatus::Solved)
     std::fprintf(stderr, "sqp      the elastic QP (penalty %.3g) failed after %d iterations: %s\n", rho, er.iterations,
                  to_string(er.status));
@@ -202,94 +186,6 @@ bool SqpSolver::elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, con
   qr = er;
   ++r.elastic_qps;
   return true;
-}
-
-RiccatiIpmResult SqpSolver::solve_elastic(double rho) {
-  if (!elastic_ready_) setup_elastic();
-  const OcpQpDims& d = qp_.dims;
-  constexpr double l2 = 1.0;  // the slacks' quadratic term: strict convexity, negligible against rho
-  for (int k = 0; k <= N_; ++k) {
-    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], rows = ngk + nbx;
-    if (k < N_) {
-      eqp_.A[k] = qp_.A[k];
-      eqp_.B[k].setZero();
-      eqp_.B[k].leftCols(nv) = qp_.B[k];
-      eqp_.b[k] = qp_.b[k];
-    }
-    eqp_.Q[k] = qp_.Q[k];
-    eqp_.q[k] = qp_.q[k];
-    eqp_.S[k].setZero();
-    eqp_.S[k].topRows(nv) = qp_.S[k];
-    eqp_.R[k].setZero();
-    eqp_.R[k].topLeftCorner(nv, nv) = qp_.R[k];
-    for (Index j = nv; j < nv + 2 * rows; ++j) eqp_.R[k](j, j) = 2.0 * l2;  // (no diagonal view: R may be empty)
-    eqp_.r[k].head(nv) = qp_.r[k];
-    for (Index j = nv; j < nv + 2 * rows; ++j) eqp_.r[k][j] = rho;
-    const Index nbu = d.nbu[k];
-    for (Index i = 0; i < nbu; ++i) {
-      eqp_.idxbu[k][i] = qp_.idxbu[k][i];
-      eqp_.lbu[k][i] = qp_.lbu[k][i];
-      eqp_.ubu[k][i] = qp_.ubu[k][i];
-    }
-    for (Index j = 0; j < 2 * rows; ++j) {
-      eqp_.idxbu[k][nbu + j] = nv + j;
-      eqp_.lbu[k][nbu + j] = 0.0;
-      eqp_.ubu[k][nbu + j] = kInf;
-    }
-    // Row i: (the original row, or the state bound's x component) + e+_i - e-_i.
-    eqp_.C[k].setZero();
-    eqp_.D[k].setZero();
-    eqp_.C[k].topRows(ngk) = qp_.C[k];
-    eqp_.D[k].topLeftCorner(ngk, nv) = qp_.D[k];
-    eqp_.lg[k].head(ngk) = qp_.lg[k];
-    eqp_.ug[k].head(ngk) = qp_.ug[k];
-    for (Index i = 0; i < nbx; ++i) {
-      eqp_.C[k](ngk + i, qp_.idxbx[k][i]) = 1.0;
-      eqp_.lg[k][ngk + i] = qp_.lbx[k][i];
-      eqp_.ug[k][ngk + i] = qp_.ubx[k][i];
-    }
-    for (Index i = 0; i < rows; ++i) {
-      eqp_.D[k](i, nv + i) = 1.0;
-      eqp_.D[k](i, nv + rows + i) = -1.0;
-    }
-  }
-  eqp_.x0 = qp_.x0;
-  // The QP solver's stationarity tolerance is relative to the largest cost entry, which here is
-  // the penalty: 1e-10 relative to 1e4 left the SQP's stationarity at 1.4e-6 with a zero step,
-  // iterate after iterate, to the cap. The elastic QP is held to the plain QP's absolute
-  // tolerance instead, down to the rounding floor of terms of size rho.
-  double scale = 1.0, elastic_scale = 2.0 * l2;
-  auto amax = [](const Matrix& m) { return m.size() > 0 ? m.cwiseAbs().maxCoeff() : 0.0; };
-  for (int k = 0; k <= N_; ++k)
-    scale = std::max({scale, detail::inf_norm(qp_.q[k]), detail::inf_norm(qp_.r[k]), amax(qp_.Q[k]), amax(qp_.S[k]),
-                      amax(qp_.R[k])});
-  elastic_scale = std::max({elastic_scale, scale, rho});
-  constexpr double rounding = 100.0 * std::numeric_limits<double>::epsilon();
-  eipm_.set_tolerances(std::max(qp_tolerances_[0] * scale / elastic_scale, rounding), qp_tolerances_[1],
-                       qp_tolerances_[2], qp_tolerances_[3]);
-  const RiccatiIpmResult er = eipm_.solve(eqp_, esol_);
-  if (er.status != SolveStatus::Solved) return er;
-  // The violation the linearization leaves after the step: the slacks' sum (the dynamics and the
-  // input bounds are exact in this QP).
-  elastic_violation_ = 0.0;
-  for (int k = 0; k <= N_; ++k) {
-    const Index nv = d.nu[k], rows = d.ng[k] + d.nbx[k];
-    for (Index j = nv; j < nv + 2 * rows; ++j) elastic_violation_ += std::max(0.0, esol_.u[k][j]);
-  }
-  // Back into the original QP's layout: the step, the dynamics' and the rows' multipliers.
-  for (int k = 0; k <= N_; ++k) {
-    const Index nv = d.nu[k], ngk = d.ng[k], nbx = d.nbx[k], nbu = d.nbu[k];
-    sol_.x[k] = esol_.x[k];
-    sol_.u[k] = esol_.u[k].head(nv);
-    if (k < N_) sol_.pi[k] = esol_.pi[k];
-    sol_.lam_lbu[k] = esol_.lam_lbu[k].head(nbu);
-    sol_.lam_ubu[k] = esol_.lam_ubu[k].head(nbu);
-    sol_.lam_lg[k] = esol_.lam_lg[k].head(ngk);
-    sol_.lam_ug[k] = esol_.lam_ug[k].head(ngk);
-    sol_.lam_lbx[k] = esol_.lam_lg[k].segment(ngk, nbx);
-    sol_.lam_ubx[k] = esol_.lam_ug[k].segment(ngk, nbx);
-  }
-  return er;
 }
 
 void SqpSolver::expand_step() {

@@ -268,9 +268,10 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
   for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_}) v->setZero(nw_);
   for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_}) v->setZero(ng_);
-  qp_tolerances_ = {options_.qp.tol_stationarity, options_.qp.tol_equality, options_.qp.tol_inequality,
-                    options_.qp.tol_complementarity};
-  if (options_.elastic_mode) setup_elastic();  // here, so that no solve allocates
+  if (options_.elastic_mode) {  // here, so that no solve allocates
+    elastic_ = ElasticQp(options_.qp);
+    elastic_.setup(qp_.dims);
+  }
 }
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   const bool ok = nlp_.eval_objective(w, f) && nlp_.eval_constraints(w, g_trial_);
@@ -380,8 +381,7 @@ void SqpSolver::set_qp_tolerances(const SqpResult* r) {
     if (rti) return std::max(floor, options_.real_time_qp_tolerance);
     return std::clamp(factor * kkt * kkt, floor, std::max(floor, options_.qp_tolerance_max));
   };
-  qp_tolerances_ = {tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity)};
-  ipm_.set_tolerances(qp_tolerances_[0], qp_tolerances_[1], qp_tolerances_[2], qp_tolerances_[3]);
+  ipm_.set_tolerances(tol(q.tol_stationarity), tol(q.tol_equality), tol(q.tol_inequality), tol(q.tol_complementarity));
 }
 
 SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
@@ -560,7 +560,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     // Local infeasibility (SqpOptions::infeasibility_reduction): the linearization, inconsistent,
     // predicts no lower violation at two iterations in a row.
     const bool no_reduction = elastic && r.violation > options_.tol_equality &&
-                              r.violation - elastic_violation_ <= options_.infeasibility_reduction * r.violation;
+                              r.violation - elastic_.violation_sum() <= options_.infeasibility_reduction * r.violation;
     stationary_violation = no_reduction ? stationary_violation + 1 : 0;
     if (stationary_violation >= 2) {
       r.status = SolveStatus::Infeasible;

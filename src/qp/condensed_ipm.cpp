@@ -227,9 +227,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
 }
 
 bool CondensedIpm::same_dims(const OcpQpDims& d) const {
-  return is_setup_ && d.N == dims_.N && d.nx == dims_.nx && d.nu == dims_.nu &&
-         d.nbx == dims_.nbx && d.nbu == dims_.nbu && d.ng == dims_.ng &&
-         d.x0_fixed == dims_.x0_fixed;
+  return is_setup_ && d == dims_;
 }
 
 // The dual active set's factors (condensed_active_set.cpp): J = L^{-T} for H = L L' (upper

@@ -552,9 +552,7 @@ void RiccatiIpm::bind() {
 }
 
 bool RiccatiIpm::same_dims(const OcpQpDims& d) const {
-  return is_setup_ && d.N == dims_.N && d.nx == dims_.nx && d.nu == dims_.nu &&
-         d.nbx == dims_.nbx && d.nbu == dims_.nbu && d.ng == dims_.ng &&
-         d.x0_fixed == dims_.x0_fixed;
+  return is_setup_ && d == dims_;
 }
 
 void RiccatiIpm::shift(const OcpQpDims& dims, OcpQpSolution& sol) {
@@ -582,15 +580,19 @@ RiccatiIpmResult RiccatiIpm::solve_warm(const OcpQp& qp, OcpQpSolution& solution
 // The data that the IPM needs each solve: which inequality sides are finite (mask) and their
 // bound values (d, zero on absent sides so that no infinity enters an arithmetic expression); the
 // stage matrices on z = [u; x] in contiguous storage, so that each product is one small kernel.
-void RiccatiIpm::load_data(const OcpQp& qp) {
-  n_active_ = 0;
-  cost_scale_ = 1.0;
+double cost_scale(const OcpQp& qp) {
+  double scale = 1.0;
   auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
   auto amax_v = [](const Vector& v) { return sd::amax(v.size(), v.data()); };
-  for (Index k = 0; k <= dims_.N; ++k) {
-    cost_scale_ = std::max({cost_scale_, amax_v(qp.q[k]), amax_v(qp.r[k]), amax_m(qp.Q[k]),
-                            amax_m(qp.R[k]), amax_m(qp.S[k])});
+  for (Index k = 0; k <= qp.dims.N; ++k) {
+    scale = std::max({scale, amax_v(qp.q[k]), amax_v(qp.r[k]), amax_m(qp.Q[k]), amax_m(qp.R[k]), amax_m(qp.S[k])});
   }
+  return scale;
+}
+
+void RiccatiIpm::load_data(const OcpQp& qp) {
+  n_active_ = 0;
+  cost_scale_ = cost_scale(qp);
   for (Index k = 0; k <= dims_.N; ++k) {
     detail::RiccatiStage& s = st_[static_cast<std::size_t>(k)];
     const Index ni = s.ni, nu = s.nu, nx = s.nx, nz = s.nz;

@@ -184,6 +184,13 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
                  "solver ends at a point of local infeasibility; else the fallback"
                : "the fallback (the previous plan's next input, or the reference input)")
        << " |\n";
+    md << "| an unsolved QP (successive linearization, our QP) | "
+       << (s.controller.qp_elastic_fallback
+               ? "solved again with its state bounds and rows relaxed (elastic); within " +
+                     fmt("%g", s.controller.qp_relaxed_feasibility) + " of them it counts as solved" +
+                     (s.controller.apply_least_violation ? ", else its least-violation plan is applied" : "")
+               : std::string("the fallback"))
+       << " |\n";
     const SqpOptions& sq = s.controller.sqp;
     md << "| our SQP | " << to_string(sq.hessian) << " Hessian, " << to_string(sq.globalization)
        << (sq.real_time_iteration ? ", real-time iteration" : "") << " |\n\n";

@@ -55,7 +55,8 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"sweep", {"samples", "grid", "seed", "x0_min", "x0_max", "pairs", "tolerance", "plant_parameters"}},
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver", "active_set", "active_set_warm_rounds",
-              "warm_start_restart_after"}},
+              "warm_start_restart_after", "elastic_fallback", "elastic_penalty", "elastic_penalty_max",
+              "relaxed_feasibility"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "real_time_qp_tolerance", "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
                "newton_near_solution", "hessian_shift_initial", "hessian_shift_trials", "print_level", "qp"}},
@@ -909,6 +910,16 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   qpo.active_set_warm_rounds = warm_rounds("qp.active_set_warm_rounds", qpo.active_set_warm_rounds);
   qpo.warm_start_restart_after = warm_rounds("qp.warm_start_restart_after", qpo.warm_start_restart_after);
   if (std::string err = qpo.validate(); !err.empty()) in.fail("qp", err, in.node("qp"));
+  // Successive linearization's elastic fallback (ControllerOptions::qp_elastic_fallback).
+  c.qp_elastic_fallback = in.boolean("qp.elastic_fallback", false, c.qp_elastic_fallback);
+  c.qp_elastic_penalty = in.real("qp.elastic_penalty", false, c.qp_elastic_penalty);
+  if (!(c.qp_elastic_penalty > 0.0)) in.fail("qp.elastic_penalty", "must be > 0", in.node("qp.elastic_penalty"));
+  c.qp_elastic_penalty_max = in.real("qp.elastic_penalty_max", false, std::max(c.qp_elastic_penalty_max, c.qp_elastic_penalty));
+  if (!(c.qp_elastic_penalty_max >= c.qp_elastic_penalty))
+    in.fail("qp.elastic_penalty_max", "must be at least qp.elastic_penalty", in.node("qp.elastic_penalty_max"));
+  c.qp_relaxed_feasibility = in.real("qp.relaxed_feasibility", false, c.qp_relaxed_feasibility);
+  if (!(c.qp_relaxed_feasibility >= 0.0))
+    in.fail("qp.relaxed_feasibility", "must be >= 0", in.node("qp.relaxed_feasibility"));
 
   IpoptOptions& ip = c.ipopt;
   ip.tolerance = in.real("ipopt.tolerance", false, ip.tolerance);

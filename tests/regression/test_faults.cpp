@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstdio>
 #include <map>
 #include <memory>
 #include <random>
@@ -270,15 +271,30 @@ ClosedLoopLog run(const Scenario& s) {
   return simulate_closed_loop(s.problem, *controller, plant, s.x0, s.steps);
 }
 
-TEST(Faults, InfeasibleQpIsDetectedAndFallsBackToTheReference) {
+TEST(Faults, InfeasibleQpIsReportedAndItsLeastViolationPlanApplied) {
+  // Successive linearization's elastic QP (ControllerOptions::qp_elastic_fallback): the steps
+  // whose QP is infeasible say so, and apply the plan that violates the bound least, which pushes
+  // x1 up as hard as the input bound allows (what the soft bounds below do too).
   const Scenario s = vdp_outside_state_bound(false);
   const ClosedLoopLog log = run(s);
   ASSERT_EQ(log.steps(), 30);  // the run goes on
   EXPECT_EQ(log.status[0], "infeasible");
-  EXPECT_EQ(log.U(0, 0), 0.0);  // no plan yet: the reference us = 0, inside the input bounds
+  EXPECT_NEAR(log.U(0, 0), s.problem.u_max[0], 1e-6);
   const ClosedLoopMetrics m = compute_metrics(s.problem, log);
   EXPECT_GT(m.failures, 0);
   EXPECT_EQ(m.failures, std::count_if(log.status.begin(), log.status.end(), [](const auto& st) { return st != "ok"; }));
+  std::printf("[ elastic ] infeasible start, hard bound: %d failed steps, x1 at step 30 %.4f\n", m.failures, log.X(30, 0));
+  for (Index k = 15; k <= 30; ++k) EXPECT_GE(log.X(k, 0), -0.2 - 1e-3) << "step " << k;  // back inside
+  expect_inputs_admissible(s.problem, log);
+}
+
+TEST(Faults, InfeasibleQpWithoutTheElasticFallbackFallsBackToTheReference) {
+  Scenario s = vdp_outside_state_bound(false);
+  s.controller.qp_elastic_fallback = false;
+  const ClosedLoopLog log = run(s);
+  ASSERT_EQ(log.steps(), 30);
+  EXPECT_EQ(log.status[0], "infeasible");
+  EXPECT_EQ(log.U(0, 0), 0.0);  // no plan yet: the reference us = 0, inside the input bounds
   expect_inputs_admissible(s.problem, log);
 }
 

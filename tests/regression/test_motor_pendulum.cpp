@@ -61,9 +61,11 @@ TEST(MotorPendulum, SuccessiveLinearizationWithOurQpSolvesWhatIpoptSolves) {
   const double difference = test::scaled_difference(ipopt.U, qp.U);
   std::printf("[ sl      ] our QP vs IPOPT inputs over %d steps: %.2e (scaled)\n", s.steps, difference);
   EXPECT_LE(difference, 1e-5);
-  // Without the cold restart and the shift (the defaults before), steps 1 and 3 are the cap.
+  // Without the cold restart and the shift (the defaults before), steps 1 and 3 are the cap
+  // (without the elastic fallback, which would solve them again cold).
   s.controller.qp.warm_start_restart_after = 0;
   s.controller.qp_warm_start_shift = false;
+  s.controller.qp_elastic_fallback = false;
   const ClosedLoopLog capped = test::run_closed_loop(s, Method::SuccessiveLinearization, SolverKind::Qp, InitialGuess::Shift);
   ASSERT_EQ(capped.steps(), s.steps);
   EXPECT_EQ(capped.status[1], "max_iterations");

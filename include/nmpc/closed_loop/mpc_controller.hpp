@@ -79,6 +79,23 @@ struct ControllerOptions {
   /// (as many on VdP and the CSTR setpoint change; the cart-pole 1218 -> 802 per closed loop, the
   /// quadrotor 234 -> 151; docs/qp_kernels.md).
   bool qp_warm_start_shift = true;
+  /// Successive linearization with solver `qp`: a QP our solver ends without an answer
+  /// (infeasible, iterates diverging, or capped) is solved again in its elastic form
+  /// (qp/elastic_qp.hpp: the state bounds and general rows relaxed by L1-penalized slacks, solved
+  /// cold). The penalty starts at max(qp_elastic_penalty, 10 x the last solved QP's largest
+  /// multiplier) and is raised 10x while a row is violated by more than qp_relaxed_feasibility
+  /// and the raise at least halved the slacks' sum, up to qp_elastic_penalty_max.
+  /// If no row is violated by more than qp_relaxed_feasibility (in the rows' units) the QP counts
+  /// as solved: a plant at a state bound can make the next linearization infeasible at the
+  /// rounding level (measured, session 14: an unseen rotary pendulum whose arm reached its bound,
+  /// QPs infeasible by 2.5e-8 where the interior point's multipliers diverge; IPOPT solves the
+  /// same QPs, its answer 2.9e-8 off the dynamics, within its constr_viol_tol of 1e-4). Beyond it
+  /// the step is infeasible, and with apply_least_violation the elastic plan's first input is
+  /// applied. false: such a step falls back.
+  bool qp_elastic_fallback = true;
+  double qp_elastic_penalty = 1e4;
+  double qp_elastic_penalty_max = 1e10;
+  double qp_relaxed_feasibility = 1e-6;
   SqpOptions sqp;                  ///< our SQP solver (solver `sqp`, multiple shooting and collocation)
   /// The variables the solvers see (ocp/scaling.hpp): none (the problem's units, the default),
   /// automatic or given scales. The controller scales the state in and the input out.

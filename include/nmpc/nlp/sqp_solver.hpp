@@ -33,6 +33,7 @@
 //  - A guess far from feasible is fine for the line search, not for the full-step option.
 #pragma once
 
+#include "nmpc/qp/elastic_qp.hpp"
 #include "nmpc/qp/ocp_qp.hpp"
 #include "nmpc/core/dense_lu.hpp"
 #include "nmpc/qp/qp_solver.hpp"
@@ -42,7 +43,6 @@
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
 
-#include <array>
 #include <chrono>
 #include <limits>
 #include <string>
@@ -325,10 +325,6 @@ class SqpSolver {
   /// An infeasible or capped QP (an inconsistent linearization) in elastic mode: solves the
   /// elastic QP and, if it is solved, replaces qr by its result (true). Counts into r.
   bool elastic_fallback(RiccatiIpmResult& qr, const Vector& lambda, const Vector& z, SqpResult& r);
-  /// Elastic mode: eqp_ from qp_ with every inequality row relaxed (penalty rho), solved cold;
-  /// on success its step and multipliers are copied into sol_ (in qp_'s layout).
-  RiccatiIpmResult solve_elastic(double rho);
-  void setup_elastic();
   void qp_guess_from(const Vector& lambda, const Vector& z);
   /// General rows of interval k's QP stage: its soft-bound and path rows, and for the last
   /// interval the terminal rows.
@@ -388,14 +384,9 @@ class SqpSolver {
 
   // Elastic mode: the relaxed QP (stage k's inputs [v_k; e+; e-], one slack pair per general row
   // then per state bound; the state bounds become general rows after the original ones).
-  OcpQp eqp_;
-  OcpQpSolution esol_;
-  RiccatiIpm eipm_;
-  bool elastic_ready_ = false;
-  double elastic_violation_ = 0.0;  // the last elastic QP's slack sum: its linearized violation
+  ElasticQp elastic_;  // qp_ with every inequality row relaxed (elastic mode)
   double last_elastic_rho_ = 0.0;   // the last elastic QP's penalty in this solve (0: none yet)
   bool last_elastic_progress_ = false;  // ... and whether it left at most a tenth of the violation
-  std::array<double, 4> qp_tolerances_{};  // the QPs' current KKT tolerances (set_qp_tolerances)
 
   // Step, new multipliers, KKT and line-search workspaces.
   Vector p_, lambda_qp_, z_qp_, dy_, rc_, stat_, w_trial_, g_trial_;

@@ -49,6 +49,8 @@ struct OcpQpDims {
   /// Throws SetupError if a per-stage vector does not have N + 1 entries or a size is negative,
   /// or nbx/nbu exceed nx/nu.
   void validate() const;
+
+  bool operator==(const OcpQpDims&) const = default;
 };
 
 /// The data of an OCP QP. Member names spell the maths of the header comment.

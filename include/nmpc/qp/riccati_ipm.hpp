@@ -130,6 +130,10 @@ struct RiccatiIpmOptions {
 /// that (0.14 ms). Used by the SQP's QPs and by successive linearization's.
 RiccatiIpmOptions with_soft_row_warm_start(RiccatiIpmOptions options, double l1_weight);
 
+/// max(1, the largest |entry| of qp's Q, S, R, q, r): the scale RiccatiIpm's stationarity
+/// tolerance is relative to.
+double cost_scale(const OcpQp& qp);
+
 struct RiccatiIpmResult {
   SolveStatus status = SolveStatus::Failed;
   const char* message = "";       ///< a static string; solve() allocates nothing

@@ -1,0 +1,50 @@
+// A plant written for none of this code (tests/data/hard_closed_loops/rotary_pendulum_arm_bound.toml,
+// its header says what it found): the arm reaches its angle bound during the swing-up, and the
+// successive-linearization QPs of the next steps are infeasible at the rounding level (2.5e-8),
+// where our interior point's multipliers diverge and IPOPT, with its looser feasibility test,
+// answers. Successive linearization with our QP must solve every step IPOPT solves there, which
+// needs the elastic fallback, and keep the plant within the bound.
+#include "support/closed_loop_runs.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <string>
+
+namespace nmpc {
+namespace {
+
+Scenario rotary_pendulum() {
+  return load_scenario(std::string(NMPC_SOURCE_DIR) + "/tests/data/hard_closed_loops/rotary_pendulum_arm_bound.toml");
+}
+
+int failures(const ClosedLoopLog& log) {
+  return static_cast<int>(std::count_if(log.status.begin(), log.status.end(), [](const std::string& s) { return s != "ok"; }));
+}
+
+TEST(RotaryPendulum, SuccessiveLinearizationWithOurQpSolvesEveryStepIpoptSolves) {
+  Scenario s = rotary_pendulum();
+  const ClosedLoopLog ipopt =
+      test::run_closed_loop(s, Method::SuccessiveLinearization, SolverKind::Ipopt, InitialGuess::Shift);
+  const ClosedLoopLog qp = test::run_closed_loop(s, Method::SuccessiveLinearization, SolverKind::Qp, InitialGuess::Shift);
+  ASSERT_EQ(ipopt.steps(), s.steps);
+  ASSERT_EQ(qp.steps(), s.steps);
+  EXPECT_EQ(failures(ipopt), 0);  // the premise: IPOPT answers every step
+  for (int k = 0; k < s.steps; ++k) EXPECT_EQ(qp.status[k], "ok") << "step " << k;
+  // The plant keeps the arm within its bound, to the QP's relaxed feasibility.
+  const double arm = qp.X.col(0).cwiseAbs().maxCoeff();
+  std::printf("[ elastic ] successive linearization, our QP: %d failures, largest |arm angle| %.9f\n", failures(qp), arm);
+  EXPECT_LE(arm, 1.0 + 1e-6);
+  // Without the elastic fallback the steps after the arm reached its bound fail (measured:
+  // steps 40 and 41, numerical_failure, the iterates diverging).
+  s.controller.qp_elastic_fallback = false;
+  const ClosedLoopLog plain = test::run_closed_loop(s, Method::SuccessiveLinearization, SolverKind::Qp, InitialGuess::Shift);
+  ASSERT_EQ(plain.steps(), s.steps);
+  std::printf("[ elastic ] without the fallback: %d failures\n", failures(plain));
+  EXPECT_GE(failures(plain), 1);
+  EXPECT_EQ(plain.status[40], "numerical_failure");
+}
+
+}  // namespace
+}  // namespace nmpc
