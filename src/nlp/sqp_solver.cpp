@@ -266,8 +266,8 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
-  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_}) v->setZero(nw_);
-  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_}) v->setZero(ng_);
+  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_, &w_first_, &z_first_}) v->setZero(nw_);
+  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_, &lambda_first_}) v->setZero(ng_);
   if (options_.elastic_mode) {  // here, so that no solve allocates
     elastic_ = ElasticQp(options_.qp);
     elastic_.setup(qp_.dims);
@@ -410,19 +410,36 @@ SqpResult SqpSolver::solve(Vector& w, Vector& lambda, Vector& z) {
                                  first.status == SolveStatus::NumericalFailure ||
                                  first.status == SolveStatus::Infeasible);
   if (!retry) return first;
+  const bool first_infeasible = first.status == SolveStatus::Infeasible;
+  if (first_infeasible) {
+    w_first_ = w;
+    lambda_first_ = lambda;
+    z_first_ = z;
+  }
   w = w_start_;
   lambda = lambda_start_;
   z = z_start_;
   gauss_newton_fallback_ = true;
   SqpResult second = iterate(w, lambda, z, start);
   gauss_newton_fallback_ = false;
-  second.iterations += first.iterations;
-  second.qp_iterations += first.qp_iterations;
-  second.elastic_qps += first.elastic_qps;
-  second.initial_violation = first.initial_violation;
-  second.initial_objective = first.initial_objective;
-  second.gauss_newton_restart = true;
-  return second;
+  // A point of local infeasibility is an answer (the least-violation plan,
+  // ControllerOptions::apply_least_violation); a restart that ends short of a solution does not
+  // replace it (measured: an unseen rotary pendulum whose step IPOPT reports infeasible, the
+  // exact Hessian's infeasible in 6 iterations, the Gauss-Newton restart zig-zagging to its cap).
+  SqpResult& kept = first_infeasible && second.status != SolveStatus::Solved ? first : second;
+  const SqpResult& other = &kept == &first ? second : first;
+  if (&kept == &first) {
+    w = w_first_;
+    lambda = lambda_first_;
+    z = z_first_;
+  }
+  kept.iterations += other.iterations;
+  kept.qp_iterations += other.qp_iterations;
+  kept.elastic_qps += other.elastic_qps;
+  kept.initial_violation = first.initial_violation;
+  kept.initial_objective = first.initial_objective;
+  kept.gauss_newton_restart = true;
+  return kept;
 }
 
 SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start) {

@@ -4,11 +4,13 @@
 // where our interior point's multipliers diverge and IPOPT, with its looser feasibility test,
 // answers. Successive linearization with our QP must solve every step IPOPT solves there, which
 // needs the elastic fallback, and keep the plant within the bound.
+#include "nmpc/report/metrics.hpp"
 #include "support/closed_loop_runs.hpp"
 
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <string>
 
@@ -44,6 +46,28 @@ TEST(RotaryPendulum, SuccessiveLinearizationWithOurQpSolvesEveryStepIpoptSolves)
   std::printf("[ elastic ] without the fallback: %d failures\n", failures(plain));
   EXPECT_GE(failures(plain), 1);
   EXPECT_EQ(plain.status[40], "numerical_failure");
+}
+
+// At step 34 the arm moves into its bound faster than the torque can stop it: no plan is feasible,
+// which IPOPT reports. Our SQP's exact Hessian found that point of local infeasibility in 6
+// iterations, and its Gauss-Newton restart zig-zagged to the iteration cap, whose status replaced
+// the first's: no least-violation input, and the pole never came up (7877.6). The first solve's
+// Infeasible is now kept where the restart does not solve.
+TEST(RotaryPendulum, MultipleShootingWithOurSqpReportsTheInfeasibleStepIpoptReports) {
+  const Scenario s = rotary_pendulum();
+  const ClosedLoopLog ipopt = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Ipopt, InitialGuess::Shift);
+  const ClosedLoopLog sqp = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(ipopt.steps(), s.steps);
+  ASSERT_EQ(sqp.steps(), s.steps);
+  ASSERT_EQ(ipopt.status[34], "infeasible");  // the premise
+  EXPECT_EQ(sqp.status[34], "infeasible");
+  EXPECT_LE(failures(sqp), failures(ipopt));
+  const ClosedLoopMetrics mi = compute_metrics(s.problem, ipopt), ms = compute_metrics(s.problem, sqp);
+  std::printf("[ infeas  ] multiple shooting: SQP %d failures, cost %.2f; IPOPT %d, %.2f\n", failures(sqp), ms.closed_loop_cost,
+              failures(ipopt), mi.closed_loop_cost);
+  // Both swing the pole up (theta near 0 at the end) along nearly the same closed loop.
+  EXPECT_LT(std::abs(sqp.X(s.steps, 1)), 0.3);
+  EXPECT_NEAR(ms.closed_loop_cost, mi.closed_loop_cost, 0.01 * mi.closed_loop_cost);
 }
 
 }  // namespace

@@ -94,7 +94,8 @@ struct SqpOptions {
   /// multipliers), with a second max_iterations and what is left of max_time_s. The exact Hessian can stall far from a solution
   /// where the Gauss-Newton one does not (and the other way round): on the Monte Carlo VdP states
   /// with multiple shooting, 17 of the 1226 steps IPOPT solves fail with the exact Hessian alone,
-  /// 59 with Gauss-Newton alone. Not in real-time iteration.
+  /// 59 with Gauss-Newton alone. Not in real-time iteration. A first solve that ended
+  /// Infeasible keeps its answer (and its point) unless the restart solves the problem.
   bool gauss_newton_restart = true;
   /// Each stage block of the QP Hessian (after the elimination of the collocation states) whose
   /// smallest eigenvalue is below min_eigenvalue is regularized: V D' V' with every eigenvalue
@@ -259,7 +260,9 @@ struct SqpResult {
   double initial_violation = 0.0, initial_objective = 0.0, violation = 0.0;
   bool qp_failed = false;         ///< the status is a QP subproblem's (its iteration cap, say)
   int elastic_qps = 0;            ///< QPs solved in elastic mode (SqpOptions::elastic_mode)
-  bool gauss_newton_restart = false;  ///< the exact Hessian failed: this is the Gauss-Newton restart's result
+  /// The exact Hessian failed and the Gauss-Newton restart ran: this is its result, or the first
+  /// solve's Infeasible where the restart did not solve (the counts are both solves').
+  bool gauss_newton_restart = false;
 };
 
 class SqpSolver {
@@ -355,6 +358,7 @@ class SqpSolver {
   Vector grad_, g_;
   bool gauss_newton_fallback_ = false;  ///< the exact Hessian's restart: the cost's Hessian instead
   Vector w_start_, lambda_start_, z_start_;  ///< the guess, for the restart
+  Vector w_first_, lambda_first_, z_first_;  ///< the first solve's point of local infeasibility
   bool regularize_blocks_ = true;   ///< clip() regularizes (off: SqpOptions::newton_near_solution's try)
   bool blocks_indefinite_ = false;  ///< the last build_qp met a block below min_eigenvalue
   double block_shift_ = 0.0;        ///< > 0: clip() adds it to every block's diagonal instead
