@@ -102,7 +102,7 @@ class NlpIpoptController final : public detail::ControllerBase {
     // IPOPT's point of local infeasibility (a stationary point of the violation; not a failed
     // restoration, which IPOPT reports as infeasible too): ControllerOptions::apply_least_violation.
     least_violation_ = options_.apply_least_violation && result_.status == SolveStatus::Infeasible &&
-                       result_.message == "Infeasible_Problem_Detected" && result_.iterations > 0 &&
+                       result_.local_infeasibility && result_.iterations > 0 &&
                        result_.w.size() == nlp_->num_variables() && result_.w.allFinite();
   }
 

@@ -132,6 +132,7 @@ class TnlpAdapter final : public Ipopt::TNLP {
                          Ipopt::IpoptCalculatedQuantities*) override {
     result->status = to_status(status);
     result->message = to_ipopt_word(status);
+    result->local_infeasibility = status == Ipopt::LOCAL_INFEASIBILITY;
     result->w = CMap(x, n);
     result->lambda = CMap(lambda, m);
     result->objective = obj_value;
@@ -216,6 +217,7 @@ void IpoptSolver::solve(NlpProblem& problem, const Vector& w0, NlpResult& result
   result.status = SolveStatus::Failed;
   result.message = "not_run";
   result.iterations = 0;
+  result.local_infeasibility = false;
   impl_->tnlp->problem = &problem;
   impl_->tnlp->w0 = &w0;
   impl_->tnlp->result = &result;

@@ -45,6 +45,9 @@ struct NlpResult {
   Vector lambda;            ///< constraint multipliers at w
   double objective = 0.0;
   int iterations = 0;
+  /// status Infeasible at a point of local infeasibility (IPOPT's LOCAL_INFEASIBILITY: a
+  /// stationary point of the constraint violation), not a failed restoration phase.
+  bool local_infeasibility = false;
 };
 
 class IpoptSolver {
