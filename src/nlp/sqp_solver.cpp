@@ -539,7 +539,10 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     // definite), and the clipped blocks only if that fails.
     const bool inconsistent = qr.status == SolveStatus::Infeasible || qr.diverged;
     const bool unregularized = try_newton && blocks_indefinite_;
-    if (unregularized && !inconsistent && !(qr.status == SolveStatus::Solved && qr.max_regularization == 0.0)) {
+    if (unregularized && options_.print_level > 0)
+      std::fprintf(stderr, "sqp %3d  unregularized blocks: QP %s after %d iterations (%s), shift at the answer %.2g\n", it,
+                   to_string(qr.status), qr.iterations, qr.message, qr.final_regularization);
+    if (unregularized && !inconsistent && !(qr.status == SolveStatus::Solved && qr.final_regularization == 0.0)) {
       // Not convex on the dynamics' null space: the blocks shifted by the smallest delta found
       // that makes it so, else the clipped blocks.
       // Each of these QPs gets what is left of the time budget, not what the iteration started
@@ -559,8 +562,11 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
         build_qp(w);
         block_shift_ = 0.0;
         qr = solve_step_qp();
-        convex = qr.status == SolveStatus::Solved && qr.max_regularization == 0.0;
+        convex = qr.status == SolveStatus::Solved && qr.final_regularization == 0.0;
         if (convex) last_shift_ = delta;
+        if (options_.print_level > 0)
+          std::fprintf(stderr, "sqp %3d  blocks shifted by %.2g: QP %s after %d iterations (%s), shift at the answer %.2g\n", it,
+                       delta, to_string(qr.status), qr.iterations, qr.message, qr.final_regularization);
       }
       if (!convex) {
         build_qp(w);

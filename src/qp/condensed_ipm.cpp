@@ -905,10 +905,12 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
   const Index ns = 2 * ni_;
   const double m = static_cast<double>(n_active_);
   int active_set_changes = 0;  // counted in the iterations, also when the interior point follows
+  double final_reg = 0.0;  // the last factorization's shift (none for the active set's answer)
   auto finish = [&](SolveStatus status, const char* message) {
     res.status = status;
     res.message = message;
     res.iterations += active_set_changes;
+    res.final_regularization = final_reg;
     res.res_stationarity = res_stat_;
     res.res_equality = 0.0;  // the states come from the dynamics
     res.res_inequality = res_ineq_;
@@ -1015,6 +1017,7 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
       return finish(SolveStatus::NumericalFailure, "dense Newton matrix indefinite after regularization");
     }
     res.max_regularization = std::max(res.max_regularization, reg_now);
+    final_reg = reg_now;
     if (n_active_ > 0) {
       // Predictor (affine scaling, target lam_i t_i = 0).
       for (Index i = 0; i < ns; ++i) res_c_[i] = lam_[i] * t_[i];

@@ -972,6 +972,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
   }
   const RiccatiIpmOptions& o = options_;
   const double m = static_cast<double>(n_active_);
+  double final_reg = 0.0;  // the last factorization's shift
   auto finish = [&](SolveStatus status, const char* message) {
     res.status = status;
     res.message = message;
@@ -979,6 +980,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     res.res_equality = res_eq_;
     res.res_inequality = res_ineq_;
     res.res_complementarity = res_comp_;
+    res.final_regularization = final_reg;
     store(solution);
     res.objective = objective_value();
     return res;
@@ -1002,6 +1004,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     // the others.
     double reg_now = 0.0;
     const bool factored = backward(true, true, reg_now);
+    final_reg = reg_now;
     res.iterations = it;
     stall.record(std::max(res_eq_, res_ineq_), res_stat_);
     if (!(std::isfinite(res_stat_) && std::isfinite(res_eq_) && std::isfinite(res_ineq_) &&

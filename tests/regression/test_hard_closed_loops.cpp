@@ -4,6 +4,7 @@
 // that IPOPT solves; the converged SQP's closed loop must be IPOPT's.
 #include "nmpc/closed_loop/closed_loop_simulator.hpp"
 #include "nmpc/problems/cstr.hpp"
+#include "nmpc/report/metrics.hpp"
 #include "support/cart_pole.hpp"
 #include "support/closed_loop_runs.hpp"
 #include "support/scaled_model.hpp"
@@ -340,6 +341,34 @@ TEST(HardClosedLoops, BadlyScaledReactorWithAutomaticScaling) {
       }
     }
   }
+}
+
+// A rocket landing under a glide slope (tests/data/hard_closed_loops/rocket_glide_slope.toml):
+// the exact Hessian's stage blocks are indefinite, and the unregularized QP's Riccati factors need
+// a shift at early interior-point iterates but none at its answer, which is then a minimizer of
+// the QP and its step Newton's. Refusing it (the clipped blocks instead) made the first steps
+// converge linearly, to the iteration cap (50, then the Gauss-Newton restart's 50).
+TEST(HardClosedLoops, RocketUnderAGlideSlopeWithMultipleShooting) {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/tests/data/hard_closed_loops/rocket_glide_slope.toml");
+  s.steps = 5;
+  const ClosedLoopLog ipopt = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Ipopt, InitialGuess::Shift);
+  const ClosedLoopLog sqp = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(ipopt.steps(), s.steps);
+  ASSERT_EQ(sqp.steps(), s.steps);
+  for (int k = 0; k < s.steps; ++k) {
+    ASSERT_EQ(ipopt.status[k], "ok") << "step " << k;  // the premise
+    EXPECT_EQ(sqp.status[k], "ok") << "step " << k;
+  }
+  std::printf("[ rocket  ] step 0: SQP %d iterations, IPOPT %d\n", sqp.iterations[0], ipopt.iterations[0]);
+  EXPECT_LE(sqp.iterations[0], 30);  // measured 10 (IPOPT 35); the cap of 200 before
+  // A nonconvex NLP: the SQP's local solution at step 0 is 1478.415 where IPOPT's is 1478.270
+  // (measured: the thrust the same to 5e-13 of its range, the torque 0.07 of its range apart), so
+  // the closed loops are compared by their cost.
+  const double cost_ipopt = compute_metrics(s.problem, ipopt).closed_loop_cost;
+  const double cost_sqp = compute_metrics(s.problem, sqp).closed_loop_cost;
+  std::printf("[ rocket  ] closed-loop cost over %d steps: SQP %.4f, IPOPT %.4f\n", s.steps, cost_sqp, cost_ipopt);
+  EXPECT_NEAR(cost_sqp, cost_ipopt, 0.01 * cost_ipopt);
+  EXPECT_LE((ipopt.U.col(0) - sqp.U.col(0)).cwiseAbs().maxCoeff(), 1e-6);  // the thrust
 }
 
 }  // namespace

@@ -144,6 +144,12 @@ struct RiccatiIpmResult {
   double res_complementarity = 0.0;
   double objective = 0.0;         ///< the cost at the returned point
   double max_regularization = 0.0;///< largest diagonal shift the Riccati factors needed
+  /// The shift of the Newton matrix nearest the answer: RiccatiIpm's factorization at the
+  /// returned iterate; CondensedIpm's last step's (0 for its active set's answer, which needs a
+  /// positive definite Hessian). 0 at a Solved answer: the QP's Hessian with the barrier terms of
+  /// its active rows is positive definite on the dynamics' null space there, so the answer is a
+  /// local minimizer even where earlier iterates needed a shift (a nonconvex QP).
+  double final_regularization = 0.0;
   bool active_set = false;        ///< CondensedIpm: the answer is the active-set method's
   bool cold_restart = false;      ///< a warm solve started again cold (warm_start_restart_after)
   /// NumericalFailure because the iterates grew past divergence_limit without a certificate: seen
