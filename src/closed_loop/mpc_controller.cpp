@@ -178,7 +178,7 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
       out.iterations = r.iterations;
       least_violation_ = false;
       if (r.status == SolveStatus::Solved) {
-        multiplier_max_ = largest_multiplier(qp_.dims, solution_);
+        multiplier_max_ = r.max_multiplier;
       } else if (elastic_.is_setup() && (r.status == SolveStatus::Infeasible || r.status == SolveStatus::NumericalFailure ||
                                          r.status == SolveStatus::MaxIterations)) {
         solve_elastic(out);
@@ -203,13 +203,14 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
     // violation is above qp_relaxed_feasibility and the last raise at least halved the slacks'
     // sum, up to qp_elastic_penalty_max.
     double rho = std::max(options_.qp_elastic_penalty, 10.0 * multiplier_max_);
-    double last_sum = kInf;
+    double last_sum = kInf, multipliers = 0.0;
     bool solved = false;
     for (;; rho *= 10.0) {
       const RiccatiIpmResult er = elastic_.solve(qp_, rho, ipm_.options(), solution_);
       out.iterations += er.iterations;
       if (er.status != SolveStatus::Solved) break;  // keeps the last solved elastic answer, if any
       solved = true;
+      multipliers = er.max_multiplier;
       const double sum = elastic_.violation_sum();
       if (elastic_.max_violation() <= options_.qp_relaxed_feasibility || !(sum <= 0.5 * last_sum) ||
           10.0 * rho > options_.qp_elastic_penalty_max)
@@ -219,23 +220,11 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
     if (!solved) return;  // the plain QP's status names the failure
     if (elastic_.max_violation() <= options_.qp_relaxed_feasibility) {
       out.status = SolveStatus::Solved;
-      multiplier_max_ = largest_multiplier(qp_.dims, solution_);
+      multiplier_max_ = multipliers;
     } else {
       out.status = SolveStatus::Infeasible;
       least_violation_ = options_.apply_least_violation;
     }
-  }
-
-  static double largest_multiplier(const OcpQpDims& d, const OcpQpSolution& s) {
-    double m = 0.0;
-    auto amax = [&m](const Vector& v) {
-      for (Index i = 0; i < v.size(); ++i) m = std::max(m, std::abs(v[i]));
-    };
-    for (Index k = 0; k <= d.N; ++k) {
-      for (const Vector* v : {&s.lam_lbx[k], &s.lam_ubx[k], &s.lam_lbu[k], &s.lam_ubu[k], &s.lam_lg[k], &s.lam_ug[k]})
-        amax(*v);
-    }
-    return m;
   }
 
   bool usable(const ControlStep& out) const override {

@@ -911,6 +911,7 @@ RiccatiIpmResult CondensedIpm::run(const OcpQp& qp, OcpQpSolution& solution, boo
     res.message = message;
     res.iterations += active_set_changes;
     res.final_regularization = final_reg;
+    res.max_multiplier = lam_.size() > 0 ? lam_.cwiseAbs().maxCoeff() : 0.0;
     res.res_stationarity = res_stat_;
     res.res_equality = 0.0;  // the states come from the dynamics
     res.res_inequality = res_ineq_;

@@ -981,6 +981,7 @@ RiccatiIpmResult RiccatiIpm::run(const OcpQp& qp, OcpQpSolution& solution, bool 
     res.res_inequality = res_ineq_;
     res.res_complementarity = res_comp_;
     res.final_regularization = final_reg;
+    res.max_multiplier = sd::amax(ni_all_, lam_);
     store(solution);
     res.objective = objective_value();
     return res;

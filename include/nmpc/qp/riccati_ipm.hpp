@@ -150,6 +150,7 @@ struct RiccatiIpmResult {
   /// its active rows is positive definite on the dynamics' null space there, so the answer is a
   /// local minimizer even where earlier iterates needed a shift (a nonconvex QP).
   double final_regularization = 0.0;
+  double max_multiplier = 0.0;    ///< the largest multiplier of the returned point
   bool active_set = false;        ///< CondensedIpm: the answer is the active-set method's
   bool cold_restart = false;      ///< a warm solve started again cold (warm_start_restart_after)
   /// NumericalFailure because the iterates grew past divergence_limit without a certificate: seen
