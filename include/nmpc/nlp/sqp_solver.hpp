@@ -107,8 +107,9 @@ struct SqpOptions {
   double min_eigenvalue_relative = 1e-8;
   /// Near a solution (the last step was full and the l1 violation theta <= this x
   /// max(1, theta_0)), the exact Hessian's QP is first solved with its stage blocks unregularized;
-  /// its step is kept when the QP solver's Riccati factors needed no regularization (the reduced
-  /// Hessian is positive definite: the step is Newton's), else the QP is rebuilt with the
+  /// its step is kept when the QP solver's Riccati factors needed no regularization at its answer
+  /// (RiccatiIpmResult::final_regularization: the reduced Hessian with the active rows' barrier
+  /// terms is positive definite, the step is Newton's), else the QP is rebuilt with the
   /// regularized blocks. Regularizing an indefinite block whose reduced Hessian is positive
   /// makes the convergence linear: an unseen chemostat (examples/chemostat.toml) took 50
   /// iterations (the cap) at each of its first 3 steps, at most 7 with this. 0: off.
