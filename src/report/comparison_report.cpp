@@ -2,6 +2,7 @@
 
 #include <sys/utsname.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <map>
@@ -225,6 +226,25 @@ void write_comparison_report(const std::filesystem::path& path, const std::vecto
         }
       }
       md << '\n';
+    }
+    // A multiple-shooting step whose model was not finite at a trial point: its RK4 stages evaluate
+    // the model between the plan's states, and near the edge of the model's domain (sqrt or log of
+    // a state near 0) they can leave it where collocation's points, on the plan, do not.
+    // A run that ended early: its row above covers only the steps it ran.
+    for (const RunRecord& r : sr.runs) {
+      if (r.log.termination.empty()) continue;
+      md << "\n**" << r.method << " / " << r.solver << " ended after " << r.log.steps() << " of " << s.steps
+         << " steps**: " << r.log.termination << ". Its row covers the steps it ran.\n";
+    }
+    for (const RunRecord& r : sr.runs) {
+      if (r.method != to_string(Method::MultipleShooting)) continue;
+      const auto bad = std::count(r.log.status.begin(), r.log.status.end(), std::string("evaluation_failed"));
+      if (bad == 0) continue;
+      md << "\nMultiple shooting / " << r.solver << ": " << bad << " step" << (bad == 1 ? "" : "s")
+         << " where the model was not finite at a point the solver tried (`evaluation_failed`). Its RK4 stages "
+            "evaluate the model between the plan's states and can leave the model's domain near its edge (a sqrt "
+            "or log of a state near 0): more RK4 steps per interval (`[multiple_shooting] rk4_steps`, here "
+         << s.controller.multiple_shooting.rk4_steps << ") or collocation may avoid it.\n";
     }
     md << "\nLargest difference between the runs' inputs, each input scaled by its largest magnitude over "
           "both runs (the paper: multiple shooting and collocation \"almost equal\", successive linearization "

@@ -184,6 +184,30 @@ TEST(Cli, CompareReportListsThePathAndTerminalConstraints) {
   fs::remove(scenario);
 }
 
+// A tank drained through a sqrt outflow with one RK4 step per sample: multiple shooting's RK4
+// stages leave sqrt's domain (evaluation_failed at step 0), its fallback input empties the plant,
+// whose integration fails; the report says both, where its table alone showed a run of one step.
+TEST(Cli, CompareReportSaysWhyARunEndedAndHintsAtTheRk4Domain) {
+  const fs::path out = fresh_dir("compare_domain");
+  const fs::path scenario = out.parent_path() / "compare_domain.toml";
+  std::ofstream(scenario) << "name = \"tank\"\nTs = 1.0\nN = 10\nsteps = 8\nx0 = [0.3]\n"
+                             "[model]\nstates = [\"h\"]\ncontrols = [\"q\"]\n[model.ode]\nh = \"q - sqrt(h)\"\n"
+                             "[cost]\nQ = [10.0]\nR = [1.0]\nxs = [0.0]\n"
+                             "[constraints]\nu_min = [0.0]\nu_max = [1.0]\nx_min = [0.05]\n";
+  const Outcome o = nmpc("compare " + scenario.string() + " --out " + out.string());
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  std::ifstream f(out / "report.md");
+  const std::string report((std::istreambuf_iterator<char>(f)), {});
+  EXPECT_NE(report.find("**multiple-shooting / sqp ended after 1 of 8 steps**: plant integration failed"),
+            std::string::npos)
+      << report.substr(0, 4000);
+  EXPECT_NE(report.find("Multiple shooting / sqp: 1 step where the model was not finite"), std::string::npos);
+  EXPECT_NE(report.find("`[multiple_shooting] rk4_steps`, here 1"), std::string::npos);
+  EXPECT_EQ(report.find("collocation / sqp ended after"), std::string::npos);  // collocation runs every step
+  fs::remove_all(out);
+  fs::remove(scenario);
+}
+
 TEST(Cli, CompareRunsEveryMethodOnAUserScenario) {
   const fs::path out = fresh_dir("compare");
   const Outcome o = nmpc("compare " + example("vdp.toml") + " --steps 3 --out " + out.string());
