@@ -82,6 +82,29 @@ inline OcpQpDims random_dims(std::mt19937& rng, const RandomQpSpec& sp) {
   return d;
 }
 
+/// x_{k+1} = x_k + u_k, |u_k| <= 1 from x_0 = 0, unit costs, and x_N >= lower: infeasible for
+/// lower > N, its bound active for lower just below N (the infeasibility tests of each solver).
+inline OcpQp integrator_with_terminal_bound(Index N, double lower) {
+  OcpQpDims d = OcpQpDims::uniform(N, 1, 1);
+  d.nbu.assign(N + 1, 1);
+  d.nbu[N] = 0;
+  d.nbx[N] = 1;
+  OcpQp qp(d);
+  for (Index k = 0; k <= N; ++k) {
+    qp.Q[k](0, 0) = 1.0;
+    if (k < N) {
+      qp.A[k](0, 0) = 1.0;
+      qp.B[k](0, 0) = 1.0;
+      qp.R[k](0, 0) = 1.0;
+      qp.lbu[k][0] = -1.0;
+      qp.ubu[k][0] = 1.0;
+    }
+  }
+  qp.x0 = Vector::Zero(1);
+  qp.lbx[N][0] = lower;
+  return qp;
+}
+
 /// A feasible QP: a point (xf, uf) satisfying the dynamics is built first, and every bound and
 /// general constraint contains it (some with zero margin, so they are active or nearly so).
 inline OcpQp random_feasible_qp(std::mt19937& rng, const RandomQpSpec& sp,

@@ -333,23 +333,8 @@ TEST(CondensedIpm, ConflictingConstraintsAreInfeasible) {
 // |u_k| <= 1 from x_0 = 0 cannot reach x_N >= N + 1; just reachable, the bound is active.
 TEST(CondensedIpm, UnreachableTerminalBoundIsInfeasible) {
   for (Index N : {1, 3, 10, 30}) {
-    OcpQpDims d = OcpQpDims::uniform(N, 1, 1);
-    d.nbu.assign(N + 1, 1);
-    d.nbu[N] = 0;
-    d.nbx[N] = 1;
-    OcpQp qp(d);
-    for (Index k = 0; k <= N; ++k) {
-      qp.Q[k](0, 0) = 1.0;
-      if (k < N) {
-        qp.A[k](0, 0) = 1.0;
-        qp.B[k](0, 0) = 1.0;
-        qp.R[k](0, 0) = 1.0;
-        qp.lbu[k][0] = -1.0;
-        qp.ubu[k][0] = 1.0;
-      }
-    }
-    qp.x0 = Vector::Zero(1);
-    qp.lbx[N][0] = static_cast<double>(N) + 1.0;
+    OcpQp qp = test::integrator_with_terminal_bound(N, static_cast<double>(N) + 1.0);
+    const OcpQpDims& d = qp.dims;
     CondensedIpm ipm;
     ipm.setup(d);
     OcpQpSolution sol(d);

@@ -205,22 +205,7 @@ TEST(RiccatiIpm, ConflictingConstraintsAreInfeasible) {
 // x_N >= N + 1.
 TEST(RiccatiIpm, UnreachableTerminalBoundIsInfeasible) {
   for (Index N : {1, 3, 10, 30}) {
-    OcpQpDims d = OcpQpDims::uniform(N, 1, 1);
-    d.nbu.assign(N + 1, 1);
-    d.nbu[N] = 0;
-    d.nbx[N] = 1;
-    OcpQp qp(d);
-    for (Index k = 0; k <= N; ++k) {
-      qp.Q[k](0, 0) = 1.0;
-      if (k < N) {
-        qp.A[k](0, 0) = 1.0;
-        qp.B[k](0, 0) = 1.0;
-        qp.R[k](0, 0) = 1.0;
-        qp.lbu[k][0] = -1.0;
-        qp.ubu[k][0] = 1.0;
-      }
-    }
-    qp.lbx[N][0] = static_cast<double>(N) + 1.0;
+    OcpQp qp = test::integrator_with_terminal_bound(N, static_cast<double>(N) + 1.0);
     OcpQpSolution sol;
     EXPECT_EQ(solve_cold(qp, sol).status, SolveStatus::Infeasible) << "N = " << N;
     // The same with the bound just reachable is feasible and lands on it: u_k = 1.
