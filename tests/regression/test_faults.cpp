@@ -408,21 +408,23 @@ TEST(Faults, SoftBoundsRecoverTheHardClosedLoopWithEveryNlpMethod) {
 
 TEST(Faults, TimeBudgetStopsTheSolverWithAStatusThatSaysSo) {
   for (SolverKind solver : {SolverKind::Qp, SolverKind::Ipopt}) {
-    Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/vdp.toml");
+    // IPOPT on the chain of masses (22 ms per step here): on VdP (1.5 ms) a loaded machine saw
+    // the CPU-time limit at only 1 of 10 steps, the kernel accounting CPU time in ticks.
+    Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) +
+                               (solver == SolverKind::Ipopt ? "/examples/chain_of_masses.toml" : "/examples/vdp.toml"));
     s.steps = 5;
     s.controller.method = Method::SuccessiveLinearization;
     s.controller.solver = solver;
     s.controller.qp.max_time_s = 1e-9;
     s.controller.ipopt.max_cpu_time = 1e-9;
-    if (solver == SolverKind::Ipopt) s.steps = 10;
     const ClosedLoopLog log = run(s);
     ASSERT_EQ(log.steps(), s.steps);
     if (solver == SolverKind::Qp) {
       for (const auto& st : log.status) EXPECT_EQ(st, "time_limit");
     } else {
       // IPOPT measures CPU time, which the kernel may account in whole scheduler ticks: a QP that
-      // IPOPT solves within one tick can finish before any time is seen to pass (about 1 step in
-      // 40 on a loaded machine). Such a step is solved, not wrong; most steps see the limit.
+      // IPOPT solves within one tick can finish before any time is seen to pass. Such a step is
+      // solved, not wrong; most steps see the limit.
       int limited = 0;
       for (const auto& st : log.status) {
         EXPECT_TRUE(st == "time_limit" || st == "ok") << st;

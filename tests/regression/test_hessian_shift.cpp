@@ -36,8 +36,16 @@ TEST(HessianShift, TheSqpSolvesTheStepsOfAPlantOnItsSpeedBoundThatIpoptSolves) {
   const double difference = test::scaled_difference(ipopt.U, sqp.U);
   std::printf("[ shift   ] SQP vs IPOPT inputs over %d steps: %.2e (scaled)\n", s.steps, difference);
   EXPECT_LE(difference, 1e-6);
-  // Without the shift, step 23 is the iteration cap (the premise of the option).
+  // Without the shift, step 23 creeps: at the cap of 50 (the default until session 14) it is
+  // max_iterations (the premise of the option); with the default 100 it converges, measured in 60
+  // iterations against the shift's 30.
   s.controller.sqp.hessian_shift_trials = 0;
+  const ClosedLoopLog creeping = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(creeping.steps(), s.steps);
+  std::printf("[ shift   ] step 23: %d iterations with the shift, %d (%s) with the clipped blocks\n", sqp.iterations[23],
+              creeping.iterations[23], creeping.status[23].c_str());
+  EXPECT_GE(2 * creeping.iterations[23], 3 * sqp.iterations[23]);
+  s.controller.sqp.max_iterations = 50;
   const ClosedLoopLog clipped = test::run_closed_loop(s, Method::MultipleShooting, SolverKind::Sqp, InitialGuess::Shift);
   ASSERT_EQ(clipped.steps(), s.steps);
   EXPECT_EQ(clipped.status[23], "max_iterations");

@@ -82,7 +82,12 @@ struct SqpOptions {
   double tol_equality = 1e-8;         ///< |dynamics defects|
   double tol_inequality = 1e-8;       ///< violation of the variable bounds and rate rows
   double tol_complementarity = 1e-8;  ///< |multiplier| x distance to its bound
-  int max_iterations = 50;            ///< SQP iterations (QP subproblems) before MaxIterations
+  /// SQP iterations (QP subproblems) before MaxIterations: IPOPT's budget here (IpoptOptions,
+  /// 100). At 50 (until session 14) an unseen rocket's first collocation step failed where IPOPT
+  /// took 72 iterations: from its first guess ours converges in 102 (linear at first, then
+  /// Newton's), and at 100 the retry from the rollout guess converges in 68. No other closed
+  /// loop of the 29 scenarios measured changed.
+  int max_iterations = 100;
   /// Wall-time budget of one solve, seconds (infinite: none). Checked before each iteration; the
   /// QP subproblem gets what is left (and the smaller of that and qp.max_time_s). When it runs out
   /// the solve stops with TimeLimit.
