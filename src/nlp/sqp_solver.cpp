@@ -266,8 +266,11 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
-  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_, &w_first_, &z_first_}) v->setZero(nw_);
-  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_, &lambda_first_}) v->setZero(ng_);
+  for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_,
+                    &w_first_, &z_first_})
+    v->setZero(nw_);
+  for (Vector* v : {&lambda_wd_, &g_wd_, &lambda_qp_wd_, &lambda_qp_save_, &g_soc_, &lambda_start_, &lambda_first_})
+    v->setZero(ng_);
   if (options_.elastic_mode) {  // here, so that no solve allocates
     elastic_ = ElasticQp(options_.qp);
     elastic_.setup(qp_.dims);

@@ -577,9 +577,6 @@ RiccatiIpmResult RiccatiIpm::solve_warm(const OcpQp& qp, OcpQpSolution& solution
   return run(qp, solution, true);
 }
 
-// The data that the IPM needs each solve: which inequality sides are finite (mask) and their
-// bound values (d, zero on absent sides so that no infinity enters an arithmetic expression); the
-// stage matrices on z = [u; x] in contiguous storage, so that each product is one small kernel.
 double cost_scale(const OcpQp& qp) {
   double scale = 1.0;
   auto amax_m = [](const Matrix& m) { return sd::amax(m.size(), m.data()); };
@@ -590,6 +587,9 @@ double cost_scale(const OcpQp& qp) {
   return scale;
 }
 
+// The data that the IPM needs each solve: which inequality sides are finite (mask) and their
+// bound values (d, zero on absent sides so that no infinity enters an arithmetic expression); the
+// stage matrices on z = [u; x] in contiguous storage, so that each product is one small kernel.
 void RiccatiIpm::load_data(const OcpQp& qp) {
   n_active_ = 0;
   cost_scale_ = cost_scale(qp);
