@@ -23,11 +23,12 @@ namespace nmpc {
 
 namespace {
 
+// m == s I (m square).
 template <class M>
-bool minus_identity(const M& m) {
+bool scaled_identity(const M& m, double s) {
   for (Index j = 0; j < m.cols(); ++j)
     for (Index i = 0; i < m.rows(); ++i)
-      if (m(i, j) != (i == j ? -1.0 : 0.0)) return false;
+      if (m(i, j) != (i == j ? s : 0.0)) return false;
   return true;
 }
 
@@ -45,19 +46,35 @@ void SqpSolver::build_qp(const Vector& w) {
     const auto J = nlp_.dynamics_jacobian(k);
     // Elimination: [dc; dx_{k+1}] = -K^{-1} ([J_x, J_u] (dx, du) + g_k). Explicit dynamics
     // (multiple shooting's rows F(x_k, u_k) - x_{k+1}: no collocation states, K = -I) need no
-    // factorization: E = [J_x, J_u, g_k].
-    explicit_[static_cast<std::size_t>(k)] = nc_ == 0 && minus_identity(J.rightCols(nx_));
-    if (explicit_[static_cast<std::size_t>(k)]) {
+    // factorization: E = [J_x, J_u, g_k]. Collocation's K = [J_cc, 0; J_kc, I] (its collocation
+    // rows do not read x_{k+1}; its continuity rows are x_{k+1} - D (x_k, c_k)): dc from J_cc
+    // alone, then dx_{k+1} = e - J_kc dc, a factorization of nc x nc instead of (nc + nx)^2.
+    Elimination& how = elimination_[static_cast<std::size_t>(k)];
+    if (nc_ == 0 && scaled_identity(J.rightCols(nx_), -1.0)) {
+      how = Elimination::Explicit;
+    } else if (nc_ > 0 && J.topRightCorner(nc_, nx_).isZero(0.0) && scaled_identity(J.bottomRightCorner(nx_, nx_), 1.0)) {
+      how = Elimination::Collocation;
+    } else {
+      how = Elimination::General;
+    }
+    if (how == Elimination::Explicit) {
       E_.leftCols(nz_) = J.leftCols(nz_);
       E_.col(nz_) = g_.segment(row0, nd_);
     } else {
-      K_.leftCols(nc_) = J.middleCols(nx_, nc_);
-      K_.rightCols(nx_) = J.rightCols(nx_);
-      lu_[k].compute(K_);
       E_.leftCols(nx_) = -J.leftCols(nx_);
       E_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
       E_.col(nz_) = -g_.segment(row0, nd_);
-      lu_[k].solve_in_place(E_);
+      if (how == Elimination::Collocation) {
+        lu_cc_[k].compute(J.block(0, nx_, nc_, nc_));
+        auto dc = E_.topRows(nc_);
+        lu_cc_[k].solve_in_place(dc);
+        E_.bottomRows(nx_).noalias() -= J.block(nc_, nx_, nx_, nc_).lazyProduct(E_.topRows(nc_));
+      } else {
+        K_.leftCols(nc_) = J.middleCols(nx_, nc_);
+        K_.rightCols(nx_) = J.rightCols(nx_);
+        lu_[k].compute(K_);
+        lu_[k].solve_in_place(E_);
+      }
     }
     qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
     qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
@@ -236,11 +253,21 @@ void SqpSolver::expand_step() {
         rc_.tail(nx_).noalias() -= Jg.rightCols(nx_).transpose() * mg;
       });
     }
-    if (explicit_[static_cast<std::size_t>(k)]) {  // K = -I
-      lambda_qp_.segment(row0, nd_) = -rc_;
-      continue;
+    switch (elimination_[static_cast<std::size_t>(k)]) {
+      case Elimination::Explicit:  // K = -I
+        lambda_qp_.segment(row0, nd_) = -rc_;
+        continue;
+      case Elimination::Collocation: {  // K' = [J_cc', J_kc'; 0, I]
+        const auto J = nlp_.dynamics_jacobian(k);
+        rc_.head(nc_).noalias() -= J.block(nc_, nx_, nx_, nc_).transpose() * rc_.tail(nx_);
+        auto head = rc_.head(nc_);
+        lu_cc_[k].solve_transposed_in_place(head);
+        break;
+      }
+      case Elimination::General:
+        lu_[k].solve_transposed_in_place(rc_);  // K' lambda_k = rc
+        break;
     }
-    lu_[k].solve_transposed_in_place(rc_);  // K' lambda_k = rc
     lambda_qp_.segment(row0, nd_) = rc_;
   }
 }

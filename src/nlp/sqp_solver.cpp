@@ -239,7 +239,9 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
 
   lu_.assign(static_cast<std::size_t>(N_), DenseLu{});
   for (DenseLu& lu : lu_) lu.resize(nd_);
-  explicit_.assign(static_cast<std::size_t>(N_), 0);
+  lu_cc_.assign(static_cast<std::size_t>(N_), DenseLu{});
+  for (DenseLu& lu : lu_cc_) lu.resize(nc_);
+  elimination_.assign(static_cast<std::size_t>(N_), Elimination::General);
   Matrix T = Matrix::Zero(ns_, nz_);
   T.topLeftCorner(nx_, nx_).setIdentity();
   T.bottomRightCorner(nv_, nv_).setIdentity();

@@ -90,6 +90,21 @@ void dispatch_condense(int kind, F&& f) {
   }
 }
 
+// C = A B (A m x k, B k x n): gemm_nn_set where Sizes fixes m and k (rows and depth are each
+// nx or nu, compile-time in the specialized kinds), else a zeroed C and gemm_nn.
+template <int M, int K>
+void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const double* B, Index ldb, double* C,
+              Index ldc) {
+  if constexpr (M > 0 && K > 0) {
+    (void)m;
+    (void)k;
+    sd::gemm_nn_set<M, K>(n, A, lda, B, ldb, C, ldc);
+  } else {
+    for (Index j = 0; j < n; ++j) std::fill(C + j * ldc, C + j * ldc + m, 0.0);
+    sd::gemm_nn(m, n, k, A, lda, B, ldb, C, ldc);
+  }
+}
+
 inline double dot(Index n, const double* x, const double* y) {
   if (n <= 8) {  // stage sizes: one chain, unrolled where n is a compile-time constant
     double s = 0.0;
@@ -331,8 +346,7 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
     const Index nx = nx_of(k), nx1 = nx_of(k + 1), nu = nu_of(k), m = ou_[k];
     const double* A = qp.A[k].data();
     double* g1 = gam + og_[k + 1];  // nx1 x (m + nu)
-    std::fill(g1, g1 + nx1 * m, 0.0);
-    sd::gemm_nn(nx1, m, nx, A, nx1, gam + og_[k], nx, g1, nx1);
+    gemm_set<Sizes::nx, Sizes::nx>(nx1, m, nx, A, nx1, gam + og_[k], nx, g1, nx1);
     std::copy(qp.B[k].data(), qp.B[k].data() + nx1 * nu, g1 + nx1 * m);
   }
 
@@ -355,10 +369,8 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
       const double* B = qp.B[k].data();
       double* WA = wa_.data();
       double* WB = wb_.data();
-      std::fill(WA, WA + nx1 * nx, 0.0);
-      std::fill(WB, WB + nx1 * nu, 0.0);
-      sd::gemm_nn(nx1, nx, nx1, Wn, nx1, A, nx1, WA, nx1);
-      sd::gemm_nn(nx1, nu, nx1, Wn, nx1, B, nx1, WB, nx1);
+      gemm_set<Sizes::nx, Sizes::nx>(nx1, nx, nx1, Wn, nx1, A, nx1, WA, nx1);
+      gemm_set<Sizes::nx, Sizes::nx>(nx1, nu, nx1, Wn, nx1, B, nx1, WB, nx1);
       // H_kk += B' W B (lower), K += B' W A.
       for (Index j = 0; j < nu; ++j) {
         for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] += dot(nx1, B + i * nx1, WB + j * nx1);
@@ -387,11 +399,7 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
     }
     // Row block k left of the diagonal: H[o + i, j] = (K Gamma_k)(i, j), j < o.
     const double* Gk = gam + og_[k];
-    for (Index j = 0; j < m; ++j) {
-      double* h = H + o + j * n;
-      std::fill(h, h + nu, 0.0);
-      sd::gemv_n(nu, nx, 1.0, K, nu, Gk + j * nx, h);
-    }
+    if (nu > 0) gemm_set<Sizes::nu, Sizes::nx>(nu, m, nx, K, nu, Gk, nx, H + o, n);  // none at k = N
     std::swap(Wn, Wk);
   }
   sd::mirror_lower(n, H, n);
@@ -413,10 +421,18 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
     const Matrix& Dm = qp.D[k];
     for (Index i = 0; i < dims_.ng[k]; ++i) {
       double* row = GT + (orow_[k] + nbx + i) * n;
-      for (Index j = 0; j < o; ++j) {
-        double s = 0.0;
-        for (Index l = 0; l < nx; ++l) s += Cm(i, l) * Gk[l + j * nx];
-        row[j] = s;
+      if constexpr (Sizes::nx > 0) {
+        // C's row in registers: the stores to row could alias C's storage, and the compiler would
+        // reload it for every entry.
+        double c[Sizes::nx];
+        for (int l = 0; l < Sizes::nx; ++l) c[l] = Cm(i, l);
+        for (Index j = 0; j < o; ++j) row[j] = dot(Sizes::nx, c, Gk + j * nx);
+      } else {
+        for (Index j = 0; j < o; ++j) {
+          double s = 0.0;
+          for (Index l = 0; l < nx; ++l) s += Cm(i, l) * Gk[l + j * nx];
+          row[j] = s;
+        }
       }
       for (Index j = 0; j < nu; ++j) row[o + j] = Dm(i, j);
     }

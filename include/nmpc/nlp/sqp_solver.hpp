@@ -379,8 +379,13 @@ class SqpSolver {
   std::vector<std::vector<Index>> bx_, bu_, bc_;
 
   // Elimination per interval: [dc_k; dx_{k+1}] = E_k (dx_k, du_k) + e_k, K_k = [J_c, J_next].
-  std::vector<DenseLu> lu_;
-  std::vector<char> explicit_;  ///< interval k's dynamics are explicit (K = -I): no lu_[k]
+  // How interval k's K_k was inverted at the last build_qp: Explicit (K = -I, multiple shooting:
+  // nothing to factor), Collocation (K = [J_cc, 0; J_kc, I], the collocation rows free of
+  // x_{k+1} and the continuity rows x_{k+1} - ...: only J_cc factored, in lu_cc_[k]) or General
+  // (all of K in lu_[k]).
+  enum class Elimination : char { Explicit, Collocation, General };
+  std::vector<DenseLu> lu_, lu_cc_;
+  std::vector<Elimination> elimination_;
   std::vector<Matrix> T_;   ///< ns x nz: (dx_k, dc_k, du_k) = T_k (dx_k, du_k) + t_k
   std::vector<Vector> t_;   ///< ns
   Matrix K_, E_, HT_, Hz_, Hn_;

@@ -80,6 +80,32 @@ inline void gemm_nn(Index m, Index n, Index k, const double* A, Index lda, const
   for (Index j = 0; j < n; ++j) gemv_n(m, k, 1.0, A, lda, B + j * ldb, C + j * ldc);
 }
 
+/// C = A B, A M x K with compile-time sizes, B K x n, C M x n. Each column of C is accumulated in
+/// registers as a sum of A's columns (contiguous: the compiler pairs them into vector
+/// operations), where gemv_n's row sums read A with stride lda. The sum for each entry runs over
+/// l = 0..K-1 as in gemm_nn, so C = A B here and gemm_nn on a zeroed C agree to the bit.
+template <int M, int K>
+[[gnu::always_inline]] inline void gemm_nn_set(Index n, const double* A, Index lda, const double* B,
+                                               Index ldb, double* C, Index ldc) {
+  static_assert(M > 0 && K > 0);
+  for (Index j = 0; j < n; ++j) {
+    const double* b = B + j * ldb;
+    double c[M];
+    NMPC_UNROLL
+    for (int i = 0; i < M; ++i) c[i] = A[i] * b[0];
+    NMPC_UNROLL
+    for (int l = 1; l < K; ++l) {
+      const double bl = b[l];
+      const double* a = A + l * lda;
+      NMPC_UNROLL
+      for (int i = 0; i < M; ++i) c[i] += a[i] * bl;
+    }
+    double* out = C + j * ldc;
+    NMPC_UNROLL
+    for (int i = 0; i < M; ++i) out[i] = c[i];
+  }
+}
+
 /// Lower triangle of C += A' B, A k x n, B k x n, C n x n (entries i >= j only).
 inline void gemm_tn_lower(Index n, Index k, const double* A, Index lda, const double* B,
                           Index ldb, double* C, Index ldc) {
