@@ -197,5 +197,93 @@ TEST(SqpVsIpopt, SoftStateBoundsGiveTheHardSolutionWhenItIsFeasible) {
   }
 }
 
+// Multiple shooting with every defect doubled, 2 (Phi(x_k, u_k) - x_{k+1}) = 0: the same NLP
+// solution, its dynamics multipliers halved, and K_k = -2 I, neither multiple shooting's -I nor
+// collocation's [J_cc, 0; J_kc, I], so the SQP eliminates through a full factorization of K
+// (SqpSolver's Elimination::General, which no built-in transcription reaches).
+class DoubledDefectShooting final : public Transcription {
+ public:
+  explicit DoubledDefectShooting(const OcpProblem& problem) : Transcription(problem, 0, problem.nx()) {
+    phi_.resize(nx_);
+    J_.resize(nx_, nx_ + nu_);
+    H_.resize(nx_ + nu_, nx_ + nu_);
+    finish_setup();
+  }
+  const char* method_name() const override { return "doubled-defect-shooting"; }
+
+ protected:
+  void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const override {
+    (void)k;
+    for (int r = 0; r < nx_; ++r)
+      for (int c = 0; c < nx_ + nu_; ++c) entries.emplace_back(r, c);
+    for (int r = 0; r < nx_; ++r) entries.emplace_back(r, local_next_state() + r);
+  }
+  bool eval_dynamics(int k, ConstVectorRef w, VectorRef g) override {
+    const bool ok = problem_.model->rk4(w.segment(state_offset(k), nx_), w.segment(control_offset(k), nu_),
+                                        problem_.Ts, 1, phi_);
+    g = 2.0 * (phi_ - w.segment(state_offset(k + 1), nx_));
+    return ok;
+  }
+  bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) override {
+    const bool ok = problem_.model->rk4_jacobian(w.segment(state_offset(k), nx_),
+                                                 w.segment(control_offset(k), nu_), problem_.Ts, 1, phi_, J_);
+    J.leftCols(nx_ + nu_) = 2.0 * J_;
+    for (int r = 0; r < nx_; ++r) J(r, local_next_state() + r) = -2.0;
+    return ok;
+  }
+  void dynamics_hessian_structure(int k) override {
+    vars_ = point_and_control(0);
+    declare_hessian_block(k, vars_);
+  }
+  bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda, MatrixMap H) override {
+    const bool ok = problem_.model->rk4_hessian(w.segment(state_offset(k), nx_),
+                                                w.segment(control_offset(k), nu_), problem_.Ts, 1, lambda, H_);
+    add_lower(H, vars_, H_, 2.0);
+    return ok;
+  }
+
+ private:
+  std::vector<Index> vars_;
+  Vector phi_;
+  Matrix J_, H_;
+};
+
+TEST(SqpVsIpopt, AGeneralEliminationGivesTheSameSolution) {
+  for (const char* file : {"vdp.toml", "cstr.toml"}) {
+    SCOPED_TRACE(file);
+    const Scenario s = scenario(file);
+    MultipleShootingOptions ms_options;
+    ms_options.rk4_steps = 1;
+    MultipleShooting ms(s.problem, ms_options);
+    DoubledDefectShooting doubled(s.problem);
+    for (SqpHessian h : {SqpHessian::Exact, SqpHessian::GaussNewton}) {
+      SCOPED_TRACE(to_string(h));
+      SqpOptions options;
+      options.hessian = h;
+      Vector w_ms, l_ms, z_ms, w_2, l_2, z_2;
+      for (Transcription* t : {static_cast<Transcription*>(&ms), static_cast<Transcription*>(&doubled)}) {
+        t->set_initial_state(s.x0, s.problem.us);
+        t->initial_guess(s.controller.initial_guess, nullptr, t == &ms ? w_ms : w_2);
+      }
+      const Vector w0 = w_2;
+      SqpSolver sqp_ms(ms, options), sqp_2(doubled, options);
+      ASSERT_EQ(sqp_ms.solve(w_ms, l_ms, z_ms).status, SolveStatus::Solved);
+      const SqpResult r = sqp_2.solve(w_2, l_2, z_2);
+      ASSERT_EQ(r.status, SolveStatus::Solved) << r.message;
+      EXPECT_LT(scaled_difference(doubled, w_2, w_ms), kAgree);
+      // The doubled rows' multipliers are half multiple shooting's (the rate rows' the same).
+      Vector halved = l_ms;
+      for (int k = 0; k < doubled.horizon(); ++k) halved.segment(doubled.constraint_offset(k), doubled.nx()) *= 0.5;
+      const double lscale = std::max(1.0, halved.cwiseAbs().maxCoeff());
+      EXPECT_LT((l_2 - halved).cwiseAbs().maxCoeff() / lscale, kAgree);
+      // And IPOPT on the doubled NLP.
+      IpoptSolver ipopt(IpoptOptions{.tolerance = 1e-10, .max_iterations = 300, .bound_relax_factor = 0.0});
+      const NlpResult ri = ipopt.solve(doubled, w0);
+      ASSERT_EQ(ri.status, SolveStatus::Solved) << ri.message;
+      EXPECT_LT(scaled_difference(doubled, w_2, ri.w), kAgree);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace nmpc
