@@ -266,17 +266,28 @@ bool CondensedIpm::factor_active_set() {
     const double p = L[j * (n + 1)];
     if (!(p * p > 1e-14 * hmax)) return false;
   }
+  // Row i of X = L^{-1} is column i of J, contiguous: from L X = I,
+  //   X(i, c) = -dinv_i sum_{m < i} L(i, m) X(m, c)  (c < i),   X(i, i) = dinv_i,
+  // where X(m, c) = 0 for c > m. Four rows m at a time: each pass over J's column i reads four
+  // finished columns and stores once (the column-by-column forward substitution stored after
+  // every multiply-add, in loops of ~n/3 entries).
   double* J = as_j0_.data();
-  double* x = as_dv_.data();
   std::fill(J, J + n * n, 0.0);
-  for (Index j = 0; j < n; ++j) {
-    std::fill(x + j, x + n, 0.0);
-    x[j] = 1.0;
-    for (Index l = j; l < n; ++l) {
-      const double xl = x[l] *= dinv[l];
-      axpy(n - l - 1, -xl, L + l * n + l + 1, x + l + 1);
+  for (Index i = 0; i < n; ++i) {
+    double* y = J + i * n;
+    Index m = 0;
+    for (; m + 4 <= i; m += 4) {
+      const double l0 = L[i + m * n], l1 = L[i + (m + 1) * n], l2 = L[i + (m + 2) * n], l3 = L[i + (m + 3) * n];
+      const double* j0 = J + m * n;
+      const double* j1 = j0 + n;
+      const double* j2 = j1 + n;
+      const double* j3 = j2 + n;
+      for (Index c = 0; c <= m + 3; ++c) y[c] += (l0 * j0[c] + l1 * j1[c]) + (l2 * j2[c] + l3 * j3[c]);
     }
-    for (Index i = j; i < n; ++i) J[j + i * n] = x[i];  // J = (L^{-1})'
+    for (; m < i; ++m) axpy(m + 1, L[i + m * n], J + m * n, y);
+    const double d = dinv[i];
+    for (Index c = 0; c < i; ++c) y[c] *= -d;
+    y[i] = d;
   }
   const double* GT = g_rows_t_.data();
   for (Index r = 0; r < nr_; ++r) {
