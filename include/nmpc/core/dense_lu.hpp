@@ -1,8 +1,10 @@
 // DenseLu: LU with partial pivoting of a small square matrix at run-time size, in place, with
 // no allocation after resize(): P K = L U (row pivots by largest magnitude, as
-// Eigen::PartialPivLU). For the SQP's per-interval eliminations (8 x 8 to 12 x 12 with a few
-// right-hand sides), where Eigen's blocked LU and its level-3 triangular solver cost several
-// times their arithmetic. A zero pivot is kept (the solves then give non-finite values, which
+// Eigen::PartialPivLU). For the SQP's per-interval eliminations (collocation's J_cc, 6 x 6 for
+// VdP, 9 x 9 for the CSTR, with a few right-hand sides), where Eigen's blocked LU and its level-3
+// triangular solver cost several times their arithmetic. Up to 12 x 12 the kernels run at a
+// compile-time size, unrolled (session 15: collocation closed loops with our SQP, VdP 25.84 ->
+// 24.22 M instructions, CSTR 236.1 -> 218.5 M, the same bits). A zero pivot is kept (the solves then give non-finite values, which
 // the caller's finiteness checks see), as Eigen does.
 #pragma once
 
@@ -11,6 +13,12 @@
 #include <cmath>
 #include <utility>
 #include <vector>
+
+#if defined(__GNUC__) && !defined(__clang__)
+#define NMPC_LU_UNROLL _Pragma("GCC unroll 12")
+#else
+#define NMPC_LU_UNROLL
+#endif
 
 namespace nmpc {
 
@@ -26,80 +34,131 @@ class DenseLu {
   /// Factors k (n x n, n = size()).
   template <class M>
   void compute(const M& k) {
-    const Index n = n_;
     lu_ = k;
-    double* a = lu_.data();
-    for (Index c = 0; c < n; ++c) {
-      double* col = a + c * n;
-      Index p = c;
-      for (Index i = c + 1; i < n; ++i)
-        if (std::abs(col[i]) > std::abs(col[p])) p = i;
-      perm_[static_cast<std::size_t>(c)] = p;
-      if (p != c)
-        for (Index j = 0; j < n; ++j) std::swap(a[c + j * n], a[p + j * n]);
-      const double d = col[c];
-      if (d != 0.0) {
-        const double inv = 1.0 / d;
-        for (Index i = c + 1; i < n; ++i) col[i] *= inv;
-      }
-      for (Index j = c + 1; j < n; ++j) {  // the trailing columns: axpys down contiguous columns
-        double* cj = a + j * n;
-        const double f = cj[c];
-        if (f == 0.0) continue;
-        for (Index i = c + 1; i < n; ++i) cj[i] -= f * col[i];
-      }
-    }
+    dispatch([&](auto n) { factor(n, lu_.data(), perm_.data()); });
   }
 
   /// b <- K^{-1} b for b with size() rows (any number of columns, column-major storage).
   template <class M>
   void solve_in_place(M& b) const {
-    const Index n = n_;
-    const double* a = lu_.data();
-    for (Index r = 0; r < b.cols(); ++r) {
-      double* x = &b.coeffRef(0, r);
-      for (Index c = 0; c < n; ++c) {
-        const Index p = perm_[static_cast<std::size_t>(c)];
-        if (p != c) std::swap(x[c], x[p]);
-      }
-      for (Index c = 0; c < n; ++c) {  // L (unit lower)
-        const double xc = x[c];
-        const double* col = a + c * n;
-        for (Index i = c + 1; i < n; ++i) x[i] -= col[i] * xc;
-      }
-      for (Index c = n - 1; c >= 0; --c) {  // U
-        const double* col = a + c * n;
-        const double xc = x[c] / col[c];
-        x[c] = xc;
-        for (Index i = 0; i < c; ++i) x[i] -= col[i] * xc;
-      }
-    }
+    if (n_ == 0) return;
+    dispatch([&](auto n) {
+      for (Index r = 0; r < b.cols(); ++r) solve(n, lu_.data(), perm_.data(), &b.coeffRef(0, r));
+    });
   }
 
   /// x <- K^{-T} x: U' y = x, L' z = y, x = P' z.
   template <class V>
   void solve_transposed_in_place(V& x) const {
-    const Index n = n_;
-    const double* a = lu_.data();
+    if (n_ == 0) return;
+    dispatch([&](auto n) { solve_transposed(n, lu_.data(), perm_.data(), &x[0]); });
+  }
+
+ private:
+  // The kernels take the size as a compile-time constant (Fixed<N>) up to kFixedMax, where their
+  // loops have constant trip counts and unroll, or at run time (an Index) above: one text of
+  // each, the same operations in the same order, so both give the same bits.
+  template <int N>
+  struct Fixed {
+    constexpr operator Index() const { return N; }  // NOLINT: used as the size
+  };
+  static constexpr int kFixedMax = 12;
+
+  template <int N = 1, class F>
+  void dispatch(F&& f) const {
+    if constexpr (N > kFixedMax) {
+      f(n_);
+    } else {
+      if (n_ == N) {
+        f(Fixed<N>{});
+        return;
+      }
+      dispatch<N + 1>(std::forward<F>(f));
+    }
+  }
+
+  template <class S>
+  static void factor(S size, double* a, Index* perm) {
+    const Index n = size;
+    NMPC_LU_UNROLL
+    for (Index c = 0; c < n; ++c) {
+      double* col = a + c * n;
+      Index p = c;
+      NMPC_LU_UNROLL
+      for (Index i = c + 1; i < n; ++i)
+        if (std::abs(col[i]) > std::abs(col[p])) p = i;
+      perm[c] = p;
+      if (p != c)
+        NMPC_LU_UNROLL
+        for (Index j = 0; j < n; ++j) std::swap(a[c + j * n], a[p + j * n]);
+      const double d = col[c];
+      if (d != 0.0) {
+        const double inv = 1.0 / d;
+        NMPC_LU_UNROLL
+        for (Index i = c + 1; i < n; ++i) col[i] *= inv;
+      }
+      NMPC_LU_UNROLL
+      for (Index j = c + 1; j < n; ++j) {  // the trailing columns: axpys down contiguous columns
+        double* cj = a + j * n;
+        const double f = cj[c];
+        if (f == 0.0) continue;
+        NMPC_LU_UNROLL
+        for (Index i = c + 1; i < n; ++i) cj[i] -= f * col[i];
+      }
+    }
+  }
+
+  template <class S>
+  static void solve(S size, const double* a, const Index* perm, double* x) {
+    const Index n = size;
+    NMPC_LU_UNROLL
+    for (Index c = 0; c < n; ++c) {
+      const Index p = perm[c];
+      if (p != c) std::swap(x[c], x[p]);
+    }
+    NMPC_LU_UNROLL
+    for (Index c = 0; c < n; ++c) {  // L (unit lower)
+      const double xc = x[c];
+      const double* col = a + c * n;
+      NMPC_LU_UNROLL
+      for (Index i = c + 1; i < n; ++i) x[i] -= col[i] * xc;
+    }
+    NMPC_LU_UNROLL
+    for (Index c = n - 1; c >= 0; --c) {  // U
+      const double* col = a + c * n;
+      const double xc = x[c] / col[c];
+      x[c] = xc;
+      NMPC_LU_UNROLL
+      for (Index i = 0; i < c; ++i) x[i] -= col[i] * xc;
+    }
+  }
+
+  template <class S>
+  static void solve_transposed(S size, const double* a, const Index* perm, double* x) {
+    const Index n = size;
+    NMPC_LU_UNROLL
     for (Index c = 0; c < n; ++c) {
       const double* col = a + c * n;
       double s = x[c];
+      NMPC_LU_UNROLL
       for (Index i = 0; i < c; ++i) s -= col[i] * x[i];
       x[c] = s / col[c];
     }
+    NMPC_LU_UNROLL
     for (Index c = n - 1; c >= 0; --c) {
       const double* col = a + c * n;
       double s = x[c];
+      NMPC_LU_UNROLL
       for (Index i = c + 1; i < n; ++i) s -= col[i] * x[i];
       x[c] = s;
     }
+    NMPC_LU_UNROLL
     for (Index c = n - 1; c >= 0; --c) {
-      const Index p = perm_[static_cast<std::size_t>(c)];
+      const Index p = perm[c];
       if (p != c) std::swap(x[c], x[p]);
     }
   }
 
- private:
   Index n_ = 0;
   Matrix lu_;
   std::vector<Index> perm_;
