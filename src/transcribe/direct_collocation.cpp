@@ -21,6 +21,21 @@ DirectCollocation::DirectCollocation(const OcpProblem& problem, const DirectColl
   H_.resize(nx_ + nu_, nx_ + nu_);
   for (int j = 1; j <= scheme_.d; ++j) hess_vars_.push_back(point_and_control(local_point(j)));
   finish_setup();
+  // The dynamics Jacobian's constant entries, written once (as finish_setup writes the linear
+  // rows'): -C(r, j) I on the points other than x_kj, and the continuity rows
+  // x_{k+1} - sum_r D_r x_kr. eval_dynamics_jacobian writes the model's entries only.
+  const int d = scheme_.d;
+  for (int k = 0; k < N_; ++k) {
+    MatrixMap J = dynamics_jacobian_mut(k);
+    for (int j = 1; j <= d; ++j)
+      for (int i = 0; i < nx_; ++i)
+        for (int r = 0; r <= d; ++r)
+          if (r != j) J((j - 1) * nx_ + i, local_point(r) + i) = -scheme_.C(r, j);
+    for (int i = 0; i < nx_; ++i) {
+      J(d * nx_ + i, local_next_state() + i) = 1.0;
+      for (int r = 0; r <= d; ++r) J(d * nx_ + i, local_point(r) + i) = -scheme_.D[r];
+    }
+  }
 }
 
 double DirectCollocation::cost_weight(int j) const {
@@ -73,18 +88,13 @@ bool DirectCollocation::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMa
   for (int j = 1; j <= d; ++j) {
     ok = problem_.model->jacobian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
                                   f_, J_) && ok;
+    // The model's entries; the constant ones were written at construction.
     const int row0 = (j - 1) * nx_;
-    for (int i = 0; i < nx_; ++i) {
-      for (int c = 0; c < nx_; ++c) J(row0 + i, local_point(j) + c) = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
-      for (int c = 0; c < nu_; ++c) J(row0 + i, local_control() + c) = h * J_(i, nx_ + c);
-      for (int r = 0; r <= d; ++r)
-        if (r != j) J(row0 + i, local_point(r) + i) = -scheme_.C(r, j);
-    }
-  }
-  const int row0 = d * nx_;
-  for (int i = 0; i < nx_; ++i) {
-    J(row0 + i, local_next_state() + i) = 1.0;
-    for (int r = 0; r <= d; ++r) J(row0 + i, local_point(r) + i) = -scheme_.D[r];
+    const Index point = local_point(j), control = local_control();
+    for (int c = 0; c < nx_; ++c)
+      for (int i = 0; i < nx_; ++i) J(row0 + i, point + c) = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
+    for (int c = 0; c < nu_; ++c)
+      for (int i = 0; i < nx_; ++i) J(row0 + i, control + c) = h * J_(i, nx_ + c);
   }
   return ok;
 }

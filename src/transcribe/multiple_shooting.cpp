@@ -10,6 +10,9 @@ MultipleShooting::MultipleShooting(const OcpProblem& problem, const MultipleShoo
   J_.resize(nx_, nx_ + nu_);
   H_.resize(nx_ + nu_, nx_ + nu_);
   finish_setup();
+  // The defect's -I on x_{k+1}, written once (eval_dynamics_jacobian writes dPhi/dx, dPhi/du).
+  for (int k = 0; k < N_; ++k)
+    for (int r = 0; r < nx_; ++r) dynamics_jacobian_mut(k)(r, local_next_state() + r) = -1.0;
 }
 
 void MultipleShooting::dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const {
@@ -32,7 +35,6 @@ bool MultipleShooting::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap
                                                w.segment(control_offset(k), nu_), problem_.Ts,
                                                options_.rk4_steps, phi_, J_);
   J.leftCols(nx_ + nu_) = J_;
-  for (int r = 0; r < nx_; ++r) J(r, local_next_state() + r) = -1.0;
   return ok;
 }
 
