@@ -88,23 +88,13 @@ void SqpSolver::build_qp(const Vector& w) {
       Hz_ = Hy;
       gz_ = grad_.segment(so, ns_);
     } else {
-      // T = [I 0; E_c; 0 I] and t = [0; e_c; 0] (rows x, c, v): only H_y's c columns multiply,
-      //   H_y [T, t] = H_y[:, c] [E_c, e_c] + [H_y[:, x], H_y[:, v], 0],
-      //   H_z = (H_y T)[(x, v), :] + E_c' (H_y T)[c, :],   g_z = g[(x, v)] + E_c' g[c]
-      // with g = grad_y + H_y t: a third of the products' arithmetic, in two of them. Coefficient-
-      // based products: at these sizes (9 x 6 by 6 x 4 for VdP) Eigen's blocked kernel costs
-      // several times the arithmetic.
-      const auto Ec = E_.topLeftCorner(nc_, nz_);
-      HT_.noalias() = Hy.middleCols(nx_, nc_).lazyProduct(E_.topRows(nc_));  // ns x (nz + 1)
-      HT_.leftCols(nx_) += Hy.leftCols(nx_);
-      HT_.middleCols(nx_, nv_) += Hy.rightCols(nv_);
-      gy_ = grad_.segment(so, ns_) + HT_.col(nz_);
-      Hz_.topRows(nx_) = HT_.topLeftCorner(nx_, nz_);
-      Hz_.bottomRows(nv_) = HT_.block(nx_ + nc_, 0, nv_, nz_);
-      Hz_.noalias() += Ec.transpose().lazyProduct(HT_.block(nx_, 0, nc_, nz_));
-      gz_.head(nx_) = gy_.head(nx_);
-      gz_.tail(nv_) = gy_.tail(nv_);
-      gz_.noalias() += Ec.transpose() * gy_.segment(nx_, nc_);
+      gy_ = grad_.segment(so, ns_);
+      gy_.noalias() += Hy * t_[k];
+      // Coefficient-based products: at these sizes (9 x 9 by 9 x 3 for VdP) Eigen's blocked
+      // kernel costs several times the arithmetic.
+      HT_.noalias() = Hy.lazyProduct(T_[k]);
+      Hz_.noalias() = T_[k].transpose().lazyProduct(HT_);
+      gz_.noalias() = T_[k].transpose() * gy_;
     }
     clip(Hz_, V_z_, work_z_);
     qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);

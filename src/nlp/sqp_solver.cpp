@@ -249,7 +249,7 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   t_.assign(N_, Vector::Zero(ns_));
   K_.setZero(nd_, nd_);
   E_.setZero(nd_, nz_ + 1);
-  HT_.setZero(ns_, nz_ + 1);  // H_y [T, t]
+  HT_.setZero(ns_, nz_);
   Hz_.setZero(nz_, nz_);
   Hn_.setZero(nx_, nx_);
   gy_.setZero(ns_);
