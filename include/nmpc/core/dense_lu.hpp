@@ -4,8 +4,8 @@
 // VdP, 9 x 9 for the CSTR, with a few right-hand sides), where Eigen's blocked LU and its level-3
 // triangular solver cost several times their arithmetic. Up to 12 x 12 the kernels run at a
 // compile-time size, unrolled (session 15: collocation closed loops with our SQP, VdP 25.84 ->
-// 24.22 M instructions, CSTR 236.1 -> 218.5 M, the same bits). A zero pivot is kept (the solves then give non-finite values, which
-// the caller's finiteness checks see), as Eigen does.
+// 24.22 M instructions, CSTR 236.1 -> 218.5 M, the same bits). A zero pivot is kept (the solves
+// then give non-finite values, which the caller's finiteness checks see), as Eigen does.
 #pragma once
 
 #include "nmpc/core/types.hpp"
@@ -88,9 +88,10 @@ class DenseLu {
       for (Index i = c + 1; i < n; ++i)
         if (std::abs(col[i]) > std::abs(col[p])) p = i;
       perm[c] = p;
-      if (p != c)
+      if (p != c) {
         NMPC_LU_UNROLL
         for (Index j = 0; j < n; ++j) std::swap(a[c + j * n], a[p + j * n]);
+      }
       const double d = col[c];
       if (d != 0.0) {
         const double inv = 1.0 / d;
@@ -165,3 +166,5 @@ class DenseLu {
 };
 
 }  // namespace nmpc
+
+#undef NMPC_LU_UNROLL
