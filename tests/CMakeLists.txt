@@ -10,7 +10,8 @@ function(nmpc_add_test_tree name label)
   add_executable(${name} ${sources})
   target_link_libraries(${name} PRIVATE nmpc GTest::gtest_main PkgConfig::IPOPT nlohmann_json::nlohmann_json)
   add_dependencies(${name} nmpc_cli)
-  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  # src/ too: the unit tests of internal kernels (src/qp/detail) include their headers.
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
   target_compile_definitions(${name} PRIVATE NMPC_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     NMPC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NMPC_CLI="$<TARGET_FILE:nmpc_cli>")
   nmpc_set_warnings(${name})

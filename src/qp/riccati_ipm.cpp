@@ -132,6 +132,16 @@ inline double nanmax(double a, double b) { return (b > a || b != b) ? b : a; }
 
 Index round4(Index n) { return (n + 3) / 4 * 4; }
 
+// The general kernel's factorization takes the AVX2 kernels (where the CPU has them) from the
+// sizes at which it would otherwise take Eigen's blocked products: the partial Cholesky and the
+// general rows' update from nz = kEigenBlock on, the Riccati products when nx_next is that large too.
+inline bool avx2_factor(const detail::RiccatiStage& s) {
+  return s.kind == 0 && s.nz >= kEigenBlock && detail::avx2::available();
+}
+inline bool avx2_products(const detail::RiccatiStage& s) {
+  return avx2_factor(s) && s.nx1 >= kEigenBlock;
+}
+
 }  // namespace
 
 // The size-specialized stage kernels. Sizes come from StageSizes<S>; everything else from the
@@ -243,7 +253,14 @@ struct RiccatiIpmKernels {
     }
     NMPC_UNROLL
     for (Index i = 0; i < s.nb; ++i) M[s.idxb[i] * (nz + 1)] += w[i];
-    if (ng > 0) {
+    const bool wide = S::nx < 0 && avx2_factor(s);
+    if (ng > 0 && wide) {
+      // GW' = [D C]' diag(w) (nz x ng), so that M += GW' [D C] has no transposed operand.
+      for (Index r = 0; r < ng; ++r) {
+        for (Index j = 0; j < nz; ++j) s.GW[j + r * nz] = w[s.nb + r] * s.DC[r + j * ng];
+      }
+      detail::avx2::gemm(nz, nz, ng, 1.0, s.GW, nz, s.DC, 1, ng, M, nz, true);
+    } else if (ng > 0) {
       for (Index j = 0; j < nz; ++j) {
         for (Index r = 0; r < ng; ++r) s.GW[r + j * ng] = w[s.nb + r] * s.DC[r + j * ng];
       }
@@ -252,7 +269,13 @@ struct RiccatiIpmKernels {
     if (k < N) {
       const Stage& n1 = q.st_[static_cast<std::size_t>(k + 1)];
       const Index nx1 = n.nx1;
-      if (S::nx < 0 && nx1 >= kEigenBlock) {
+      if (S::nx < 0 && avx2_products(s)) {
+        // PBA holds [B A]' P_next (nz x nx1) here: both products are then a column-major matrix
+        // times broadcast entries (the kernels' one form), M's lower triangle updated in place.
+        std::fill(s.PBA, s.PBA + nz * nx1, 0.0);
+        detail::avx2::gemm(nz, nx1, nx1, 1.0, s.BAt, nz, fac_P(n1), 1, n1.nz, s.PBA, nz, false);
+        detail::avx2::gemm(nz, nz, nx1, 1.0, s.PBA, nz, s.BA, 1, nx1, M, nz, true);
+      } else if (S::nx < 0 && nx1 >= kEigenBlock) {
         // Past the small sizes: Eigen's blocked, vectorized products in place (no temporaries:
         // noalias, and a triangular destination for the symmetric update).
         using Stride = Eigen::OuterStride<>;
@@ -277,8 +300,8 @@ struct RiccatiIpmKernels {
       NMPC_UNROLL
       for (Index i = j; i < nz; ++i) F[i + j * nz] = M[i + j * nz];
     }
-    if (!sd::potrf_lower(nz, n.nu, F, nz) &&
-        !regularized_potrf(nz, n.nu, M, nz, F, nz, reg0, reg_max, reg_used)) {
+    const bool factored = wide ? detail::avx2::potrf_lower(nz, n.nu, F, nz) : sd::potrf_lower(nz, n.nu, F, nz);
+    if (!factored && !regularized_potrf(nz, n.nu, M, nz, F, nz, reg0, reg_max, reg_used)) {
       return false;
     }
     double* P = s.F + (n.nx > 0 ? n.nu * nz + n.nu : 0);
@@ -500,7 +523,7 @@ void RiccatiIpm::setup(const OcpQpDims& dims) {
     og += s.ni;
     const Index nz2 = round4(s.nz * s.nz), nbz = round4(s.nx1 * s.nz), ngz = round4(s.ng * s.nz);
     const Index np0 = k == 0 && !dims.x0_fixed ? round4(s.nx * s.nx) : 0;
-    om += 4 * nz2 + 2 * nbz + 2 * ngz + np0;  // H H0 M F | BA PBA | DC GW | P0
+    om += 4 * nz2 + 3 * nbz + 2 * ngz + np0;  // H H0 M F | BA PBA BAt | DC GW | P0
     oidx += s.nb;
   }
   nz_all_ = oz;
@@ -542,7 +565,8 @@ void RiccatiIpm::bind() {
     s.F = m + 3 * nz2;
     s.BA = m + 4 * nz2;
     s.PBA = s.BA + nbz;
-    s.DC = s.PBA + nbz;
+    s.BAt = s.PBA + nbz;
+    s.DC = s.BAt + nbz;
     s.GW = s.DC + ngz;
     s.P0 = s.GW + ngz;
     s.idxb = idx_.data() + oidx;
@@ -651,6 +675,10 @@ void RiccatiIpm::load_data(const OcpQp& qp) {
       for (Index j = 0; j < nx; ++j)
         for (Index i = 0; i < nx1; ++i) s.BA[i + (nu + j) * nx1] = qp.A[ku](i, j);
       for (Index i = 0; i < nx1; ++i) b_[s.op + i] = qp.b[ku][i];
+      if (avx2_products(s)) {
+        for (Index j = 0; j < nz; ++j)
+          for (Index i = 0; i < nx1; ++i) s.BAt[j + i * nz] = s.BA[i + j * nx1];
+      }
     }
     if (s.ng > 0) {
       const Index ng = s.ng;

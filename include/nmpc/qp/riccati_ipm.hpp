@@ -175,11 +175,13 @@ struct RiccatiStage {
   Index og = 0;   // offset into the inequality-row arrays (ni)
   Index om = 0;   // offset of the stage's matrices in the block
   // Stage data on z, contiguous (per solve): H = [R S; S' Q], H0 its lower triangle with Q
-  // symmetrized, BA = [B A] (nx1 x nz), DC = [D C] (ng x nz).
-  double *H = nullptr, *H0 = nullptr, *BA = nullptr, *DC = nullptr;
+  // symmetrized, BA = [B A] (nx1 x nz), DC = [D C] (ng x nz), and BAt = [B A]' (nz x nx1; only
+  // for the stages whose factorization takes the AVX2 kernels).
+  double *H = nullptr, *H0 = nullptr, *BA = nullptr, *DC = nullptr, *BAt = nullptr;
   // Riccati factorization: M = [Rt St'; St Qt] + [B A]' P_next [B A] (lower), its partial
   // Cholesky F = [L; St' L^{-T}] with P in the trailing block (mirrored to full), scratch
-  // PBA = P_next [B A] and GW = diag(w_g) [D C], and P0 = chol(P_0) (stage 0, free x_0 only).
+  // PBA = P_next [B A] and GW = diag(w_g) [D C] (their transposes with the AVX2 kernels), and
+  // P0 = chol(P_0) (stage 0, free x_0 only).
   double *M = nullptr, *F = nullptr, *PBA = nullptr, *GW = nullptr, *P0 = nullptr;
   Index* idxb = nullptr;  // nb: box row i bounds z[idxb[i]] ([idxbu; nu + idxbx])
 };

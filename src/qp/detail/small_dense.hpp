@@ -11,6 +11,7 @@
 #pragma once
 
 #include "nmpc/core/types.hpp"
+#include "qp/detail/avx2_kernels.hpp"
 
 #include <cmath>
 #include <limits>
@@ -23,18 +24,27 @@
 
 namespace nmpc::detail::small {
 
-/// From this many entries of A on, gemv_n / gemv_t hand the product to Eigen's vectorized GEMV
-/// (the plain loops below are scalar at -O2; at stage sizes of 2..6 they are faster).
+/// From this many entries of A on, gemv_n / gemv_t hand the product to a vectorized GEMV: the
+/// AVX2 kernel where the CPU has it, else Eigen's (the plain loops below are scalar at -O2; at
+/// stage sizes of 2..6 they are faster).
 constexpr Index kEigenGemv = 128;
 
-// The Eigen paths, out of line so that the small kernels stay small enough to inline.
+// The vectorized paths, out of line so that the small kernels stay small enough to inline.
 [[gnu::noinline]] inline void gemv_n_eigen(Index m, Index n, double alpha, const double* A,
                                            Index lda, const double* x, double* y) {
+  if (avx2::available()) {
+    avx2::gemv_n(m, n, alpha, A, lda, x, y);
+    return;
+  }
   const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
   Eigen::Map<Vector>(y, m).noalias() += alpha * (a * Eigen::Map<const Vector>(x, n));
 }
 [[gnu::noinline]] inline void gemv_t_eigen(Index m, Index n, double alpha, const double* A,
                                            Index lda, const double* x, double* y) {
+  if (avx2::available()) {
+    avx2::gemv_t(m, n, alpha, A, lda, x, y);
+    return;
+  }
   const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> a(A, m, n, Eigen::OuterStride<>(lda));
   Eigen::Map<Vector>(y, n).noalias() += alpha * (a.transpose() * Eigen::Map<const Vector>(x, m));
 }

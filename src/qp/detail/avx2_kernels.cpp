@@ -1,0 +1,285 @@
+#include "qp/detail/avx2_kernels.hpp"
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
+#define NMPC_AVX2_KERNELS 1
+#include <immintrin.h>
+#else
+#define NMPC_AVX2_KERNELS 0
+#endif
+
+namespace nmpc::detail::avx2 {
+
+#if NMPC_AVX2_KERNELS
+
+namespace {
+
+bool detect() {
+  const char* off = std::getenv("NMPC_DISABLE_AVX2");
+  if (off != nullptr && off[0] != '\0' && !(off[0] == '0' && off[1] == '\0')) return false;
+  __builtin_cpu_init();  // this runs during static initialization
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+}
+
+const bool kSupported = detect();
+std::atomic<bool> g_enabled{kSupported};
+
+#define NMPC_AVX2 __attribute__((target("avx2,fma")))
+#define NMPC_AVX2_INLINE __attribute__((target("avx2,fma"), always_inline)) inline
+// The loops over a block's registers must unroll completely (GCC at -O2 does not by itself), or
+// the accumulators live in memory.
+#if defined(__clang__)
+#define NMPC_REGS _Pragma("unroll")
+#else
+#define NMPC_REGS _Pragma("GCC unroll 8")
+#endif
+
+// The lanes of rows r0 .. r0 + 3 that are below m and at least lo.
+NMPC_AVX2_INLINE __m256i row_mask(Index r0, Index m, Index lo) {
+  const __m256i idx = _mm256_add_epi64(_mm256_set1_epi64x(r0), _mm256_set_epi64x(3, 2, 1, 0));
+  const __m256i below_m = _mm256_cmpgt_epi64(_mm256_set1_epi64x(m), idx);
+  const __m256i from_lo = _mm256_cmpgt_epi64(idx, _mm256_set1_epi64x(lo - 1));
+  return _mm256_and_si256(below_m, from_lo);
+}
+
+// acc = A(rows, 0:k) B(0:k, cols) for MV x 4 rows and NR columns: MV * NR accumulators in
+// registers, A's column entries loaded as vectors, B's entries broadcast. Masked: A's rows past
+// the matrix are not read (amask).
+template <int MV, int NR, bool Masked>
+NMPC_AVX2_INLINE void block(Index k, const double* A, Index lda, const double* B, Index rs, Index cs,
+                            const __m256i* amask, __m256d (&acc)[MV][NR]) {
+  NMPC_REGS
+  for (int v = 0; v < MV; ++v) {
+    NMPC_REGS
+    for (int c = 0; c < NR; ++c) acc[v][c] = _mm256_setzero_pd();
+  }
+  for (Index l = 0; l < k; ++l) {
+    const double* a = A + l * lda;
+    const double* b = B + l * rs;
+    __m256d av[MV];
+    NMPC_REGS
+    for (int v = 0; v < MV; ++v) {
+      av[v] = Masked ? _mm256_maskload_pd(a + 4 * v, amask[v]) : _mm256_loadu_pd(a + 4 * v);
+    }
+    NMPC_REGS
+    for (int c = 0; c < NR; ++c) {
+      const __m256d bc = _mm256_broadcast_sd(b + c * cs);
+      NMPC_REGS
+      for (int v = 0; v < MV; ++v) acc[v][c] = _mm256_fmadd_pd(av[v], bc, acc[v][c]);
+    }
+  }
+}
+
+// C(rows i0.., cols j0..) += alpha acc, only rows below m (and with `lower` at least the column).
+template <int MV, int NR>
+NMPC_AVX2_INLINE void add_block(const __m256d (&acc)[MV][NR], double alpha, double* C, Index ldc,
+                                Index i0, Index j0, Index m, bool lower, bool masked) {
+  const __m256d al = _mm256_set1_pd(alpha);
+  NMPC_REGS
+  for (int c = 0; c < NR; ++c) {
+    NMPC_REGS
+    for (int v = 0; v < MV; ++v) {
+      const Index r0 = i0 + 4 * v;
+      double* p = C + r0 + (j0 + c) * ldc;
+      if (masked) {
+        const __m256i mk = row_mask(r0, m, lower ? j0 + c : 0);
+        _mm256_maskstore_pd(p, mk, _mm256_fmadd_pd(al, acc[v][c], _mm256_maskload_pd(p, mk)));
+      } else {
+        _mm256_storeu_pd(p, _mm256_fmadd_pd(al, acc[v][c], _mm256_loadu_pd(p)));
+      }
+    }
+  }
+}
+
+// Columns j0 .. j0 + NR - 1 of C += alpha A B, row block by row block (8 rows, the last one
+// masked); with `lower` from row j0 on.
+template <int NR>
+NMPC_AVX2 void column_block(Index m, Index k, double alpha, const double* A, Index lda,
+                            const double* B, Index rs, Index cs, double* C, Index ldc, Index j0,
+                            bool lower) {
+  const double* b = B + j0 * cs;
+  for (Index i0 = lower ? j0 : 0; i0 < m; i0 += 8) {
+    const Index rows = m - i0;
+    const bool diagonal = lower && i0 < j0 + NR;  // the block holds entries above the diagonal
+    const double* a = A + i0;
+    if (rows >= 8) {
+      __m256d acc[2][NR];
+      block<2, NR, false>(k, a, lda, b, rs, cs, nullptr, acc);
+      add_block<2, NR>(acc, alpha, C, ldc, i0, j0, m, lower, diagonal);
+    } else if (rows > 4) {
+      const __m256i mk[2] = {_mm256_set1_epi64x(-1), row_mask(i0 + 4, m, 0)};
+      __m256d acc[2][NR];
+      block<2, NR, true>(k, a, lda, b, rs, cs, mk, acc);
+      add_block<2, NR>(acc, alpha, C, ldc, i0, j0, m, lower, true);
+    } else {
+      const __m256i mk[1] = {row_mask(i0, m, 0)};
+      __m256d acc[1][NR];
+      block<1, NR, true>(k, a, lda, b, rs, cs, mk, acc);
+      add_block<1, NR>(acc, alpha, C, ldc, i0, j0, m, lower, true);
+    }
+  }
+}
+
+// Sum of the four lanes of each of a, b, c, d: [sum a, sum b, sum c, sum d].
+NMPC_AVX2_INLINE __m256d hsum4(__m256d a, __m256d b, __m256d c, __m256d d) {
+  const __m256d ab = _mm256_hadd_pd(a, b);  // [a0+a1, b0+b1, a2+a3, b2+b3]
+  const __m256d cd = _mm256_hadd_pd(c, d);
+  return _mm256_add_pd(_mm256_permute2f128_pd(ab, cd, 0x20), _mm256_permute2f128_pd(ab, cd, 0x31));
+}
+
+NMPC_AVX2_INLINE double hsum1(__m256d a) {
+  const __m128d s = _mm_add_pd(_mm256_castpd256_pd128(a), _mm256_extractf128_pd(a, 1));
+  return _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)));
+}
+
+// x[i] -= a[i] * s for i in [from, m) (the rows of one column; the last vector masked).
+NMPC_AVX2_INLINE void axpy_rows(Index from, Index m, double s, const double* a, double* x) {
+  const __m256d sv = _mm256_set1_pd(s);
+  Index i = from;
+  for (; i + 4 <= m; i += 4) {
+    _mm256_storeu_pd(x + i, _mm256_fnmadd_pd(_mm256_loadu_pd(a + i), sv, _mm256_loadu_pd(x + i)));
+  }
+  if (i < m) {
+    const __m256i mk = row_mask(i, m, 0);
+    _mm256_maskstore_pd(x + i, mk, _mm256_fnmadd_pd(_mm256_maskload_pd(a + i, mk), sv,
+                                                    _mm256_maskload_pd(x + i, mk)));
+  }
+}
+
+}  // namespace
+
+bool available() { return g_enabled.load(std::memory_order_relaxed); }
+bool set_enabled(bool on) {
+  g_enabled.store(on && kSupported, std::memory_order_relaxed);
+  return available();
+}
+
+NMPC_AVX2 void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda,
+                    const double* B, Index rs, Index cs, double* C, Index ldc, bool lower) {
+  Index j0 = 0;
+  for (; j0 + 4 <= n; j0 += 4) column_block<4>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower);
+  switch (n - j0) {
+    case 3: column_block<3>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower); break;
+    case 2: column_block<2>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower); break;
+    case 1: column_block<1>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower); break;
+    default: break;
+  }
+}
+
+NMPC_AVX2 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
+                      double* y) {
+  // One column of the general product: y (m x 1) += alpha A x, x read with stride 1.
+  column_block<1>(m, n, alpha, A, lda, x, 1, 0, y, m, 0, false);
+}
+
+NMPC_AVX2 void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
+                      double* y) {
+  const Index mfull = m / 4 * 4;
+  const __m256i tail = row_mask(mfull, m, 0);
+  const __m256d al = _mm256_set1_pd(alpha);
+  Index j = 0;
+  for (; j + 4 <= n; j += 4) {
+    const double* a0 = A + j * lda;
+    const double* a1 = a0 + lda;
+    const double* a2 = a1 + lda;
+    const double* a3 = a2 + lda;
+    __m256d s0 = _mm256_setzero_pd(), s1 = s0, s2 = s0, s3 = s0;
+    for (Index i = 0; i < mfull; i += 4) {
+      const __m256d xv = _mm256_loadu_pd(x + i);
+      s0 = _mm256_fmadd_pd(_mm256_loadu_pd(a0 + i), xv, s0);
+      s1 = _mm256_fmadd_pd(_mm256_loadu_pd(a1 + i), xv, s1);
+      s2 = _mm256_fmadd_pd(_mm256_loadu_pd(a2 + i), xv, s2);
+      s3 = _mm256_fmadd_pd(_mm256_loadu_pd(a3 + i), xv, s3);
+    }
+    if (mfull < m) {
+      const __m256d xv = _mm256_maskload_pd(x + mfull, tail);
+      s0 = _mm256_fmadd_pd(_mm256_maskload_pd(a0 + mfull, tail), xv, s0);
+      s1 = _mm256_fmadd_pd(_mm256_maskload_pd(a1 + mfull, tail), xv, s1);
+      s2 = _mm256_fmadd_pd(_mm256_maskload_pd(a2 + mfull, tail), xv, s2);
+      s3 = _mm256_fmadd_pd(_mm256_maskload_pd(a3 + mfull, tail), xv, s3);
+    }
+    _mm256_storeu_pd(y + j, _mm256_fmadd_pd(al, hsum4(s0, s1, s2, s3), _mm256_loadu_pd(y + j)));
+  }
+  for (; j < n; ++j) {
+    const double* a = A + j * lda;
+    __m256d s = _mm256_setzero_pd();
+    for (Index i = 0; i < mfull; i += 4) s = _mm256_fmadd_pd(_mm256_loadu_pd(a + i), _mm256_loadu_pd(x + i), s);
+    if (mfull < m) {
+      s = _mm256_fmadd_pd(_mm256_maskload_pd(a + mfull, tail), _mm256_maskload_pd(x + mfull, tail), s);
+    }
+    y[j] += alpha * hsum1(s);
+  }
+}
+
+NMPC_AVX2 bool potrf_lower(Index n, Index nc, double* A, Index lda) {
+  // Right-looking on the first nc columns (each finished column updates the panel's later
+  // columns), then the trailing block's Schur complement in one product: A22 -= L21 L21'.
+  for (Index k = 0; k < nc; ++k) {
+    double* ak = A + k * lda;
+    double x = ak[k];
+    if (x <= 0.0) return false;
+    x = std::sqrt(x);
+    ak[k] = x;
+    const __m256d xv = _mm256_set1_pd(x);
+    Index i = k + 1;
+    for (; i + 4 <= n; i += 4) _mm256_storeu_pd(ak + i, _mm256_div_pd(_mm256_loadu_pd(ak + i), xv));
+    if (i < n) {
+      const __m256i mk = row_mask(i, n, 0);
+      _mm256_maskstore_pd(ak + i, mk, _mm256_div_pd(_mm256_maskload_pd(ak + i, mk), xv));
+    }
+    for (Index j = k + 1; j < nc; ++j) axpy_rows(j, n, ak[j], ak, A + j * lda);
+  }
+  if (nc < n) {
+    gemm(n - nc, n - nc, nc, -1.0, A + nc, lda, A + nc, lda, 1, A + nc + nc * lda, lda, true);
+  }
+  return true;
+}
+
+#else  // no AVX2 kernels on this target: available() is false and nothing calls the rest
+
+bool available() { return false; }
+bool set_enabled(bool) { return false; }
+
+void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda, const double* B,
+          Index rs, Index cs, double* C, Index ldc, bool lower) {
+  for (Index j = 0; j < n; ++j) {
+    for (Index i = lower ? j : 0; i < m; ++i) {
+      double s = 0.0;
+      for (Index l = 0; l < k; ++l) s += A[i + l * lda] * B[l * rs + j * cs];
+      C[i + j * ldc] += sign * s;
+    }
+  }
+}
+
+bool potrf_lower(Index n, Index nc, double* A, Index lda) {
+  for (Index k = 0; k < nc; ++k) {
+    double* ak = A + k * lda;
+    if (ak[k] <= 0.0) return false;
+    ak[k] = std::sqrt(ak[k]);
+    for (Index i = k + 1; i < n; ++i) ak[i] /= ak[k];
+    for (Index j = k + 1; j < nc; ++j) {
+      for (Index i = j; i < n; ++i) A[i + j * lda] -= ak[i] * ak[j];
+    }
+  }
+  if (nc < n) gemm(n - nc, n - nc, nc, -1.0, A + nc, lda, A + nc, lda, 1, A + nc + nc * lda, lda, true);
+  return true;
+}
+
+void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y) {
+  gemm(m, 1, n, alpha, A, lda, x, 1, 0, y, m, false);
+}
+
+void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y) {
+  for (Index j = 0; j < n; ++j) {
+    double s = 0.0;
+    for (Index i = 0; i < m; ++i) s += A[i + j * lda] * x[i];
+    y[j] += alpha * s;
+  }
+}
+
+#endif
+
+}  // namespace nmpc::detail::avx2

@@ -1,0 +1,43 @@
+// Dense kernels with AVX2 and FMA for the stage blocks past the small sizes (nx of 8 and more:
+// the chain of masses' 21 x 28 products), chosen at run time.
+//
+// The library is built for the baseline x86-64 instruction set (SSE2), which is what Eigen's
+// packets then use too: no fused multiply-add and two doubles per register. These kernels are
+// compiled for AVX2 + FMA function by function (a target attribute, not a build flag, so no
+// Eigen code and no ABI changes with the host) and called only when the CPU has both
+// (`available()`); everywhere else the callers keep their portable path. Their sums are rounded
+// differently from the portable path's (fused multiply-adds, another order), so a result can
+// differ from it in the last bits; both are tested against the same plain loops.
+//
+// Column-major throughout: A(i, j) = A[i + j * lda]. Nothing is allocated, no size is checked.
+#pragma once
+
+#include "nmpc/core/types.hpp"
+
+namespace nmpc::detail::avx2 {
+
+/// True when these kernels are compiled in (x86-64 with GCC or Clang) and the CPU has AVX2 and
+/// FMA, and the environment does not set NMPC_DISABLE_AVX2 (to a value other than 0): with it
+/// set, every caller takes its portable path (results reproducible on any x86-64 host).
+bool available();
+
+/// Turns the kernels off (or on again, where available() could be true): for tests that compare
+/// both paths in one process. Returns available(). Not synchronized with running solves.
+bool set_enabled(bool on);
+
+/// C += sign * A B, C m x n, A m x k, and B(l, j) = B[l * rs + j * cs] (column-major B: rs = 1,
+/// cs = ldb; B = X': rs = ldx, cs = 1). sign is +1 or -1. With `lower`, only the entries of C
+/// with i >= j are read and written (a symmetric update of C's lower triangle; m = n).
+void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda, const double* B,
+          Index rs, Index cs, double* C, Index ldc, bool lower);
+
+/// Partial Cholesky of the symmetric n x n matrix whose lower triangle is in A (as
+/// small::potrf_lower): the first nc columns become those of L, the trailing lower triangle the
+/// Schur complement. False at the first pivot that is not positive (a NaN pivot passes).
+bool potrf_lower(Index n, Index nc, double* A, Index lda);
+
+/// y += alpha A x (A m x n) and y += alpha A' x (y has n entries).
+void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y);
+void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y);
+
+}  // namespace nmpc::detail::avx2
