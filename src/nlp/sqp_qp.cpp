@@ -134,10 +134,18 @@ void SqpSolver::build_qp(const Vector& w) {
       for_each_general_block(k, [&](const auto& Jg, int first) {
         auto G = G_.middleRows(first, Jg.rows());
         auto c = gconst_.segment(first, Jg.rows());
-        G.noalias() = Jg.leftCols(ns_).lazyProduct(T_[k]);
-        G.noalias() += Jg.rightCols(nx_).lazyProduct(E_.block(nc_, 0, nx_, nz_));
-        c.noalias() = Jg.leftCols(ns_) * t_[k];
-        c.noalias() += Jg.rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
+        if (nc_ == 0) {  // y = (x, u): T = I, t = 0
+          G = Jg.leftCols(ns_);
+          c.setZero();
+        } else {
+          G.noalias() = Jg.leftCols(ns_).lazyProduct(T_[k]);
+          c.noalias() = Jg.leftCols(ns_) * t_[k];
+        }
+        // Rows on y_k alone (soft bounds on x_k, path rows) have no x_{k+1} part.
+        if (!Jg.rightCols(nx_).isZero(0.0)) {
+          G.noalias() += Jg.rightCols(nx_).lazyProduct(E_.block(nc_, 0, nx_, nz_));
+          c.noalias() += Jg.rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
+        }
       });
       const auto G = G_.topRows(ngk);
       const auto c = gconst_.head(ngk);

@@ -78,7 +78,7 @@ void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work) {
   // plain-loop Cholesky: Eigen's LLT on a dynamic 3 x 3 block cost 8 times the arithmetic.
   work = H;
   work.diagonal().array() -= options_.min_eigenvalue;
-  if (detail::small::potrf_lower(work.rows(), work.rows(), work.data(), work.rows())) return;
+  if (detail::small::potrf_lower_any(work.rows(), work.rows(), work.data(), work.rows())) return;
   blocks_indefinite_ = true;
   if (!regularize_blocks_) return;
   detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);

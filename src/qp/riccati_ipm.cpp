@@ -272,8 +272,7 @@ struct RiccatiIpmKernels {
       if (S::nx < 0 && avx2_products(s)) {
         // PBA holds [B A]' P_next (nz x nx1) here: both products are then a column-major matrix
         // times broadcast entries (the kernels' one form), M's lower triangle updated in place.
-        std::fill(s.PBA, s.PBA + nz * nx1, 0.0);
-        detail::avx2::gemm(nz, nx1, nx1, 1.0, s.BAt, nz, fac_P(n1), 1, n1.nz, s.PBA, nz, false);
+        detail::avx2::gemm_set(nz, nx1, nx1, s.BAt, nz, fac_P(n1), 1, n1.nz, s.PBA, nz);
         detail::avx2::gemm(nz, nz, nx1, 1.0, s.PBA, nz, s.BA, 1, nx1, M, nz, true);
       } else if (S::nx < 0 && nx1 >= kEigenBlock) {
         // Past the small sizes: Eigen's blocked, vectorized products in place (no temporaries:

@@ -73,10 +73,11 @@ NMPC_AVX2_INLINE void block(Index k, const double* A, Index lda, const double* B
   }
 }
 
-// C(rows i0.., cols j0..) += alpha acc, only rows below m (and with `lower` at least the column).
+// C(rows i0.., cols j0..) += alpha acc (= alpha acc without `accumulate`), only rows below m
+// (and with `lower` at least the column).
 template <int MV, int NR>
 NMPC_AVX2_INLINE void add_block(const __m256d (&acc)[MV][NR], double alpha, double* C, Index ldc,
-                                Index i0, Index j0, Index m, bool lower, bool masked) {
+                                Index i0, Index j0, Index m, bool lower, bool masked, bool accumulate) {
   const __m256d al = _mm256_set1_pd(alpha);
   NMPC_REGS
   for (int c = 0; c < NR; ++c) {
@@ -86,9 +87,11 @@ NMPC_AVX2_INLINE void add_block(const __m256d (&acc)[MV][NR], double alpha, doub
       double* p = C + r0 + (j0 + c) * ldc;
       if (masked) {
         const __m256i mk = row_mask(r0, m, lower ? j0 + c : 0);
-        _mm256_maskstore_pd(p, mk, _mm256_fmadd_pd(al, acc[v][c], _mm256_maskload_pd(p, mk)));
+        const __m256d old = accumulate ? _mm256_maskload_pd(p, mk) : _mm256_setzero_pd();
+        _mm256_maskstore_pd(p, mk, _mm256_fmadd_pd(al, acc[v][c], old));
       } else {
-        _mm256_storeu_pd(p, _mm256_fmadd_pd(al, acc[v][c], _mm256_loadu_pd(p)));
+        const __m256d old = accumulate ? _mm256_loadu_pd(p) : _mm256_setzero_pd();
+        _mm256_storeu_pd(p, _mm256_fmadd_pd(al, acc[v][c], old));
       }
     }
   }
@@ -99,7 +102,7 @@ NMPC_AVX2_INLINE void add_block(const __m256d (&acc)[MV][NR], double alpha, doub
 template <int NR>
 NMPC_AVX2 void column_block(Index m, Index k, double alpha, const double* A, Index lda,
                             const double* B, Index rs, Index cs, double* C, Index ldc, Index j0,
-                            bool lower) {
+                            bool lower, bool accumulate) {
   const double* b = B + j0 * cs;
   for (Index i0 = lower ? j0 : 0; i0 < m; i0 += 8) {
     const Index rows = m - i0;
@@ -108,17 +111,17 @@ NMPC_AVX2 void column_block(Index m, Index k, double alpha, const double* A, Ind
     if (rows >= 8) {
       __m256d acc[2][NR];
       block<2, NR, false>(k, a, lda, b, rs, cs, nullptr, acc);
-      add_block<2, NR>(acc, alpha, C, ldc, i0, j0, m, lower, diagonal);
+      add_block<2, NR>(acc, alpha, C, ldc, i0, j0, m, lower, diagonal, accumulate);
     } else if (rows > 4) {
       const __m256i mk[2] = {_mm256_set1_epi64x(-1), row_mask(i0 + 4, m, 0)};
       __m256d acc[2][NR];
       block<2, NR, true>(k, a, lda, b, rs, cs, mk, acc);
-      add_block<2, NR>(acc, alpha, C, ldc, i0, j0, m, lower, true);
+      add_block<2, NR>(acc, alpha, C, ldc, i0, j0, m, lower, true, accumulate);
     } else {
       const __m256i mk[1] = {row_mask(i0, m, 0)};
       __m256d acc[1][NR];
       block<1, NR, true>(k, a, lda, b, rs, cs, mk, acc);
-      add_block<1, NR>(acc, alpha, C, ldc, i0, j0, m, lower, true);
+      add_block<1, NR>(acc, alpha, C, ldc, i0, j0, m, lower, true, accumulate);
     }
   }
 }
@@ -157,22 +160,35 @@ bool set_enabled(bool on) {
   return available();
 }
 
-NMPC_AVX2 void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda,
-                    const double* B, Index rs, Index cs, double* C, Index ldc, bool lower) {
+namespace {
+NMPC_AVX2 void gemm_any(Index m, Index n, Index k, double sign, const double* A, Index lda,
+                        const double* B, Index rs, Index cs, double* C, Index ldc, bool lower,
+                        bool accumulate) {
   Index j0 = 0;
-  for (; j0 + 4 <= n; j0 += 4) column_block<4>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower);
+  for (; j0 + 4 <= n; j0 += 4) column_block<4>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower, accumulate);
   switch (n - j0) {
-    case 3: column_block<3>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower); break;
-    case 2: column_block<2>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower); break;
-    case 1: column_block<1>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower); break;
+    case 3: column_block<3>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower, accumulate); break;
+    case 2: column_block<2>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower, accumulate); break;
+    case 1: column_block<1>(m, k, sign, A, lda, B, rs, cs, C, ldc, j0, lower, accumulate); break;
     default: break;
   }
+}
+}  // namespace
+
+void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda, const double* B,
+          Index rs, Index cs, double* C, Index ldc, bool lower) {
+  gemm_any(m, n, k, sign, A, lda, B, rs, cs, C, ldc, lower, true);
+}
+
+void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const double* B, Index rs,
+              Index cs, double* C, Index ldc) {
+  gemm_any(m, n, k, 1.0, A, lda, B, rs, cs, C, ldc, false, false);
 }
 
 NMPC_AVX2 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                       double* y) {
   // One column of the general product: y (m x 1) += alpha A x, x read with stride 1.
-  column_block<1>(m, n, alpha, A, lda, x, 1, 0, y, m, 0, false);
+  column_block<1>(m, n, alpha, A, lda, x, 1, 0, y, m, 0, false, true);
 }
 
 NMPC_AVX2 void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
@@ -252,6 +268,13 @@ void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda, co
       C[i + j * ldc] += sign * s;
     }
   }
+}
+
+void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const double* B, Index rs,
+              Index cs, double* C, Index ldc) {
+  for (Index j = 0; j < n; ++j)
+    for (Index i = 0; i < m; ++i) C[i + j * ldc] = 0.0;
+  gemm(m, n, k, 1.0, A, lda, B, rs, cs, C, ldc, false);
 }
 
 bool potrf_lower(Index n, Index nc, double* A, Index lda) {

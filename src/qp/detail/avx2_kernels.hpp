@@ -31,6 +31,10 @@ bool set_enabled(bool on);
 void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda, const double* B,
           Index rs, Index cs, double* C, Index ldc, bool lower);
 
+/// C = A B (as gemm with sign +1, C not read).
+void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const double* B, Index rs,
+              Index cs, double* C, Index ldc);
+
 /// Partial Cholesky of the symmetric n x n matrix whose lower triangle is in A (as
 /// small::potrf_lower): the first nc columns become those of L, the trailing lower triangle the
 /// Schur complement. False at the first pivot that is not positive (a NaN pivot passes).

@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -88,6 +89,31 @@ TEST(Avx2Kernels, GemmMatchesPlainLoopsAtEveryEdge) {
     }
   }
   EXPECT_GT(cases, 1000);
+}
+
+TEST(Avx2Kernels, GemmSetDoesNotReadItsDestination) {
+  SKIP_WITHOUT_AVX2();
+  std::mt19937 rng(12);
+  for (Index m : {1, 4, 7, 9, 21, 28}) {
+    for (Index n : {1, 3, 4, 21}) {
+      const Index k = 21, lda = m + 1, ldb = k, ldc = m + 2;
+      const std::vector<double> A = random_values(rng, lda * k), B = random_values(rng, ldb * n);
+      std::vector<double> C(static_cast<std::size_t>(ldc * n), std::numeric_limits<double>::quiet_NaN());
+      avx2::gemm_set(m, n, k, A.data(), lda, B.data(), 1, ldb, C.data(), ldc);
+      for (Index j = 0; j < n; ++j) {
+        for (Index i = 0; i < ldc; ++i) {
+          const double got = C[static_cast<std::size_t>(i + j * ldc)];
+          if (i >= m) {
+            EXPECT_TRUE(std::isnan(got)) << "row " << i << " past m = " << m << " was written";
+            continue;
+          }
+          double s = 0.0;
+          for (Index l = 0; l < k; ++l) s += A[static_cast<std::size_t>(i + l * lda)] * B[static_cast<std::size_t>(l + j * ldb)];
+          EXPECT_NEAR(got, s, 1e-13) << m << " x " << n << " (" << i << ", " << j << ")";
+        }
+      }
+    }
+  }
 }
 
 TEST(Avx2Kernels, GemvMatchesPlainLoops) {
