@@ -1,5 +1,6 @@
 #include "qp/detail/avx2_kernels.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
@@ -231,25 +232,31 @@ NMPC_AVX2 void gemv_t(Index m, Index n, double alpha, const double* A, Index lda
 }
 
 NMPC_AVX2 bool potrf_lower(Index n, Index nc, double* A, Index lda) {
-  // Right-looking on the first nc columns (each finished column updates the panel's later
-  // columns), then the trailing block's Schur complement in one product: A22 -= L21 L21'.
-  for (Index k = 0; k < nc; ++k) {
-    double* ak = A + k * lda;
-    double x = ak[k];
-    if (x <= 0.0) return false;
-    x = std::sqrt(x);
-    ak[k] = x;
-    const __m256d xv = _mm256_set1_pd(x);
-    Index i = k + 1;
-    for (; i + 4 <= n; i += 4) _mm256_storeu_pd(ak + i, _mm256_div_pd(_mm256_loadu_pd(ak + i), xv));
-    if (i < n) {
-      const __m256i mk = row_mask(i, n, 0);
-      _mm256_maskstore_pd(ak + i, mk, _mm256_div_pd(_mm256_maskload_pd(ak + i, mk), xv));
+  // Blocked, right-looking: each panel of up to kPanel columns is factored among its own
+  // columns, then updates everything right of it (the later panels' columns and the trailing
+  // Schur block alike) in one product, A22 -= L21 L21'.
+  constexpr Index kPanel = 8;
+  for (Index j0 = 0; j0 < nc; j0 += kPanel) {
+    const Index j1 = std::min(nc, j0 + kPanel);
+    for (Index k = j0; k < j1; ++k) {
+      double* ak = A + k * lda;
+      double x = ak[k];
+      if (x <= 0.0) return false;
+      x = std::sqrt(x);
+      ak[k] = x;
+      const __m256d xv = _mm256_set1_pd(x);
+      Index i = k + 1;
+      for (; i + 4 <= n; i += 4) _mm256_storeu_pd(ak + i, _mm256_div_pd(_mm256_loadu_pd(ak + i), xv));
+      if (i < n) {
+        const __m256i mk = row_mask(i, n, 0);
+        _mm256_maskstore_pd(ak + i, mk, _mm256_div_pd(_mm256_maskload_pd(ak + i, mk), xv));
+      }
+      for (Index j = k + 1; j < j1; ++j) axpy_rows(j, n, ak[j], ak, A + j * lda);
     }
-    for (Index j = k + 1; j < nc; ++j) axpy_rows(j, n, ak[j], ak, A + j * lda);
-  }
-  if (nc < n) {
-    gemm(n - nc, n - nc, nc, -1.0, A + nc, lda, A + nc, lda, 1, A + nc + nc * lda, lda, true);
+    if (j1 < n) {
+      const double* L21 = A + j1 + j0 * lda;
+      gemm_any(n - j1, n - j1, j1 - j0, -1.0, L21, lda, L21, lda, 1, A + j1 + j1 * lda, lda, true, true);
+    }
   }
   return true;
 }

@@ -3,6 +3,7 @@
 #pragma once
 
 #include "nmpc/core/types.hpp"
+#include "qp/detail/avx2_kernels.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -35,6 +36,13 @@ inline double dot(Index n, const double* x, const double* y) {
 // instead of divide. False at the first pivot that is not positive (a NaN pivot passes, as in
 // sd::potrf_lower; the NaN check of the residuals sees it later).
 inline bool cholesky(Index n, double* A, double* dinv) {
+  // From this size on, the AVX2 kernel (blocked, fused multiply-adds) where the CPU has it.
+  constexpr Index kAvx2Cholesky = 16;
+  if (n >= kAvx2Cholesky && avx2::available()) {
+    if (!avx2::potrf_lower(n, n, A, n)) return false;
+    for (Index j = 0; j < n; ++j) dinv[j] = 1.0 / A[j + j * n];
+    return true;
+  }
   auto pivot = [&](Index j) {
     double* aj = A + j * n;
     if (aj[j] <= 0.0) return false;

@@ -172,7 +172,7 @@ inline void gemm_tn_lower(Index n, Index k, const double* A, Index lda, const do
 }
 
 /// potrf_lower at a run-time size: the AVX2 kernel from 8 rows on where the CPU has it.
-inline bool potrf_lower_any(Index n, Index nc, double* A, Index lda) {
+[[gnu::always_inline]] inline bool potrf_lower_any(Index n, Index nc, double* A, Index lda) {
   if (n >= 8 && avx2::available()) return avx2::potrf_lower(n, nc, A, lda);
   return potrf_lower(n, nc, A, lda);
 }
