@@ -1,6 +1,7 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
 #include "detail/sqp_internal.hpp"
+#include "qp/detail/avx2_kernels.hpp"
 
 #include <cstdio>
 #include <limits>
@@ -22,6 +23,10 @@
 namespace nmpc {
 
 namespace {
+
+// From this stage size ns on, build_qp's condensed cost takes the AVX2 kernels where the CPU has
+// them (below, Eigen's coefficient-based products, bit for bit as before).
+constexpr Index kWideStage = 32;
 
 // m == s I (m square).
 template <class M>
@@ -68,7 +73,12 @@ void SqpSolver::build_qp(const Vector& w) {
         lu_cc_[k].compute(J.block(0, nx_, nc_, nc_));
         auto dc = E_.topRows(nc_);
         lu_cc_[k].solve_in_place(dc);
-        E_.bottomRows(nx_).noalias() -= J.block(nc_, nx_, nx_, nc_).lazyProduct(E_.topRows(nc_));
+        if (nc_ >= kWideStage && detail::avx2::available()) {  // dx_{k+1} rows -= J_kc dc
+          detail::avx2::gemm(nx_, E_.cols(), nc_, -1.0, J.data() + nc_ + nx_ * J.outerStride(), J.outerStride(),
+                             E_.data(), 1, E_.outerStride(), E_.data() + nc_, E_.outerStride(), false);
+        } else {
+          E_.bottomRows(nx_).noalias() -= J.block(nc_, nx_, nx_, nc_).lazyProduct(E_.topRows(nc_));
+        }
       } else {
         K_.leftCols(nc_) = J.middleCols(nx_, nc_);
         K_.rightCols(nx_) = J.rightCols(nx_);
@@ -92,8 +102,16 @@ void SqpSolver::build_qp(const Vector& w) {
       gy_.noalias() += Hy * t_[k];
       // Coefficient-based products: at these sizes (9 x 9 by 9 x 3 for VdP) Eigen's blocked
       // kernel costs several times the arithmetic.
-      HT_.noalias() = Hy.lazyProduct(T_[k]);
-      Hz_.noalias() = T_[k].transpose().lazyProduct(HT_);
+      if (ns_ >= kWideStage && detail::avx2::available()) {
+        // Past the small sizes (the chain of masses' collocation: 91 x 91 by 91 x 28) the AVX2
+        // kernels: HT = H_y T, then H_z = (HT)' T from HT's transpose.
+        detail::avx2::gemm_set(ns_, nz_, ns_, Hy.data(), ns_, T_[k].data(), 1, ns_, HT_.data(), ns_);
+        HTt_ = HT_.transpose();
+        detail::avx2::gemm_set(nz_, nz_, ns_, HTt_.data(), nz_, T_[k].data(), 1, ns_, Hz_.data(), nz_);
+      } else {
+        HT_.noalias() = Hy.lazyProduct(T_[k]);
+        Hz_.noalias() = T_[k].transpose().lazyProduct(HT_);
+      }
       gz_.noalias() = T_[k].transpose() * gy_;
     }
     clip(Hz_, V_z_, work_z_);
@@ -137,6 +155,10 @@ void SqpSolver::build_qp(const Vector& w) {
         if (nc_ == 0) {  // y = (x, u): T = I, t = 0
           G = Jg.leftCols(ns_);
           c.setZero();
+        } else if (ns_ >= kWideStage && detail::avx2::available()) {
+          detail::avx2::gemm_set(Jg.rows(), nz_, ns_, Jg.data(), Jg.outerStride(), T_[k].data(), 1, ns_,
+                                 G.data(), G.outerStride());
+          c.noalias() = Jg.leftCols(ns_) * t_[k];
         } else {
           G.noalias() = Jg.leftCols(ns_).lazyProduct(T_[k]);
           c.noalias() = Jg.leftCols(ns_) * t_[k];

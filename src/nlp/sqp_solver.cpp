@@ -250,6 +250,7 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   K_.setZero(nd_, nd_);
   E_.setZero(nd_, nz_ + 1);
   HT_.setZero(ns_, nz_);
+  HTt_.setZero(nz_, ns_);
   Hz_.setZero(nz_, nz_);
   Hn_.setZero(nx_, nx_);
   gy_.setZero(ns_);

@@ -22,6 +22,16 @@
 
 namespace nmpc {
 
+namespace detail {
+/// b <- K^{-1} b for nrhs columns of b (leading dimension ldb), from DenseLu's factors, blocked
+/// with the AVX2 kernels (src/qp/detail/avx2_kernels.cpp). False, with b untouched, where those
+/// are not available.
+bool lu_solve_blocked(Index n, const double* lu, const Index* perm, double* b, Index ldb, Index nrhs);
+/// DenseLu's factorization of the n x n a (in place, the same pivoting rule), blocked with the
+/// AVX2 kernels. False, with a untouched, where those are not available.
+bool lu_factor_blocked(Index n, double* a, Index* perm);
+}  // namespace detail
+
 class DenseLu {
  public:
   void resize(Index n) {
@@ -35,6 +45,7 @@ class DenseLu {
   template <class M>
   void compute(const M& k) {
     lu_ = k;
+    if (n_ >= kBlockedSolve && detail::lu_factor_blocked(n_, lu_.data(), perm_.data())) return;
     dispatch([&](auto n) { factor(n, lu_.data(), perm_.data()); });
   }
 
@@ -42,6 +53,11 @@ class DenseLu {
   template <class M>
   void solve_in_place(M& b) const {
     if (n_ == 0) return;
+    // Large systems with several right-hand sides (collocation's J_cc past nc = 32): blocked.
+    if (n_ >= kBlockedSolve && b.cols() >= 2 &&
+        detail::lu_solve_blocked(n_, lu_.data(), perm_.data(), &b.coeffRef(0, 0), b.outerStride(), b.cols())) {
+      return;
+    }
     dispatch([&](auto n) {
       for (Index r = 0; r < b.cols(); ++r) solve(n, lu_.data(), perm_.data(), &b.coeffRef(0, r));
     });
@@ -63,6 +79,7 @@ class DenseLu {
     constexpr operator Index() const { return N; }  // NOLINT: used as the size
   };
   static constexpr int kFixedMax = 12;
+  static constexpr Index kBlockedSolve = 32;  // from this size on, the blocked factor and solve
 
   template <int N = 1, class F>
   void dispatch(F&& f) const {

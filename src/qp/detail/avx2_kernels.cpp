@@ -261,6 +261,93 @@ NMPC_AVX2 bool potrf_lower(Index n, Index nc, double* A, Index lda) {
   return true;
 }
 
+}  // namespace nmpc::detail::avx2
+
+namespace nmpc::detail {
+
+// DenseLu's factorization (the same pivots by largest magnitude, rows swapped across the whole
+// matrix), blocked: a panel of 8 columns right-looking among its own columns, then its rows of
+// the columns to the right solved with the panel's unit lower triangle (U12) and the trailing
+// block updated in one GEMM, A22 -= L21 U12.
+NMPC_AVX2 bool lu_factor_blocked(Index n, double* a, Index* perm) {
+  if (!avx2::available()) return false;
+  constexpr Index kPanel = 8;
+  for (Index j0 = 0; j0 < n; j0 += kPanel) {
+    const Index j1 = std::min(n, j0 + kPanel);
+    for (Index c = j0; c < j1; ++c) {
+      double* col = a + c * n;
+      Index p = c;
+      for (Index i = c + 1; i < n; ++i)
+        if (std::abs(col[i]) > std::abs(col[p])) p = i;
+      perm[c] = p;
+      if (p != c) {
+        for (Index j = 0; j < n; ++j) std::swap(a[c + j * n], a[p + j * n]);
+      }
+      const double d = col[c];
+      if (d != 0.0) {
+        const double inv = 1.0 / d;
+        for (Index i = c + 1; i < n; ++i) col[i] *= inv;
+      }
+      for (Index j = c + 1; j < j1; ++j) avx2::axpy_rows(c + 1, n, a[c + j * n], col, a + j * n);
+    }
+    if (j1 < n) {
+      for (Index j = j1; j < n; ++j) {  // U12 = L11^{-1} A12, L11 unit lower (8 x 8)
+        double* cj = a + j * n;
+        for (Index c = j0; c < j1; ++c) {
+          const double* col = a + c * n;
+          for (Index i = c + 1; i < j1; ++i) cj[i] -= col[i] * cj[c];
+        }
+      }
+      avx2::gemm_any(n - j1, n - j1, j1 - j0, -1.0, a + j1 + j0 * n, n, a + j0 + j1 * n, 1, n,
+                     a + j1 + j1 * n, n, false, true);
+    }
+  }
+  return true;
+}
+
+// DenseLu's solve for many right-hand sides (include/nmpc/core/dense_lu.hpp), blocked as the
+// Cholesky above: each panel of 8 rows is solved among itself, then the rows below (L) or above
+// (U) are updated in one GEMM with the panel's rows of B.
+NMPC_AVX2 bool lu_solve_blocked(Index n, const double* lu, const Index* perm, double* b, Index ldb,
+                                Index nrhs) {
+  if (!avx2::available()) return false;
+  constexpr Index kPanel = 8;
+  for (Index c = 0; c < n; ++c) {
+    const Index p = perm[c];
+    if (p != c) {
+      for (Index r = 0; r < nrhs; ++r) std::swap(b[c + r * ldb], b[p + r * ldb]);
+    }
+  }
+  for (Index j0 = 0; j0 < n; j0 += kPanel) {  // L (unit lower), top down
+    const Index j1 = std::min(n, j0 + kPanel);
+    for (Index r = 0; r < nrhs; ++r) {
+      double* x = b + r * ldb;
+      for (Index c = j0; c < j1; ++c) {
+        const double* col = lu + c * n;
+        for (Index i = c + 1; i < j1; ++i) x[i] -= col[i] * x[c];
+      }
+    }
+    if (j1 < n) avx2::gemm_any(n - j1, nrhs, j1 - j0, -1.0, lu + j1 + j0 * n, n, b + j0, 1, ldb, b + j1, ldb, false, true);
+  }
+  for (Index j1 = n; j1 > 0; j1 -= std::min(j1, kPanel)) {  // U, bottom up
+    const Index j0 = j1 - std::min(j1, kPanel);
+    for (Index r = 0; r < nrhs; ++r) {
+      double* x = b + r * ldb;
+      for (Index c = j1 - 1; c >= j0; --c) {
+        const double* col = lu + c * n;
+        x[c] /= col[c];
+        for (Index i = j0; i < c; ++i) x[i] -= col[i] * x[c];
+      }
+    }
+    if (j0 > 0) avx2::gemm_any(j0, nrhs, j1 - j0, -1.0, lu + j0 * n, n, b + j0, 1, ldb, b, ldb, false, true);
+  }
+  return true;
+}
+
+}  // namespace nmpc::detail
+
+namespace nmpc::detail::avx2 {
+
 #else  // no AVX2 kernels on this target: available() is false and nothing calls the rest
 
 bool available() { return false; }
@@ -313,3 +400,10 @@ void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const do
 #endif
 
 }  // namespace nmpc::detail::avx2
+
+#if !NMPC_AVX2_KERNELS
+namespace nmpc::detail {
+bool lu_solve_blocked(Index, const double*, const Index*, double*, Index, Index) { return false; }
+bool lu_factor_blocked(Index, double*, Index*) { return false; }
+}  // namespace nmpc::detail
+#endif

@@ -23,7 +23,7 @@ Matrix random_matrix(std::mt19937& rng, Index rows, Index cols) {
 TEST(DenseLu, SolvesAndTransposedSolvesMatchPartialPivLu) {
   std::mt19937 rng(5);
   int cases = 0;
-  for (Index n : {1, 2, 3, 5, 8, 12, 20}) {
+  for (Index n : {1, 2, 3, 5, 8, 12, 20, 33, 63}) {
     for (int rep = 0; rep < 20; ++rep) {
       Matrix K = random_matrix(rng, n, n);
       if (rep % 4 == 0 && n > 1) K(0, 0) = 0.0;  // the first pivot must come from another row
@@ -49,7 +49,32 @@ TEST(DenseLu, SolvesAndTransposedSolvesMatchPartialPivLu) {
       ++cases;
     }
   }
-  EXPECT_EQ(cases, 140);
+  EXPECT_EQ(cases, 180);
+}
+
+// From 32 rows, several right-hand sides at once take the blocked solve (where the CPU has AVX2
+// + FMA); one column at a time the plain one. Both give the same answer to rounding.
+TEST(DenseLu, ABlockedSolveOfManyColumnsMatchesColumnByColumn) {
+  std::mt19937 rng(6);
+  for (Index n : {32, 40, 63}) {
+    for (Index cols : {2, 5, 29}) {
+      Matrix K = random_matrix(rng, n, n);
+      K(0, 0) = 0.0;  // pivoting
+      DenseLu lu;
+      lu.resize(n);
+      lu.compute(K);
+      const Matrix B = random_matrix(rng, n, cols);
+      Matrix X = B;
+      lu.solve_in_place(X);
+      for (Index r = 0; r < cols; ++r) {
+        Vector x = B.col(r);
+        lu.solve_in_place(x);
+        EXPECT_LE((X.col(r) - x).cwiseAbs().maxCoeff(), 1e-11 * (1.0 + x.cwiseAbs().maxCoeff()))
+            << "n " << n << ", column " << r << " of " << cols;
+      }
+      EXPECT_LE((K * X - B).cwiseAbs().maxCoeff(), 1e-11 * (1.0 + X.cwiseAbs().maxCoeff())) << n;
+    }
+  }
 }
 
 TEST(DenseLu, ASingularMatrixGivesNonFiniteSolvesNotACrash) {
