@@ -99,6 +99,8 @@ void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const doubl
     (void)m;
     (void)k;
     sd::gemm_nn_set<M, K>(n, A, lda, B, ldb, C, ldc);
+  } else if (m >= 8 && k >= 8 && detail::avx2::available()) {  // past the small sizes
+    detail::avx2::gemm_set(m, n, k, A, lda, B, 1, ldb, C, ldc);
   } else {
     for (Index j = 0; j < n; ++j) std::fill(C + j * ldc, C + j * ldc + m, 0.0);
     sd::gemm_nn(m, n, k, A, lda, B, ldb, C, ldc);
