@@ -8,8 +8,11 @@ build="${NMPC_ASAN_BUILD_DIR:-$root/build-asan}"
 # python3 is not built with ASan, so an ASan libnmpc can only be loaded into it with libasan
 # preloaded into the whole interpreter, which then reports on CPython and numpy rather than on us.
 # The Python tests (label `python`) run in the Release suite.
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DNMPC_SANITIZE=ON -DNMPC_BUILD_BENCHMARKS=OFF \
-  -DNMPC_BUILD_PYTHON=OFF > /dev/null
+# -O1 -g1 (line tables only), not RelWithDebInfo's -O2 -g: gcc's instrumented -O2 took 315 s on
+# riccati_ipm.cpp alone (its size-specialized kernels) and 82 s on test_sqp_solver.cpp, -O1 -g1
+# 33 s and 42 s; the reports keep their file:line stack traces.
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+  -DNMPC_SANITIZE=ON -DNMPC_BUILD_BENCHMARKS=OFF -DNMPC_BUILD_PYTHON=OFF > /dev/null
 cmake --build "$build" -j "$(nproc)"
 # IPOPT, MUMPS and the Fortran runtime are not instrumented; their allocations are not ours to
 # report as leaks, so leak detection stays off; every other ASan and UBSan check is on.
