@@ -95,7 +95,15 @@ void dispatch_condense(int kind, F&& f) {
 template <int M, int K>
 void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const double* B, Index ldb, double* C,
               Index ldc) {
-  if constexpr (M > 0 && K > 0) {
+  if constexpr (M >= 4 && K >= 4) {  // the condensing recursions' A Gamma, W A, W B at nx 4..6
+    (void)m;
+    (void)k;
+    if (detail::avx2::available()) {
+      detail::avx2::gemm_small_set<M, K>(n, A, lda, B, ldb, C, ldc);
+    } else {
+      sd::gemm_nn_set<M, K>(n, A, lda, B, ldb, C, ldc);
+    }
+  } else if constexpr (M > 0 && K > 0) {
     (void)m;
     (void)k;
     sd::gemm_nn_set<M, K>(n, A, lda, B, ldb, C, ldc);
@@ -274,22 +282,26 @@ bool CondensedIpm::factor_active_set() {
   // finished columns and stores once (the column-by-column forward substitution stored after
   // every multiply-add, in loops of ~n/3 entries).
   double* J = as_j0_.data();
-  std::fill(J, J + n * n, 0.0);
-  for (Index i = 0; i < n; ++i) {
-    double* y = J + i * n;
-    Index m = 0;
-    for (; m + 4 <= i; m += 4) {
-      const double l0 = L[i + m * n], l1 = L[i + (m + 1) * n], l2 = L[i + (m + 2) * n], l3 = L[i + (m + 3) * n];
-      const double* j0 = J + m * n;
-      const double* j1 = j0 + n;
-      const double* j2 = j1 + n;
-      const double* j3 = j2 + n;
-      for (Index c = 0; c <= m + 3; ++c) y[c] += (l0 * j0[c] + l1 * j1[c]) + (l2 * j2[c] + l3 * j3[c]);
+  if (n >= 16 && detail::avx2::available()) {  // the CSTR's 30, the cart-pole's 40; not VdP's 10
+    detail::avx2::inverse_lower_rows(n, L, dinv, J);
+  } else {
+    std::fill(J, J + n * n, 0.0);
+    for (Index i = 0; i < n; ++i) {
+      double* y = J + i * n;
+      Index m = 0;
+      for (; m + 4 <= i; m += 4) {
+        const double l0 = L[i + m * n], l1 = L[i + (m + 1) * n], l2 = L[i + (m + 2) * n], l3 = L[i + (m + 3) * n];
+        const double* j0 = J + m * n;
+        const double* j1 = j0 + n;
+        const double* j2 = j1 + n;
+        const double* j3 = j2 + n;
+        for (Index c = 0; c <= m + 3; ++c) y[c] += (l0 * j0[c] + l1 * j1[c]) + (l2 * j2[c] + l3 * j3[c]);
+      }
+      for (; m < i; ++m) axpy(m + 1, L[i + m * n], J + m * n, y);
+      const double d = dinv[i];
+      for (Index c = 0; c < i; ++c) y[c] *= -d;
+      y[i] = d;
     }
-    for (; m < i; ++m) axpy(m + 1, L[i + m * n], J + m * n, y);
-    const double d = dinv[i];
-    for (Index c = 0; c < i; ++c) y[c] *= -d;
-    y[i] = d;
   }
   const double* GT = g_rows_t_.data();
   for (Index r = 0; r < nr_; ++r) {

@@ -186,6 +186,89 @@ void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const doubl
   gemm_any(m, n, k, 1.0, A, lda, B, rs, cs, C, ldc, false, false);
 }
 
+// C = A B for M = 4..6 rows and depth K: A's K columns held in registers for the whole call
+// (rows 0-3 in one vector, rows 4.. in a second), then per column of C one broadcast and one or
+// two multiply-adds per depth, and plain stores (no masked store: slow on some cores).
+template <int M, int K>
+NMPC_AVX2 void gemm_small_set_impl(Index n, const double* A, Index lda, const double* B, Index ldb,
+                                   double* C, Index ldc) {
+  static_assert(M >= 4 && M <= 6 && K >= 1 && K <= 6);
+  constexpr int R = M - 4;  // rows past the first four
+  const __m256i tail = row_mask(4, M, 0);
+  __m256d a0[K], a1[K];
+  NMPC_REGS
+  for (int l = 0; l < K; ++l) {
+    a0[l] = _mm256_loadu_pd(A + l * lda);
+    a1[l] = R > 0 ? _mm256_maskload_pd(A + 4 + l * lda, tail) : _mm256_setzero_pd();
+  }
+  for (Index j = 0; j < n; ++j) {
+    const double* b = B + j * ldb;
+    __m256d bl = _mm256_broadcast_sd(b);
+    __m256d c0 = _mm256_mul_pd(a0[0], bl);
+    __m256d c1 = _mm256_mul_pd(a1[0], bl);
+    NMPC_REGS
+    for (int l = 1; l < K; ++l) {
+      bl = _mm256_broadcast_sd(b + l);
+      c0 = _mm256_fmadd_pd(a0[l], bl, c0);
+      if constexpr (R > 0) c1 = _mm256_fmadd_pd(a1[l], bl, c1);
+    }
+    double* c = C + j * ldc;
+    _mm256_storeu_pd(c, c0);
+    if constexpr (R == 1) _mm_store_sd(c + 4, _mm256_castpd256_pd128(c1));
+    if constexpr (R == 2) _mm_storeu_pd(c + 4, _mm256_castpd256_pd128(c1));
+  }
+}
+
+NMPC_AVX2 void inverse_lower_rows(Index n, const double* L, const double* dinv, double* J) {
+  // Row i of X = L^{-1} from the finished rows m < i: X(i, c) = -dinv_i sum_m L(i, m) X(m, c),
+  // X(m, c) = 0 for c > m; the rows m four at a time, each pass over row i's first m + 4
+  // entries by vectors (m + 4 is a multiple of 4: no partial vector).
+  std::fill(J, J + n * n, 0.0);
+  for (Index i = 0; i < n; ++i) {
+    double* y = J + i * n;
+    Index m = 0;
+    for (; m + 4 <= i; m += 4) {
+      const __m256d l0 = _mm256_set1_pd(L[i + m * n]), l1 = _mm256_set1_pd(L[i + (m + 1) * n]);
+      const __m256d l2 = _mm256_set1_pd(L[i + (m + 2) * n]), l3 = _mm256_set1_pd(L[i + (m + 3) * n]);
+      const double* j0 = J + m * n;
+      const double* j1 = j0 + n;
+      const double* j2 = j1 + n;
+      const double* j3 = j2 + n;
+      const Index len = m + 4;
+      Index c = 0;
+      for (; c + 4 <= len; c += 4) {
+        __m256d acc = _mm256_loadu_pd(y + c);
+        acc = _mm256_fmadd_pd(l0, _mm256_loadu_pd(j0 + c), acc);
+        acc = _mm256_fmadd_pd(l1, _mm256_loadu_pd(j1 + c), acc);
+        acc = _mm256_fmadd_pd(l2, _mm256_loadu_pd(j2 + c), acc);
+        acc = _mm256_fmadd_pd(l3, _mm256_loadu_pd(j3 + c), acc);
+        _mm256_storeu_pd(y + c, acc);
+      }
+    }
+    for (; m < i; ++m) {
+      const double l = L[i + m * n];
+      const double* x = J + m * n;
+      for (Index c = 0; c <= m; ++c) y[c] += l * x[c];
+    }
+    const double d = dinv[i];
+    for (Index c = 0; c < i; ++c) y[c] *= -d;
+    y[i] = d;
+  }
+}
+
+template <int M, int K>
+void gemm_small_set(Index n, const double* A, Index lda, const double* B, Index ldb, double* C, Index ldc) {
+  gemm_small_set_impl<M, K>(n, A, lda, B, ldb, C, ldc);
+}
+#define NMPC_SMALL_SET(M) \
+  template void gemm_small_set<M, 4>(Index, const double*, Index, const double*, Index, double*, Index); \
+  template void gemm_small_set<M, 5>(Index, const double*, Index, const double*, Index, double*, Index); \
+  template void gemm_small_set<M, 6>(Index, const double*, Index, const double*, Index, double*, Index);
+NMPC_SMALL_SET(4)
+NMPC_SMALL_SET(5)
+NMPC_SMALL_SET(6)
+#undef NMPC_SMALL_SET
+
 NMPC_AVX2 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                       double* y) {
   // One column of the general product: y (m x 1) += alpha A x, x read with stride 1.
@@ -370,6 +453,30 @@ void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const doubl
     for (Index i = 0; i < m; ++i) C[i + j * ldc] = 0.0;
   gemm(m, n, k, 1.0, A, lda, B, rs, cs, C, ldc, false);
 }
+
+void inverse_lower_rows(Index n, const double* L, const double* dinv, double* J) {
+  std::fill(J, J + n * n, 0.0);
+  for (Index i = 0; i < n; ++i) {
+    double* y = J + i * n;
+    for (Index m = 0; m < i; ++m)
+      for (Index c = 0; c <= m; ++c) y[c] += L[i + m * n] * J[c + m * n];
+    for (Index c = 0; c < i; ++c) y[c] *= -dinv[i];
+    y[i] = dinv[i];
+  }
+}
+
+template <int M, int K>
+void gemm_small_set(Index n, const double* A, Index lda, const double* B, Index ldb, double* C, Index ldc) {
+  gemm_set(M, n, K, A, lda, B, 1, ldb, C, ldc);
+}
+#define NMPC_SMALL_SET(M) \
+  template void gemm_small_set<M, 4>(Index, const double*, Index, const double*, Index, double*, Index); \
+  template void gemm_small_set<M, 5>(Index, const double*, Index, const double*, Index, double*, Index); \
+  template void gemm_small_set<M, 6>(Index, const double*, Index, const double*, Index, double*, Index);
+NMPC_SMALL_SET(4)
+NMPC_SMALL_SET(5)
+NMPC_SMALL_SET(6)
+#undef NMPC_SMALL_SET
 
 bool potrf_lower(Index n, Index nc, double* A, Index lda) {
   for (Index k = 0; k < nc; ++k) {

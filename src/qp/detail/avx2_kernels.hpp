@@ -35,6 +35,15 @@ void gemm(Index m, Index n, Index k, double sign, const double* A, Index lda, co
 void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const double* B, Index rs,
               Index cs, double* C, Index ldc);
 
+/// C = A B at the stage sizes of full condensing: A M x K (M, K in 4..6; instantiated for those
+/// only), B K x n column-major, C not read. A stays in registers across the n columns.
+template <int M, int K>
+void gemm_small_set(Index n, const double* A, Index lda, const double* B, Index ldb, double* C, Index ldc);
+
+/// J = L^{-T} for L lower triangular n x n (leading dimension n) with dinv_i = 1 / L(i, i): row i
+/// of L^{-1} in J's column i (contiguous), J's strict lower triangle zero.
+void inverse_lower_rows(Index n, const double* L, const double* dinv, double* J);
+
 /// Partial Cholesky of the symmetric n x n matrix whose lower triangle is in A (as
 /// small::potrf_lower): the first nc columns become those of L, the trailing lower triangle the
 /// Schur complement. False at the first pivot that is not positive (a NaN pivot passes).

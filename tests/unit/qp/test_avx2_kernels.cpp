@@ -116,6 +116,74 @@ TEST(Avx2Kernels, GemmSetDoesNotReadItsDestination) {
   }
 }
 
+// The condensing's small products (M, K in 4..6): every instantiated size, tight and padded
+// leading dimensions, rows of C past M left alone.
+template <int M, int K>
+void check_small_set(std::mt19937& rng) {
+  for (Index n : {0, 1, 2, 5, 17}) {
+    for (const Index pad : {0, 3}) {
+      const Index lda = M + pad, ldb = K + pad, ldc = M + pad;
+      const std::vector<double> A = random_values(rng, lda * K), B = random_values(rng, ldb * std::max<Index>(n, 1));
+      std::vector<double> C(static_cast<std::size_t>(ldc * std::max<Index>(n, 1)), std::numeric_limits<double>::quiet_NaN());
+      avx2::gemm_small_set<M, K>(n, A.data(), lda, B.data(), ldb, C.data(), ldc);
+      for (Index j = 0; j < n; ++j) {
+        for (Index i = 0; i < ldc; ++i) {
+          const double got = C[static_cast<std::size_t>(i + j * ldc)];
+          if (i >= M) {
+            EXPECT_TRUE(std::isnan(got)) << "row " << i << " past M = " << M << " was written";
+            continue;
+          }
+          double s = 0.0;
+          for (Index l = 0; l < K; ++l) s += A[static_cast<std::size_t>(i + l * lda)] * B[static_cast<std::size_t>(l + j * ldb)];
+          EXPECT_NEAR(got, s, 1e-14 * K) << M << " x " << K << " n " << n << " (" << i << ", " << j << ")";
+        }
+      }
+    }
+  }
+}
+
+TEST(Avx2Kernels, SmallSetMatchesPlainLoopsAtTheCondensingSizes) {
+  SKIP_WITHOUT_AVX2();
+  std::mt19937 rng(31);
+  check_small_set<4, 4>(rng);
+  check_small_set<4, 5>(rng);
+  check_small_set<4, 6>(rng);
+  check_small_set<5, 4>(rng);
+  check_small_set<5, 5>(rng);
+  check_small_set<5, 6>(rng);
+  check_small_set<6, 4>(rng);
+  check_small_set<6, 5>(rng);
+  check_small_set<6, 6>(rng);
+}
+
+TEST(Avx2Kernels, InverseLowerRowsIsTheTransposedInverse) {
+  SKIP_WITHOUT_AVX2();
+  std::mt19937 rng(33);
+  for (Index n : {1, 2, 3, 4, 5, 8, 9, 30, 41}) {
+    // A well-conditioned lower triangle: unit-size diagonal, small entries below it.
+    std::vector<double> L(static_cast<std::size_t>(n * n), 0.0), dinv(static_cast<std::size_t>(n));
+    std::uniform_real_distribution<double> off(-0.3, 0.3), diag(1.0, 2.0);
+    for (Index j = 0; j < n; ++j) {
+      L[static_cast<std::size_t>(j + j * n)] = diag(rng);
+      dinv[static_cast<std::size_t>(j)] = 1.0 / L[static_cast<std::size_t>(j + j * n)];
+      for (Index i = j + 1; i < n; ++i) L[static_cast<std::size_t>(i + j * n)] = off(rng);
+    }
+    std::vector<double> J(static_cast<std::size_t>(n * n), std::numeric_limits<double>::quiet_NaN());
+    avx2::inverse_lower_rows(n, L.data(), dinv.data(), J.data());
+    // J = L^{-T}: L' J = I, and J upper triangular (J(r, c) = 0 for r > c).
+    for (Index c = 0; c < n; ++c) {
+      for (Index r = 0; r < n; ++r) {
+        if (r > c) {
+          EXPECT_EQ(J[static_cast<std::size_t>(r + c * n)], 0.0) << "n " << n << " (" << r << ", " << c << ")";
+        }
+        double s = 0.0;
+        for (Index l = 0; l < n; ++l) s += L[static_cast<std::size_t>(l + r * n)] * J[static_cast<std::size_t>(l + c * n)];
+        EXPECT_NEAR(s, r == c ? 1.0 : 0.0, 1e-13) << "n " << n << " (L' J)(" << r << ", " << c << ")";
+      }
+    }
+  }
+}
+
 TEST(Avx2Kernels, GemvMatchesPlainLoops) {
   SKIP_WITHOUT_AVX2();
   std::mt19937 rng(8);
