@@ -62,9 +62,25 @@ void SqpSolver::build_qp(const Vector& w) {
     } else {
       how = Elimination::General;
     }
+    const int ngk = general_rows(k);
     if (how == Elimination::Explicit) {
-      E_.leftCols(nz_) = J.leftCols(nz_);
-      E_.col(nz_) = g_.segment(row0, nd_);
+      // Multiple shooting: A = J_x, B = J_u, b = g_k copied straight into the QP; E only where
+      // general rows read x_{k+1} through it.
+      const double* Jd = J.data();
+      const Index ldj = J.outerStride();
+      double* A = qp_.A[k].data();
+      const Index lda = qp_.A[k].rows();
+      for (Index j = 0; j < nx_; ++j)
+        for (Index i = 0; i < nx_; ++i) A[i + j * lda] = Jd[i + j * ldj];
+      double* B = qp_.B[k].data();
+      const Index ldb = qp_.B[k].rows();
+      for (Index j = 0; j < nv_; ++j)
+        for (Index i = 0; i < nx_; ++i) B[i + j * ldb] = Jd[i + (nx_ + j) * ldj];
+      for (Index i = 0; i < nx_; ++i) qp_.b[k][i] = g_[row0 + i];
+      if (ngk > 0) {
+        E_.leftCols(nz_) = J.leftCols(nz_);
+        E_.col(nz_) = g_.segment(row0, nd_);
+      }
     } else {
       E_.leftCols(nx_) = -J.leftCols(nx_);
       E_.middleCols(nx_, nv_) = -J.middleCols(nx_ + nc_, nv_);
@@ -86,17 +102,22 @@ void SqpSolver::build_qp(const Vector& w) {
         lu_[k].solve_in_place(E_);
       }
     }
-    qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
-    qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
-    qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
-    T_[k].middleRows(nx_, nc_) = E_.topLeftCorner(nc_, nz_);
-    t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
+    if (how != Elimination::Explicit) {
+      qp_.A[k].topLeftCorner(nx_, nx_) = E_.block(nc_, 0, nx_, nx_);
+      qp_.B[k].topRows(nx_) = E_.block(nc_, nx_, nx_, nv_);
+      qp_.b[k].head(nx_) = E_.col(nz_).tail(nx_);
+      T_[k].middleRows(nx_, nc_) = E_.topLeftCorner(nc_, nz_);
+      t_[k].segment(nx_, nc_) = E_.col(nz_).head(nc_);
+    }
 
     // Condensed cost: H_z = T' H_y T, g_z = T' (grad_y + H_y t).
     const auto Hy = nlp_.hessian_block(k);
-    if (nc_ == 0) {  // y = (x, u): T = I, t = 0
-      Hz_ = Hy;
-      gz_ = grad_.segment(so, ns_);
+    const double* hz = nullptr;  // H_z, clipped, nz x nz
+    if (nc_ == 0) {  // y = (x, u): T = I, t = 0: H_y itself unless clip() changes it
+      hz = qp_hessian_source(Hy.data(), nz_, Hz_, V_z_, work_z_);
+      const double* gy = grad_.data() + so;
+      for (Index i = 0; i < nx_; ++i) qp_.q[k][i] = gy[i];
+      for (Index i = 0; i < nv_; ++i) qp_.r[k][i] = gy[nx_ + i];
     } else {
       gy_ = grad_.segment(so, ns_);
       gy_.noalias() += Hy * t_[k];
@@ -113,13 +134,24 @@ void SqpSolver::build_qp(const Vector& w) {
         Hz_.noalias() = T_[k].transpose().lazyProduct(HT_);
       }
       gz_.noalias() = T_[k].transpose() * gy_;
+      clip(Hz_, V_z_, work_z_);
+      hz = Hz_.data();
+      qp_.q[k].head(nx_) = gz_.head(nx_);
+      qp_.r[k] = gz_.tail(nv_);
     }
-    clip(Hz_, V_z_, work_z_);
-    qp_.Q[k].topLeftCorner(nx_, nx_) = Hz_.topLeftCorner(nx_, nx_);
-    qp_.S[k].leftCols(nx_) = Hz_.bottomLeftCorner(nv_, nx_);
-    qp_.R[k] = Hz_.bottomRightCorner(nv_, nv_);
-    qp_.q[k].head(nx_) = gz_.head(nx_);
-    qp_.r[k] = gz_.tail(nv_);
+    {
+      double* Q = qp_.Q[k].data();
+      const Index ldq = qp_.Q[k].rows();
+      double* S = qp_.S[k].data();  // nv x nxa: S(i, j) = H_z(nx + i, j)
+      const Index lds = qp_.S[k].rows();
+      double* R = qp_.R[k].data();
+      for (Index j = 0; j < nx_; ++j) {
+        for (Index i = 0; i < nx_; ++i) Q[i + j * ldq] = hz[i + j * nz_];
+        for (Index i = 0; i < nv_; ++i) S[i + j * lds] = hz[nx_ + i + j * nz_];
+      }
+      for (Index j = 0; j < nv_; ++j)
+        for (Index i = 0; i < nv_; ++i) R[i + j * nv_] = hz[nx_ + i + (nx_ + j) * nz_];
+    }
 
     // Bounds as bounds on the step.
     for (std::size_t i = 0; i < bx_[k].size(); ++i) {
@@ -147,7 +179,6 @@ void SqpSolver::build_qp(const Vector& w) {
     }
     // General rows (soft-bound, path, terminal): linearized, J_y dy + J_next dx_{k+1}, with
     // dy = T (dx, dv) + t and dx_{k+1} from the elimination, as rows in (dx_k, dv_k).
-    const int ngk = general_rows(k);
     if (ngk > 0) {
       for_each_general_block(k, [&](const auto& Jg, int first) {
         auto G = G_.middleRows(first, Jg.rows());
@@ -182,9 +213,13 @@ void SqpSolver::build_qp(const Vector& w) {
     }
   }
   const Index soN = nlp_.state_offset(N_);
-  Hn_ = nlp_.hessian_block(N_);
-  clip(Hn_, V_n_, work_n_);
-  qp_.Q[N_].topLeftCorner(nx_, nx_) = Hn_;
+  {
+    const double* hn = qp_hessian_source(nlp_.hessian_block(N_).data(), nx_, Hn_, V_n_, work_n_);
+    double* Q = qp_.Q[N_].data();
+    const Index ldq = qp_.Q[N_].rows();
+    for (Index j = 0; j < nx_; ++j)
+      for (Index i = 0; i < nx_; ++i) Q[i + j * ldq] = hn[i + j * nx_];
+  }
   qp_.q[N_].head(nx_) = grad_.segment(soN, nx_);
   for (std::size_t i = 0; i < bx_[N_].size(); ++i) {
     const Index v = soN + bx_[N_][i];

@@ -74,14 +74,29 @@ void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work) {
     H.diagonal().array() += block_shift_;
     return;
   }
-  // Cheap test first: H - e I positive definite means every eigenvalue is above e already. A
-  // plain-loop Cholesky: Eigen's LLT on a dynamic 3 x 3 block cost 8 times the arithmetic.
-  work = H;
-  work.diagonal().array() -= options_.min_eigenvalue;
-  if (detail::small::potrf_lower_any(work.rows(), work.rows(), work.data(), work.rows())) return;
+  if (above_min_eigenvalue(H.data(), H.rows(), H.rows(), work)) return;
   blocks_indefinite_ = true;
   if (!regularize_blocks_) return;
   detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);
+}
+
+bool SqpSolver::above_min_eigenvalue(const double* H, Index ldh, Index n, Matrix& work) const {
+  // Cheap test first: H - e I positive definite means every eigenvalue is above e already. A
+  // plain-loop Cholesky (Eigen's LLT on a dynamic 3 x 3 block cost 8 times the arithmetic) on a
+  // copy of the lower triangle, the only part it reads.
+  double* a = work.data();
+  for (Index j = 0; j < n; ++j) {
+    for (Index i = j; i < n; ++i) a[i + j * n] = H[i + j * ldh];
+    a[j + j * n] -= options_.min_eigenvalue;
+  }
+  return detail::small::potrf_lower_any(n, n, a, n);
+}
+
+const double* SqpSolver::qp_hessian_source(const double* H, Index n, Matrix& Hc, Matrix& V, Matrix& work) {
+  if (block_shift_ == 0.0 && above_min_eigenvalue(H, n, n, work)) return H;
+  Hc = Eigen::Map<const Matrix>(H, n, n);
+  clip(Hc, V, work);
+  return Hc.data();
 }
 
 }  // namespace nmpc

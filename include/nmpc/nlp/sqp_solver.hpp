@@ -323,6 +323,13 @@ class SqpSolver {
   /// H made positive definite in place (eigenvalues below min_eigenvalue raised), V and work
   /// workspaces of H's size; sets blocks_indefinite_ where it had to.
   void clip(Matrix& H, Matrix& V, Matrix& work);
+  /// clip()'s cheap test, reading H (n x n, its lower triangle, leading dimension ldh) without
+  /// changing it: H - min_eigenvalue I is positive definite. work: n x n scratch.
+  bool above_min_eigenvalue(const double* H, Index ldh, Index n, Matrix& work) const;
+  /// The stage-k Hessian block of the QP (Q, S, R) from the n x n block H, clipped where clip()
+  /// would change it: H is read in place where clip() would leave it as it is (the common case),
+  /// else copied into Hc and clipped there.
+  const double* qp_hessian_source(const double* H, Index n, Matrix& Hc, Matrix& V, Matrix& work);
   void expand_step();
   /// The QP's tolerances for the iterate whose KKT residuals r holds (qp_tolerance_factor);
   /// nullptr (the prepared real-time iteration), or a real-time iteration: max(qp.tol_*,
