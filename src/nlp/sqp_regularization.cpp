@@ -80,10 +80,37 @@ void SqpSolver::clip(Matrix& H, Matrix& V, Matrix& work) {
   detail::clip_eigenvalues(H, options_.min_eigenvalue, V, work, options_.min_eigenvalue_relative);
 }
 
+namespace {
+
+// H - e I positive definite for a block of N < 8 rows: the same Cholesky as below on a copy in
+// a local array, its loops unrolled at the compile-time size.
+template <int N>
+bool shifted_cholesky_passes(const double* H, Index ldh, double e) {
+  double a[N * N];
+  for (Index j = 0; j < N; ++j) {
+    for (Index i = j; i < N; ++i) a[i + j * N] = H[i + j * ldh];
+    a[j + j * N] -= e;
+  }
+  return detail::small::potrf_lower(N, N, a, N);
+}
+
+}  // namespace
+
 bool SqpSolver::above_min_eigenvalue(const double* H, Index ldh, Index n, Matrix& work) const {
   // Cheap test first: H - e I positive definite means every eigenvalue is above e already. A
   // plain-loop Cholesky (Eigen's LLT on a dynamic 3 x 3 block cost 8 times the arithmetic) on a
   // copy of the lower triangle, the only part it reads.
+  const double e = options_.min_eigenvalue;
+  switch (n) {
+    case 1: return shifted_cholesky_passes<1>(H, ldh, e);
+    case 2: return shifted_cholesky_passes<2>(H, ldh, e);
+    case 3: return shifted_cholesky_passes<3>(H, ldh, e);
+    case 4: return shifted_cholesky_passes<4>(H, ldh, e);
+    case 5: return shifted_cholesky_passes<5>(H, ldh, e);
+    case 6: return shifted_cholesky_passes<6>(H, ldh, e);
+    case 7: return shifted_cholesky_passes<7>(H, ldh, e);
+    default: break;
+  }
   double* a = work.data();
   for (Index j = 0; j < n; ++j) {
     for (Index i = j; i < n; ++i) a[i + j * n] = H[i + j * ldh];

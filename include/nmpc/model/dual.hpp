@@ -27,6 +27,10 @@
 #define NMPC_DUAL_UNROLL
 #endif
 
+// The arithmetic operators are forced inline: GCC left some out of line in a model's functor
+// (operator-(double, Dual<5>) in the CSTR's, called once per use).
+#define NMPC_AD_INLINE [[gnu::always_inline]] inline
+
 namespace nmpc {
 
 // So that model code inside namespace nmpc calls the same unqualified name for double and Dual.
@@ -97,7 +101,7 @@ double value_of(const Dual<T, N>& x) {
 }
 
 template <class T, int N>
-Dual<T, N> operator-(const Dual<T, N>& a) {
+NMPC_AD_INLINE Dual<T, N> operator-(const Dual<T, N>& a) {
   Dual<T, N> r;
   r.v = -a.v;
   NMPC_DUAL_UNROLL
@@ -105,36 +109,36 @@ Dual<T, N> operator-(const Dual<T, N>& a) {
   return r;
 }
 template <class T, int N>
-Dual<T, N> operator+(Dual<T, N> a, const Dual<T, N>& b) { return a += b; }
+NMPC_AD_INLINE Dual<T, N> operator+(Dual<T, N> a, const Dual<T, N>& b) { return a += b; }
 template <class T, int N>
-Dual<T, N> operator-(Dual<T, N> a, const Dual<T, N>& b) { return a -= b; }
+NMPC_AD_INLINE Dual<T, N> operator-(Dual<T, N> a, const Dual<T, N>& b) { return a -= b; }
 template <class T, int N>
-Dual<T, N> operator*(Dual<T, N> a, const Dual<T, N>& b) { return a *= b; }
+NMPC_AD_INLINE Dual<T, N> operator*(Dual<T, N> a, const Dual<T, N>& b) { return a *= b; }
 template <class T, int N>
-Dual<T, N> operator/(Dual<T, N> a, const Dual<T, N>& b) { return a /= b; }
+NMPC_AD_INLINE Dual<T, N> operator/(Dual<T, N> a, const Dual<T, N>& b) { return a /= b; }
 
 // Mixed operations with plain doubles, cheaper than promoting the double to a Dual.
 template <class T, int N>
-Dual<T, N> operator+(Dual<T, N> a, double b) { a.v += b; return a; }
+NMPC_AD_INLINE Dual<T, N> operator+(Dual<T, N> a, double b) { a.v += b; return a; }
 template <class T, int N>
-Dual<T, N> operator+(double b, Dual<T, N> a) { a.v += b; return a; }
+NMPC_AD_INLINE Dual<T, N> operator+(double b, Dual<T, N> a) { a.v += b; return a; }
 template <class T, int N>
-Dual<T, N> operator-(Dual<T, N> a, double b) { a.v -= b; return a; }
+NMPC_AD_INLINE Dual<T, N> operator-(Dual<T, N> a, double b) { a.v -= b; return a; }
 template <class T, int N>
-Dual<T, N> operator-(double b, const Dual<T, N>& a) { return (-a) + b; }
+NMPC_AD_INLINE Dual<T, N> operator-(double b, const Dual<T, N>& a) { return (-a) + b; }
 template <class T, int N>
-Dual<T, N> operator*(Dual<T, N> a, double b) {
+NMPC_AD_INLINE Dual<T, N> operator*(Dual<T, N> a, double b) {
   a.v *= b;
   NMPC_DUAL_UNROLL
   for (int i = 0; i < N; ++i) a.d[i] *= b;
   return a;
 }
 template <class T, int N>
-Dual<T, N> operator*(double b, const Dual<T, N>& a) { return a * b; }
+NMPC_AD_INLINE Dual<T, N> operator*(double b, const Dual<T, N>& a) { return a * b; }
 template <class T, int N>
-Dual<T, N> operator/(const Dual<T, N>& a, double b) { return a * (1.0 / b); }
+NMPC_AD_INLINE Dual<T, N> operator/(const Dual<T, N>& a, double b) { return a * (1.0 / b); }
 template <class T, int N>
-Dual<T, N> operator/(double b, const Dual<T, N>& a) {
+NMPC_AD_INLINE Dual<T, N> operator/(double b, const Dual<T, N>& a) {
   Dual<T, N> r;
   r.v = b / a.v;
   const T dr = -r.v / a.v;
@@ -145,7 +149,7 @@ Dual<T, N> operator/(double b, const Dual<T, N>& a) {
 
 // Chain rule for a scalar function with value fv and derivative dfv at a.v.
 template <class T, int N>
-Dual<T, N> chain(const Dual<T, N>& a, const T& fv, const T& dfv) {
+NMPC_AD_INLINE Dual<T, N> chain(const Dual<T, N>& a, const T& fv, const T& dfv) {
   Dual<T, N> r;
   r.v = fv;
   NMPC_DUAL_UNROLL
