@@ -114,7 +114,7 @@ bool SqpSolver::above_min_eigenvalue(const double* H, Index ldh, Index n, Matrix
   double* a = work.data();
   for (Index j = 0; j < n; ++j) {
     for (Index i = j; i < n; ++i) a[i + j * n] = H[i + j * ldh];
-    a[j + j * n] -= options_.min_eigenvalue;
+    a[j + j * n] -= e;
   }
   return detail::small::potrf_lower_any(n, n, a, n);
 }

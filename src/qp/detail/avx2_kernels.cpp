@@ -260,15 +260,6 @@ template <int M, int K>
 void gemm_small_set(Index n, const double* A, Index lda, const double* B, Index ldb, double* C, Index ldc) {
   gemm_small_set_impl<M, K>(n, A, lda, B, ldb, C, ldc);
 }
-#define NMPC_SMALL_SET(M) \
-  template void gemm_small_set<M, 4>(Index, const double*, Index, const double*, Index, double*, Index); \
-  template void gemm_small_set<M, 5>(Index, const double*, Index, const double*, Index, double*, Index); \
-  template void gemm_small_set<M, 6>(Index, const double*, Index, const double*, Index, double*, Index);
-NMPC_SMALL_SET(4)
-NMPC_SMALL_SET(5)
-NMPC_SMALL_SET(6)
-#undef NMPC_SMALL_SET
-
 NMPC_AVX2 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                       double* y) {
   // One column of the general product: y (m x 1) += alpha A x, x read with stride 1.
@@ -469,15 +460,6 @@ template <int M, int K>
 void gemm_small_set(Index n, const double* A, Index lda, const double* B, Index ldb, double* C, Index ldc) {
   gemm_set(M, n, K, A, lda, B, 1, ldb, C, ldc);
 }
-#define NMPC_SMALL_SET(M) \
-  template void gemm_small_set<M, 4>(Index, const double*, Index, const double*, Index, double*, Index); \
-  template void gemm_small_set<M, 5>(Index, const double*, Index, const double*, Index, double*, Index); \
-  template void gemm_small_set<M, 6>(Index, const double*, Index, const double*, Index, double*, Index);
-NMPC_SMALL_SET(4)
-NMPC_SMALL_SET(5)
-NMPC_SMALL_SET(6)
-#undef NMPC_SMALL_SET
-
 bool potrf_lower(Index n, Index nc, double* A, Index lda) {
   for (Index k = 0; k < nc; ++k) {
     double* ak = A + k * lda;
@@ -505,6 +487,16 @@ void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const do
 }
 
 #endif
+
+// gemm_small_set's sizes (either branch's definition above).
+#define NMPC_SMALL_SET(M) \
+  template void gemm_small_set<M, 4>(Index, const double*, Index, const double*, Index, double*, Index); \
+  template void gemm_small_set<M, 5>(Index, const double*, Index, const double*, Index, double*, Index); \
+  template void gemm_small_set<M, 6>(Index, const double*, Index, const double*, Index, double*, Index);
+NMPC_SMALL_SET(4)
+NMPC_SMALL_SET(5)
+NMPC_SMALL_SET(6)
+#undef NMPC_SMALL_SET
 
 }  // namespace nmpc::detail::avx2
 
