@@ -1,5 +1,6 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
+#include "detail/collocation_condensing.hpp"
 #include "detail/sqp_internal.hpp"
 #include "qp/detail/avx2_kernels.hpp"
 
@@ -24,8 +25,8 @@ namespace nmpc {
 
 namespace {
 
-// From this stage size ns on, build_qp's condensed cost takes the AVX2 kernels where the CPU has
-// them (below, Eigen's coefficient-based products, bit for bit as before).
+// From this stage size ns on, build_qp's elimination and general rows take the AVX2 kernels
+// where the CPU has them (below, Eigen's coefficient-based products).
 constexpr Index kWideStage = 32;
 
 // m == s I (m square).
@@ -89,7 +90,7 @@ void SqpSolver::build_qp(const Vector& w) {
         lu_cc_[k].compute(J.block(0, nx_, nc_, nc_));
         auto dc = E_.topRows(nc_);
         lu_cc_[k].solve_in_place(dc);
-        if (nc_ >= kWideStage && detail::avx2::available()) {  // dx_{k+1} rows -= J_kc dc
+        if (detail::avx2::available()) {  // dx_{k+1} rows -= J_kc dc
           detail::avx2::gemm(nx_, E_.cols(), nc_, -1.0, J.data() + nc_ + nx_ * J.outerStride(), J.outerStride(),
                              E_.data(), 1, E_.outerStride(), E_.data() + nc_, E_.outerStride(), false);
         } else {
@@ -119,21 +120,9 @@ void SqpSolver::build_qp(const Vector& w) {
       for (Index i = 0; i < nx_; ++i) qp_.q[k][i] = gy[i];
       for (Index i = 0; i < nv_; ++i) qp_.r[k][i] = gy[nx_ + i];
     } else {
-      gy_ = grad_.segment(so, ns_);
-      gy_.noalias() += Hy * t_[k];
-      // Coefficient-based products: at these sizes (9 x 9 by 9 x 3 for VdP) Eigen's blocked
-      // kernel costs several times the arithmetic.
-      if (ns_ >= kWideStage && detail::avx2::available()) {
-        // Past the small sizes (the chain of masses' collocation: 91 x 91 by 91 x 28) the AVX2
-        // kernels: HT = H_y T, then H_z = (HT)' T from HT's transpose.
-        detail::avx2::gemm_set(ns_, nz_, ns_, Hy.data(), ns_, T_[k].data(), 1, ns_, HT_.data(), ns_);
-        HTt_ = HT_.transpose();
-        detail::avx2::gemm_set(nz_, nz_, ns_, HTt_.data(), nz_, T_[k].data(), 1, ns_, Hz_.data(), nz_);
-      } else {
-        HT_.noalias() = Hy.lazyProduct(T_[k]);
-        Hz_.noalias() = T_[k].transpose().lazyProduct(HT_);
-      }
-      gz_.noalias() = T_[k].transpose() * gy_;
+      // H_z = T' H_y T, g_z = T' (grad_y + H_y t) from T's structure (identity rows on x_k, v_k).
+      detail::condense_collocation_cost(nx_, nc_, nv_, Hy.data(), E_.data(), E_.outerStride(), grad_.data() + so,
+                                        Hz_.data(), gz_.data(), Zc_.data());
       clip(Hz_, V_z_, work_z_);
       hz = Hz_.data();
       qp_.q[k].head(nx_) = gz_.head(nx_);
@@ -283,8 +272,9 @@ void SqpSolver::expand_step() {
     if (nc_ > 0) {  // collocation states: dy = T (dx, dv) + t
       zz_.head(nx_) = sol_.x[k].head(nx_);
       zz_.tail(nv_) = sol_.u[k];
-      dy_ = t_[k];
-      dy_.noalias() += T_[k] * zz_;  // (dx_k, dc_k, du_k, ds_k)
+      // dy = T (dx, dv) + t = (dx_k, dc_k, du_k, ds_k), and the gradient's c rows at dy.
+      detail::expand_collocation_step(nx_, nc_, nv_, T_[k].data(), t_[k].data(), zz_.data(),
+                                      nlp_.hessian_block(k).data(), grad_.data() + so, dy_.data(), gc_.data());
       p_.segment(so + nx_, nc_) = dy_.segment(nx_, nc_);
     }
     p_.segment(co, nv_) = sol_.u[k];
@@ -296,12 +286,7 @@ void SqpSolver::expand_step() {
       z_qp_[so + nx_ + bc_[k][j]] = sol_.lam_ug[k][row] - sol_.lam_lg[k][row];
     }
     // Multipliers of the eliminated rows: K' lambda_k = [-(H_y dy + grad_y + z)_c; -pi_k].
-    if (nc_ > 0) {
-      const auto Hy = nlp_.hessian_block(k);
-      gy_ = grad_.segment(so, ns_);
-      gy_.noalias() += Hy * dy_;
-      rc_.head(nc_) = -(gy_.segment(nx_, nc_) + z_qp_.segment(so + nx_, nc_));
-    }
+    if (nc_ > 0) rc_.head(nc_) = -(gc_ + z_qp_.segment(so + nx_, nc_));
     rc_.tail(nx_) = -sol_.pi[k].head(nx_);
     // General rows act on the eliminated unknowns too: rc -= [J_c, J_next]' m.
     const int ngk = general_rows(k);

@@ -249,12 +249,11 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   t_.assign(N_, Vector::Zero(ns_));
   K_.setZero(nd_, nd_);
   E_.setZero(nd_, nz_ + 1);
-  HT_.setZero(ns_, nz_);
-  HTt_.setZero(nz_, ns_);
+  Zc_.setZero(nc_, nz_ + 1);
   Hz_.setZero(nz_, nz_);
   Hn_.setZero(nx_, nx_);
-  gy_.setZero(ns_);
   gz_.setZero(nz_);
+  gc_.setZero(nc_);
   zz_.setZero(nz_);
   V_z_.setZero(nz_, nz_);
   work_z_.setZero(nz_, nz_);

@@ -395,8 +395,9 @@ class SqpSolver {
   std::vector<Elimination> elimination_;
   std::vector<Matrix> T_;   ///< ns x nz: (dx_k, dc_k, du_k) = T_k (dx_k, du_k) + t_k
   std::vector<Vector> t_;   ///< ns
-  Matrix K_, E_, HT_, HTt_, Hz_, Hn_;  // HTt_: HT_'s transpose (the wide stages' condensed cost)
-  Vector gy_, gz_, zz_;
+  Matrix K_, E_, Hz_, Hn_;
+  Matrix Zc_;  // detail::condense_collocation_cost's workspace
+  Vector gz_, zz_, gc_;
 
   // QP and its solver.
   OcpQp qp_;
