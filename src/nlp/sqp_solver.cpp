@@ -1,6 +1,7 @@
 #include "nmpc/nlp/sqp_solver.hpp"
 
 #include "detail/sqp_internal.hpp"
+#include "qp/detail/avx2_kernels.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -280,12 +281,12 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
 }
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   const bool ok = nlp_.eval_objective(w, f) && nlp_.eval_constraints(w, g_trial_);
-  return ok && std::isfinite(f) && g_trial_.allFinite();
+  return ok && std::isfinite(f) && detail::all_finite(g_trial_.data(), g_trial_.size());
 }
 
 bool SqpSolver::evaluate_derivatives(const Vector& w) {
   const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_blocks(w, {.jacobian = true});
-  return ok && grad_.allFinite() && nlp_.jacobian_blocks_finite();
+  return ok && detail::all_finite(grad_.data(), grad_.size()) && nlp_.jacobian_blocks_finite();
 }
 
 bool SqpSolver::linearize(const Vector& w, double& f, bool prepared, SqpResult& r) {

@@ -1,5 +1,7 @@
 #include "nmpc/nlp/stage_problem.hpp"
 
+#include "qp/detail/avx2_kernels.hpp"
+
 #include <cmath>
 #include <string>
 
@@ -103,6 +105,9 @@ void StageStructuredNlp::finish_stage_setup() {
   hess_entry_.clear();  // setup only
 }
 
+bool StageStructuredNlp::jacobian_blocks_finite() const { return detail::all_finite(jac_.data(), jac_.size()); }
+bool StageStructuredNlp::hessian_blocks_finite() const { return detail::all_finite(hess_.data(), hess_.size()); }
+
 void StageStructuredNlp::mirror_hessian_blocks() {
   for (int k = 0; k <= layout_.N; ++k) {
     MatrixMap H = hessian_block_mut(k);
@@ -120,7 +125,7 @@ bool StageStructuredNlp::eval_jacobian(ConstVectorRef w, VectorRef values) {
 bool StageStructuredNlp::eval_hessian(ConstVectorRef w, double obj_factor, ConstVectorRef lambda, VectorRef values) {
   const bool ok = eval_blocks(w, {.hessian = true, .obj_factor = obj_factor, .lambda = lambda.data()});
   for (std::size_t i = 0; i < hess_source_.size(); ++i) values[static_cast<Index>(i)] = hess_[hess_source_[i]];
-  return ok && values.allFinite();
+  return ok && detail::all_finite(values.data(), values.size());
 }
 
 }  // namespace nmpc

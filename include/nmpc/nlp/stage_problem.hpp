@@ -134,8 +134,8 @@ class StageStructuredNlp : public NlpProblem {
   }
 
   /// Whether every Jacobian (Hessian) block entry is finite.
-  bool jacobian_blocks_finite() const { return jac_.allFinite(); }
-  bool hessian_blocks_finite() const { return hess_.allFinite(); }
+  bool jacobian_blocks_finite() const;
+  bool hessian_blocks_finite() const;
 
   // NlpProblem: the sparse Jacobian and Hessian, gathered from the blocks.
   Index num_variables() const override { return nw_; }

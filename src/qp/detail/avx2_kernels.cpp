@@ -266,6 +266,20 @@ NMPC_AVX2 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda
   column_block<1>(m, n, alpha, A, lda, x, 1, 0, y, m, 0, false, true);
 }
 
+NMPC_AVX2 bool all_finite(Index n, const double* x) {
+  __m256d s0 = _mm256_setzero_pd(), s1 = s0;
+  Index i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256d a = _mm256_loadu_pd(x + i), b = _mm256_loadu_pd(x + i + 4);
+    s0 = _mm256_add_pd(s0, _mm256_sub_pd(a, a));
+    s1 = _mm256_add_pd(s1, _mm256_sub_pd(b, b));
+  }
+  double tail = 0.0;
+  for (; i < n; ++i) tail += x[i] - x[i];
+  const __m256d zero = _mm256_setzero_pd();
+  return _mm256_movemask_pd(_mm256_cmp_pd(_mm256_add_pd(s0, s1), zero, _CMP_EQ_OQ)) == 0xF && tail == 0.0;
+}
+
 NMPC_AVX2 void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x,
                       double* y) {
   const Index mfull = m / 4 * 4;
@@ -476,6 +490,12 @@ bool potrf_lower(Index n, Index nc, double* A, Index lda) {
 
 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y) {
   gemm(m, 1, n, alpha, A, lda, x, 1, 0, y, m, false);
+}
+
+bool all_finite(Index n, const double* x) {
+  double s = 0.0;
+  for (Index i = 0; i < n; ++i) s += x[i] - x[i];
+  return s == 0.0;
 }
 
 void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y) {

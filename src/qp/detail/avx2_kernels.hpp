@@ -53,4 +53,25 @@ bool potrf_lower(Index n, Index nc, double* A, Index lda);
 void gemv_n(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y);
 void gemv_t(Index m, Index n, double alpha, const double* A, Index lda, const double* x, double* y);
 
+/// Whether x[0..n) holds no infinity and no NaN (the sum of x_i - x_i is 0 exactly then).
+bool all_finite(Index n, const double* x);
+
 }  // namespace nmpc::detail::avx2
+
+namespace nmpc::detail {
+
+/// all_finite in the AVX2 kernel where the CPU has it, else the same sum in plain loops: Eigen's
+/// allFinite() costs about 8 instructions per entry, and the SQP checks every derivative block.
+inline bool all_finite(const double* x, Index n) {
+  if (n >= 8 && avx2::available()) return avx2::all_finite(n, x);
+  double s0 = 0.0, s1 = 0.0;
+  Index i = 0;
+  for (; i + 2 <= n; i += 2) {
+    s0 += x[i] - x[i];
+    s1 += x[i + 1] - x[i + 1];
+  }
+  if (i < n) s0 += x[i] - x[i];
+  return s0 + s1 == 0.0;
+}
+
+}  // namespace nmpc::detail

@@ -312,5 +312,32 @@ TEST(Avx2Kernels, RiccatiIpmGivesTheSameAnswerWithAndWithoutThem) {
   EXPECT_EQ(compared, 40);
 }
 
+// detail::all_finite, both paths: every length to past two vectors, one infinity or NaN at
+// every position (and huge finite values, whose x - x is still 0), against std::isfinite.
+TEST(Avx2Kernels, AllFiniteFindsEveryInfinityAndNan) {
+  KernelsOn restore;
+  std::mt19937 rng(31);
+  const double specials[] = {std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity(),
+                             std::numeric_limits<double>::quiet_NaN()};
+  int checked = 0;
+  for (const bool avx : {true, false}) {
+    if (avx2::set_enabled(avx) != avx) continue;  // no AVX2 here: the portable path only
+    for (Index n = 0; n <= 21; ++n) {
+      std::vector<double> x = random_values(rng, n);
+      for (double& v : x) v *= std::numeric_limits<double>::max();
+      EXPECT_TRUE(detail::all_finite(x.data(), n)) << n;
+      for (Index at = 0; at < n; ++at) {
+        for (const double special : specials) {
+          std::vector<double> y = x;
+          y[static_cast<std::size_t>(at)] = special;
+          EXPECT_FALSE(detail::all_finite(y.data(), n)) << n << " " << at << " " << special << " avx2 " << avx;
+          ++checked;
+        }
+      }
+    }
+  }
+  EXPECT_GE(checked, 693);  // 3 x (0 + 1 + ... + 21) per path
+}
+
 }  // namespace
 }  // namespace nmpc
