@@ -319,16 +319,26 @@ void SqpSolver::kkt_residuals(const Vector& w, const Vector& lambda, const Vecto
   // row also on u_{k-1} (-1), the terminal rows on (y_{N-1}, x_N).
   stat_ = grad_ + z;
   const Index cols = ns_ + nx_;
+  // s += J' l: the AVX2 kernel where the CPU has it (Eigen's run-time-size GEMV costs several
+  // times the arithmetic on these blocks: 5 x 12 for the CSTR).
+  const bool avx2 = detail::avx2::available();
+  const auto add_transposed = [&](const auto& J, const double* l, auto&& s) {
+    if (avx2) {
+      detail::avx2::gemv_t(J.rows(), J.cols(), 1.0, J.data(), J.outerStride(), l, s.data());
+    } else {
+      s.noalias() += J.transpose() * Eigen::Map<const Vector>(l, J.rows());
+    }
+  };
   for (int k = 0; k < N_; ++k) {
     const Index row0 = nlp_.constraint_offset(k);
     auto s = stat_.segment(nlp_.state_offset(k), cols);
-    s.noalias() += nlp_.dynamics_jacobian(k).transpose() * lambda.segment(row0, nd_);
-    if (nb_ > nd_) s.noalias() += nlp_.row_jacobian(k).transpose() * lambda.segment(row0 + nd_, nb_ - nd_);
+    add_transposed(nlp_.dynamics_jacobian(k), lambda.data() + row0, s);
+    if (nb_ > nd_) add_transposed(nlp_.row_jacobian(k), lambda.data() + row0 + nd_, s);
     for (int i = 0; i < nr_ && k > 0; ++i) stat_[nlp_.control_offset(k - 1) + i] -= lambda[row0 + nd_ + i];
   }
   if (nterm_ > 0)
-    stat_.segment(nlp_.state_offset(N_ - 1), cols).noalias() +=
-        nlp_.terminal_jacobian().transpose() * lambda.segment(nlp_.terminal_row_offset(), nterm_);
+    add_transposed(nlp_.terminal_jacobian(), lambda.data() + nlp_.terminal_row_offset(),
+                   stat_.segment(nlp_.state_offset(N_ - 1), cols));
   // x_0 is fixed: its rows of the stationarity define its (unused) bound multiplier.
   r.res_stationarity = nw_ > nx_ ? stat_.tail(nw_ - nx_).cwiseAbs().maxCoeff() : 0.0;
   double eq = 0.0, ineq = 0.0, comp = 0.0;
