@@ -1,9 +1,28 @@
 #include "nmpc/transcribe/transcription.hpp"
 
+#include "qp/detail/avx2_kernels.hpp"
+
 #include <algorithm>
 #include <cmath>
 
 namespace nmpc {
+
+namespace {
+
+// y = M x for the cost's weights (nx x nx, nu x nu): plain loops down M's columns, where Eigen's
+// run-time-size GEMV costs several times the arithmetic at these sizes.
+void weight_times(const Matrix& M, const Vector& x, Vector& y) {
+  const Index n = M.rows();
+  const double* m = M.data();
+  for (Index i = 0; i < n; ++i) y[i] = 0.0;
+  for (Index j = 0; j < M.cols(); ++j) {
+    const double a = x[j];
+    const double* col = m + j * n;
+    for (Index i = 0; i < n; ++i) y[i] += col[i] * a;
+  }
+}
+
+}  // namespace
 
 InitialGuess parse_initial_guess(const std::string& word) {
   if (word == "shift") return InitialGuess::Shift;
@@ -327,19 +346,19 @@ bool Transcription::eval_objective(ConstVectorRef w, double& f) {
   f = 0.0;
   for (int k = 0; k < N_; ++k) {
     du_ = w.segment(control_offset(k), nu_) - reference_control(k);
-    ru_.noalias() = problem_.R * du_;
+    weight_times(problem_.R, du_, ru_);
     const double input_cost = du_.dot(ru_);
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
       dx_ = w.segment(xo, nx_) - reference_state(k);
-      qx_.noalias() = problem_.Q * dx_;
+      weight_times(problem_.Q, dx_, qx_);
       f += weight * (dx_.dot(qx_) + input_cost);
     }
   }
   dx_ = w.segment(state_offset(N_), nx_) - reference_state(N_);
-  qx_.noalias() = problem_.QN * dx_;
+  weight_times(problem_.QN, dx_, qx_);
   f += dx_.dot(qx_);
   for (int k = 0; k < N_ && nsl_ > 0; ++k) {
     const auto s = w.segment(slack_offset(k), nsl_);
@@ -358,16 +377,19 @@ bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
       dx_ = w.segment(xo, nx_) - reference_state(k);
-      grad.segment(xo, nx_).noalias() += (2.0 * weight) * (problem_.Q * dx_);
-      grad.segment(control_offset(k), nu_).noalias() += (2.0 * weight) * (problem_.R * du_);
+      weight_times(problem_.Q, dx_, qx_);
+      weight_times(problem_.R, du_, ru_);
+      grad.segment(xo, nx_) += (2.0 * weight) * qx_;
+      grad.segment(control_offset(k), nu_) += (2.0 * weight) * ru_;
     }
   }
   dx_ = w.segment(state_offset(N_), nx_) - reference_state(N_);
-  grad.segment(state_offset(N_), nx_).noalias() += 2.0 * (problem_.QN * dx_);
+  weight_times(problem_.QN, dx_, qx_);
+  grad.segment(state_offset(N_), nx_) += 2.0 * qx_;
   for (int k = 0; k < N_ && nsl_ > 0; ++k)
     grad.segment(slack_offset(k), nsl_).array() =
         problem_.soft_l1 + 2.0 * problem_.soft_l2 * w.segment(slack_offset(k), nsl_).array();
-  return grad.allFinite();
+  return detail::all_finite(grad.data(), grad.size());
 }
 
 bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
