@@ -27,6 +27,10 @@ namespace detail {
 /// with the AVX2 kernels (src/qp/detail/avx2_kernels.cpp). False, with b untouched, where those
 /// are not available.
 bool lu_solve_blocked(Index n, const double* lu, const Index* perm, double* b, Index ldb, Index nrhs);
+/// The same for n <= kLuSolveSmallMax, four right-hand sides at a time in AVX2 vectors (the
+/// small systems' several right-hand sides). False, with b untouched, where AVX2 is not available.
+inline constexpr Index kLuSolveSmallMax = 32;
+bool lu_solve_small(Index n, const double* lu, const Index* perm, double* b, Index ldb, Index nrhs);
 /// DenseLu's factorization of the n x n a (in place, the same pivoting rule), blocked with the
 /// AVX2 kernels. False, with a untouched, where those are not available.
 bool lu_factor_blocked(Index n, double* a, Index* perm);
@@ -56,6 +60,11 @@ class DenseLu {
     // Large systems with several right-hand sides (collocation's J_cc past nc = 32): blocked.
     if (n_ >= kBlockedSolve && b.cols() >= 2 &&
         detail::lu_solve_blocked(n_, lu_.data(), perm_.data(), &b.coeffRef(0, 0), b.outerStride(), b.cols())) {
+      return;
+    }
+    // Small systems with several right-hand sides (collocation's J_cc below that): four at a time.
+    if (n_ < kBlockedSolve && b.cols() >= 2 &&
+        detail::lu_solve_small(n_, lu_.data(), perm_.data(), &b.coeffRef(0, 0), b.outerStride(), b.cols())) {
       return;
     }
     dispatch([&](auto n) {

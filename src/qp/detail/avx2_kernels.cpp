@@ -1,5 +1,7 @@
 #include "qp/detail/avx2_kernels.hpp"
 
+#include "nmpc/core/dense_lu.hpp"
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -34,8 +36,10 @@ std::atomic<bool> g_enabled{kSupported};
 // the accumulators live in memory.
 #if defined(__clang__)
 #define NMPC_REGS _Pragma("unroll")
+#define NMPC_LU_ROWS _Pragma("unroll")
 #else
 #define NMPC_REGS _Pragma("GCC unroll 8")
+#define NMPC_LU_ROWS _Pragma("GCC unroll 12")  // lu_solve_small's rows, up to 12
 #endif
 
 // The lanes of rows r0 .. r0 + 3 that are below m and at least lo.
@@ -393,6 +397,75 @@ NMPC_AVX2 bool lu_factor_blocked(Index n, double* a, Index* perm) {
   return true;
 }
 
+// DenseLu's solve for a few right-hand sides at the small sizes (collocation's J_cc: 6 x 6 for
+// VdP, 9 x 9 for the CSTR, with nz + 1 columns): four right-hand sides side by side in one
+// vector per row, so that every step of the substitutions is one fused multiply-add for all
+// four (the plain loops do one column at a time, one element per instruction). The operations
+// of DenseLu's plain solve, in its order. Size S: a compile-time constant up to 12 (the rows
+// stay in registers and the loops unroll), else an Index.
+template <class S>
+NMPC_AVX2 inline void lu_solve_small_sized(S size, const double* lu, const Index* perm, double* b, Index ldb,
+                                           Index nrhs) {
+  const Index n = size;
+  __m256d X[kLuSolveSmallMax];
+  for (Index r0 = 0; r0 < nrhs; r0 += 4) {
+    const Index w = std::min<Index>(4, nrhs - r0);
+    double* c0 = b + r0 * ldb;
+    const double* c1 = c0 + (w > 1 ? ldb : 0);  // past the last column: read again, not stored
+    const double* c2 = c0 + (w > 2 ? 2 * ldb : 0);
+    const double* c3 = c0 + (w > 3 ? 3 * ldb : 0);
+    NMPC_LU_ROWS
+    for (Index i = 0; i < n; ++i) X[i] = _mm256_setr_pd(c0[i], c1[i], c2[i], c3[i]);
+    for (Index c = 0; c < n; ++c) {
+      const Index p = perm[c];
+      if (p != c) std::swap(X[c], X[p]);
+    }
+    NMPC_LU_ROWS
+    for (Index c = 0; c < n; ++c) {  // L (unit lower)
+      const double* col = lu + c * n;
+      NMPC_LU_ROWS
+      for (Index i = c + 1; i < n; ++i) X[i] = _mm256_fnmadd_pd(_mm256_broadcast_sd(col + i), X[c], X[i]);
+    }
+    NMPC_LU_ROWS
+    for (Index c = n - 1; c >= 0; --c) {  // U
+      const double* col = lu + c * n;
+      X[c] = _mm256_div_pd(X[c], _mm256_broadcast_sd(col + c));
+      NMPC_LU_ROWS
+      for (Index i = 0; i < c; ++i) X[i] = _mm256_fnmadd_pd(_mm256_broadcast_sd(col + i), X[c], X[i]);
+    }
+    NMPC_LU_ROWS
+    for (Index i = 0; i < n; ++i) {
+      const __m128d lo = _mm256_castpd256_pd128(X[i]), hi = _mm256_extractf128_pd(X[i], 1);
+      _mm_store_sd(c0 + i, lo);
+      if (w > 1) _mm_storeh_pd(c0 + ldb + i, lo);
+      if (w > 2) _mm_store_sd(c0 + 2 * ldb + i, hi);
+      if (w > 3) _mm_storeh_pd(c0 + 3 * ldb + i, hi);
+    }
+  }
+}
+
+template <int N>
+struct LuSize {
+  constexpr operator Index() const { return N; }  // NOLINT: used as the size
+};
+
+template <int N = 1>
+NMPC_AVX2 void lu_solve_small_dispatch(Index n, const double* lu, const Index* perm, double* b, Index ldb,
+                                       Index nrhs) {
+  if constexpr (N > 12) {
+    lu_solve_small_sized(n, lu, perm, b, ldb, nrhs);
+  } else {
+    if (n == N) return lu_solve_small_sized(LuSize<N>{}, lu, perm, b, ldb, nrhs);
+    lu_solve_small_dispatch<N + 1>(n, lu, perm, b, ldb, nrhs);
+  }
+}
+
+NMPC_AVX2 bool lu_solve_small(Index n, const double* lu, const Index* perm, double* b, Index ldb, Index nrhs) {
+  if (!avx2::available() || n > kLuSolveSmallMax) return false;
+  if (n > 0) lu_solve_small_dispatch(n, lu, perm, b, ldb, nrhs);
+  return true;
+}
+
 // DenseLu's solve for many right-hand sides (include/nmpc/core/dense_lu.hpp), blocked as the
 // Cholesky above: each panel of 8 rows is solved among itself, then the rows below (L) or above
 // (U) are updated in one GEMM with the panel's rows of B.
@@ -523,6 +596,7 @@ NMPC_SMALL_SET(6)
 #if !NMPC_AVX2_KERNELS
 namespace nmpc::detail {
 bool lu_solve_blocked(Index, const double*, const Index*, double*, Index, Index) { return false; }
+bool lu_solve_small(Index, const double*, const Index*, double*, Index, Index) { return false; }
 bool lu_factor_blocked(Index, double*, Index*) { return false; }
 }  // namespace nmpc::detail
 #endif

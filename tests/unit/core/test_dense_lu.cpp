@@ -77,6 +77,38 @@ TEST(DenseLu, ABlockedSolveOfManyColumnsMatchesColumnByColumn) {
   }
 }
 
+// Below 32 rows, several right-hand sides go four at a time through AVX2 vectors (where the CPU
+// has them; lu_solve_small), one column alone the plain solve. Every size of the compile-time
+// dispatch and past it, column counts that leave one to three in the last group of four, and a
+// block of a taller matrix (a leading dimension past n, as the SQP's E_ has): the same answers.
+TEST(DenseLu, ASmallSolveOfSeveralColumnsMatchesColumnByColumn) {
+  std::mt19937 rng(8);
+  int cases = 0;
+  for (Index n = 1; n <= 31; ++n) {
+    for (Index cols : {2, 3, 4, 5, 6, 9}) {
+      Matrix K = random_matrix(rng, n, n);
+      if (n > 1) K(0, 0) = 0.0;  // pivoting
+      DenseLu lu;
+      lu.resize(n);
+      lu.compute(K);
+      const Matrix B = random_matrix(rng, n + 3, cols);
+      Matrix Xbuf = B;
+      auto X = Xbuf.topRows(n);
+      lu.solve_in_place(X);
+      EXPECT_EQ(Xbuf.bottomRows(3), B.bottomRows(3)) << "rows past n written, n " << n;
+      for (Index r = 0; r < cols; ++r) {
+        Vector x = B.col(r).head(n);
+        lu.solve_in_place(x);
+        EXPECT_LE((X.col(r) - x).cwiseAbs().maxCoeff(), 1e-11 * (1.0 + x.cwiseAbs().maxCoeff()))
+            << "n " << n << ", column " << r << " of " << cols;
+      }
+      EXPECT_LE((K * X - B.topRows(n)).cwiseAbs().maxCoeff(), 1e-11 * (1.0 + X.cwiseAbs().maxCoeff())) << n;
+      ++cases;
+    }
+  }
+  EXPECT_EQ(cases, 31 * 6);
+}
+
 TEST(DenseLu, ASingularMatrixGivesNonFiniteSolvesNotACrash) {
   Matrix K = Matrix::Zero(3, 3);
   K(0, 0) = 1.0;
@@ -87,6 +119,9 @@ TEST(DenseLu, ASingularMatrixGivesNonFiniteSolvesNotACrash) {
   Matrix X = Matrix::Ones(3, 1);
   lu.solve_in_place(X);
   EXPECT_FALSE(X.allFinite());
+  Matrix Y = Matrix::Ones(3, 5);  // several columns: the same, four at a time
+  lu.solve_in_place(Y);
+  for (Index r = 0; r < 5; ++r) EXPECT_FALSE(Y.col(r).allFinite()) << r;
 }
 
 TEST(DenseLu, FactorAndSolvesAllocateNothing) {
