@@ -48,7 +48,17 @@ class DenseLu {
   /// Factors k (n x n, n = size()).
   template <class M>
   void compute(const M& k) {
-    lu_ = k;
+    if constexpr (requires { k.data(); k.outerStride(); } && !M::IsRowMajor && M::InnerStrideAtCompileTime == 1) {
+      // Column by column: Eigen's assignment from a block of run-time strides costs about ten
+      // instructions per entry at these sizes.
+      const double* src = k.data();
+      const Index ld = k.outerStride();
+      double* dst = lu_.data();
+      for (Index j = 0; j < n_; ++j)
+        for (Index i = 0; i < n_; ++i) dst[i + j * n_] = src[i + j * ld];
+    } else {
+      lu_ = k;
+    }
     if (n_ >= kBlockedSolve && detail::lu_factor_blocked(n_, lu_.data(), perm_.data())) return;
     dispatch([&](auto n) { factor(n, lu_.data(), perm_.data()); });
   }
