@@ -9,17 +9,24 @@ namespace nmpc {
 
 namespace {
 
-// y = M x for the cost's weights (nx x nx, nu x nu): plain loops down M's columns, where Eigen's
-// run-time-size GEMV costs several times the arithmetic at these sizes.
-void weight_times(const Matrix& M, const Vector& x, Vector& y) {
+// The cost's stage terms in plain loops over raw storage: at these sizes (nx 2..6) each of
+// Eigen's run-time-size vector expressions costs several times its arithmetic.
+// d = x - r; y = M d; returns d' y. M is n x n (the cost's weights).
+double weighted_difference(const Matrix& M, const double* x, const double* r, double* d, double* y) {
   const Index n = M.rows();
   const double* m = M.data();
-  for (Index i = 0; i < n; ++i) y[i] = 0.0;
-  for (Index j = 0; j < M.cols(); ++j) {
-    const double a = x[j];
+  for (Index i = 0; i < n; ++i) {
+    d[i] = x[i] - r[i];
+    y[i] = 0.0;
+  }
+  for (Index j = 0; j < n; ++j) {
+    const double a = d[j];
     const double* col = m + j * n;
     for (Index i = 0; i < n; ++i) y[i] += col[i] * a;
   }
+  double s = 0.0;
+  for (Index i = 0; i < n; ++i) s += d[i] * y[i];
+  return s;
 }
 
 }  // namespace
@@ -343,23 +350,21 @@ void Transcription::trajectory(const Vector& w, Matrix& X, Matrix& U) const {
 
 bool Transcription::eval_objective(ConstVectorRef w, double& f) {
   const int points = 1 + extra_ / nx_;
+  const double* wd = w.data();
   f = 0.0;
   for (int k = 0; k < N_; ++k) {
-    du_ = w.segment(control_offset(k), nu_) - reference_control(k);
-    weight_times(problem_.R, du_, ru_);
-    const double input_cost = du_.dot(ru_);
+    const double input_cost = weighted_difference(problem_.R, wd + control_offset(k), reference_control(k).data(),
+                                                  du_.data(), ru_.data());
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
-      dx_ = w.segment(xo, nx_) - reference_state(k);
-      weight_times(problem_.Q, dx_, qx_);
-      f += weight * (dx_.dot(qx_) + input_cost);
+      const double state_cost =
+          weighted_difference(problem_.Q, wd + xo, reference_state(k).data(), dx_.data(), qx_.data());
+      f += weight * (state_cost + input_cost);
     }
   }
-  dx_ = w.segment(state_offset(N_), nx_) - reference_state(N_);
-  weight_times(problem_.QN, dx_, qx_);
-  f += dx_.dot(qx_);
+  f += weighted_difference(problem_.QN, wd + state_offset(N_), reference_state(N_).data(), dx_.data(), qx_.data());
   for (int k = 0; k < N_ && nsl_ > 0; ++k) {
     const auto s = w.segment(slack_offset(k), nsl_);
     f += problem_.soft_l1 * s.sum() + problem_.soft_l2 * s.squaredNorm();
@@ -369,23 +374,25 @@ bool Transcription::eval_objective(ConstVectorRef w, double& f) {
 
 bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
   const int points = 1 + extra_ / nx_;
+  const double* wd = w.data();
+  double* gd = grad.data();
   grad.setZero();
   for (int k = 0; k < N_; ++k) {
-    du_ = w.segment(control_offset(k), nu_) - reference_control(k);
+    const Index uo = control_offset(k);
+    (void)weighted_difference(problem_.R, wd + uo, reference_control(k).data(), du_.data(), ru_.data());
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
-      dx_ = w.segment(xo, nx_) - reference_state(k);
-      weight_times(problem_.Q, dx_, qx_);
-      weight_times(problem_.R, du_, ru_);
-      grad.segment(xo, nx_) += (2.0 * weight) * qx_;
-      grad.segment(control_offset(k), nu_) += (2.0 * weight) * ru_;
+      (void)weighted_difference(problem_.Q, wd + xo, reference_state(k).data(), dx_.data(), qx_.data());
+      const double two_w = 2.0 * weight;
+      for (Index i = 0; i < nx_; ++i) gd[xo + i] += two_w * qx_[i];
+      for (Index i = 0; i < nu_; ++i) gd[uo + i] += two_w * ru_[i];
     }
   }
-  dx_ = w.segment(state_offset(N_), nx_) - reference_state(N_);
-  weight_times(problem_.QN, dx_, qx_);
-  grad.segment(state_offset(N_), nx_) += 2.0 * qx_;
+  const Index xN = state_offset(N_);
+  (void)weighted_difference(problem_.QN, wd + xN, reference_state(N_).data(), dx_.data(), qx_.data());
+  for (Index i = 0; i < nx_; ++i) gd[xN + i] += 2.0 * qx_[i];
   for (int k = 0; k < N_ && nsl_ > 0; ++k)
     grad.segment(slack_offset(k), nsl_).array() =
         problem_.soft_l1 + 2.0 * problem_.soft_l2 * w.segment(slack_offset(k), nsl_).array();
