@@ -4,6 +4,7 @@
 // nc 6, nv 1; CSTR: 3, 9, 2), with slacks, and past kWideCollocation's neighbourhood.
 #include "nlp/detail/collocation_condensing.hpp"
 #include "qp/detail/avx2_kernels.hpp"
+#include "unit/qp/qp_test_problems.hpp"
 
 #include <gtest/gtest.h>
 
@@ -25,14 +26,6 @@ struct KernelsOn {
   ~KernelsOn() { detail::avx2::set_enabled(true); }
 };
 
-Mat random_matrix(std::mt19937& rng, Index rows, Index cols) {
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  Mat m(rows, cols);
-  for (Index j = 0; j < cols; ++j)
-    for (Index i = 0; i < rows; ++i) m(i, j) = u(rng);
-  return m;
-}
-
 // T = [I 0; Ec; 0 I] and t = (0, e_c, 0) from E = [Ec | e_c].
 void substitution(const Sizes& s, const Mat& E, Mat& T, Vec& t) {
   const Index ns = s.nx + s.nc + s.nv, nz = s.nx + s.nv;
@@ -46,11 +39,11 @@ void substitution(const Sizes& s, const Mat& E, Mat& T, Vec& t) {
 
 void check_sizes(const Sizes& s, std::mt19937& rng) {
   const Index ns = s.nx + s.nc + s.nv, nz = s.nx + s.nv;
-  const Mat A = random_matrix(rng, ns, ns);
+  const Mat A = test::random_matrix(rng, ns, ns);
   const Mat H = A + A.transpose();  // symmetric, indefinite: the kernels do not need definiteness
-  const Vec g = random_matrix(rng, ns, 1);
+  const Vec g = test::random_vector(rng, ns);
   // E inside a taller buffer (the SQP's E_ has the dx_{k+1} rows below the collocation rows).
-  const Mat Ebuf = random_matrix(rng, s.nc + s.nx, nz + 1);
+  const Mat Ebuf = test::random_matrix(rng, s.nc + s.nx, nz + 1);
   const Mat E = Ebuf.topRows(s.nc);
   Mat T;
   Vec t;
@@ -67,7 +60,7 @@ void check_sizes(const Sizes& s, std::mt19937& rng) {
   EXPECT_LE((gz - gz_ref).cwiseAbs().maxCoeff(), 1e-14 * scale * scale) << s.nx << " " << s.nc << " " << s.nv;
   EXPECT_EQ((Hz - Hz.transpose()).cwiseAbs().maxCoeff(), 0.0);  // exactly symmetric
 
-  const Vec z = random_matrix(rng, nz, 1);
+  const Vec z = test::random_vector(rng, nz);
   Vec dy(ns), gc(s.nc);
   detail::expand_collocation_step(s.nx, s.nc, s.nv, T.data(), t.data(), z.data(), H.data(), g.data(), dy.data(),
                                   gc.data());
