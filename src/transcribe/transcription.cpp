@@ -11,9 +11,20 @@ namespace {
 
 // The cost's stage terms in plain loops over raw storage: at these sizes (nx 2..6) each of
 // Eigen's run-time-size vector expressions costs several times its arithmetic.
-// d = x - r; y = M d; returns d' y. M is n x n (the cost's weights).
-double weighted_difference(const Matrix& M, const double* x, const double* r, double* d, double* y) {
+// d = x - r; y = M d; returns d' y. M is n x n (the cost's weights); diag its diagonal where M is
+// diagonal (then only those products), else empty.
+double weighted_difference(const Matrix& M, const Vector& diag, const double* x, const double* r, double* d,
+                           double* y) {
   const Index n = M.rows();
+  double s = 0.0;
+  if (diag.size() == n) {
+    for (Index i = 0; i < n; ++i) {
+      d[i] = x[i] - r[i];
+      y[i] = diag[i] * d[i];
+      s += d[i] * y[i];
+    }
+    return s;
+  }
   const double* m = M.data();
   for (Index i = 0; i < n; ++i) {
     d[i] = x[i] - r[i];
@@ -24,9 +35,16 @@ double weighted_difference(const Matrix& M, const double* x, const double* r, do
     const double* col = m + j * n;
     for (Index i = 0; i < n; ++i) y[i] += col[i] * a;
   }
-  double s = 0.0;
   for (Index i = 0; i < n; ++i) s += d[i] * y[i];
   return s;
+}
+
+// W's diagonal if every other entry of W is exactly zero, else an empty vector.
+Vector diagonal_or_empty(const Matrix& W) {
+  for (Index j = 0; j < W.cols(); ++j)
+    for (Index i = 0; i < W.rows(); ++i)
+      if (i != j && W(i, j) != 0.0) return Vector();
+  return W.diagonal();
 }
 
 }  // namespace
@@ -96,6 +114,9 @@ Transcription::Transcription(const OcpProblem& problem, int extra_states, int dy
   qx_.resize(nx_);
   du_.resize(nu_);
   ru_.resize(nu_);
+  q_diag_ = diagonal_or_empty(problem_.Q);
+  r_diag_ = diagonal_or_empty(problem_.R);
+  qn_diag_ = diagonal_or_empty(problem_.QN);
 
   // Variable bounds: every state (mesh and extra) has the state bounds, every input the input
   // bounds; with soft bounds the soft states' bounds move to the soft rows and slacks are >= 0.
@@ -353,18 +374,19 @@ bool Transcription::eval_objective(ConstVectorRef w, double& f) {
   const double* wd = w.data();
   f = 0.0;
   for (int k = 0; k < N_; ++k) {
-    const double input_cost = weighted_difference(problem_.R, wd + control_offset(k), reference_control(k).data(),
-                                                  du_.data(), ru_.data());
+    const double input_cost = weighted_difference(problem_.R, r_diag_, wd + control_offset(k),
+                                                  reference_control(k).data(), du_.data(), ru_.data());
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
       const double state_cost =
-          weighted_difference(problem_.Q, wd + xo, reference_state(k).data(), dx_.data(), qx_.data());
+          weighted_difference(problem_.Q, q_diag_, wd + xo, reference_state(k).data(), dx_.data(), qx_.data());
       f += weight * (state_cost + input_cost);
     }
   }
-  f += weighted_difference(problem_.QN, wd + state_offset(N_), reference_state(N_).data(), dx_.data(), qx_.data());
+  f += weighted_difference(problem_.QN, qn_diag_, wd + state_offset(N_), reference_state(N_).data(), dx_.data(),
+                           qx_.data());
   for (int k = 0; k < N_ && nsl_ > 0; ++k) {
     const auto s = w.segment(slack_offset(k), nsl_);
     f += problem_.soft_l1 * s.sum() + problem_.soft_l2 * s.squaredNorm();
@@ -379,19 +401,19 @@ bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
   grad.setZero();
   for (int k = 0; k < N_; ++k) {
     const Index uo = control_offset(k);
-    (void)weighted_difference(problem_.R, wd + uo, reference_control(k).data(), du_.data(), ru_.data());
+    (void)weighted_difference(problem_.R, r_diag_, wd + uo, reference_control(k).data(), du_.data(), ru_.data());
     for (int j = 0; j < points; ++j) {
       const double weight = cost_weight(j);
       if (weight == 0.0) continue;
       const Index xo = j == 0 ? state_offset(k) : extra_state_offset(k, j - 1);
-      (void)weighted_difference(problem_.Q, wd + xo, reference_state(k).data(), dx_.data(), qx_.data());
+      (void)weighted_difference(problem_.Q, q_diag_, wd + xo, reference_state(k).data(), dx_.data(), qx_.data());
       const double two_w = 2.0 * weight;
       for (Index i = 0; i < nx_; ++i) gd[xo + i] += two_w * qx_[i];
       for (Index i = 0; i < nu_; ++i) gd[uo + i] += two_w * ru_[i];
     }
   }
   const Index xN = state_offset(N_);
-  (void)weighted_difference(problem_.QN, wd + xN, reference_state(N_).data(), dx_.data(), qx_.data());
+  (void)weighted_difference(problem_.QN, qn_diag_, wd + xN, reference_state(N_).data(), dx_.data(), qx_.data());
   for (Index i = 0; i < nx_; ++i) gd[xN + i] += 2.0 * qx_[i];
   for (int k = 0; k < N_ && nsl_ > 0; ++k)
     grad.segment(slack_offset(k), nsl_).array() =

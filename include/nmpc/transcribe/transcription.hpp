@@ -191,6 +191,9 @@ class Transcription : public StageStructuredNlp {
   std::vector<Vector> xs_ref_, us_ref_;  ///< the reference per stage (N+1 states, N inputs)
   Matrix cost_H_;  ///< workspace
   Vector dx_, qx_, du_, ru_;  ///< workspaces
+  /// The cost weights' diagonals where Q, R, QN are diagonal, else empty: the stage terms then
+  /// skip the zero products (the same numbers: x + 0 = x).
+  Vector q_diag_, r_diag_, qn_diag_;
   mutable Vector roll_x_, roll_u_, roll_next_;  ///< the rollout guess's workspaces
   void rollout_guess(Vector& w0) const;
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
