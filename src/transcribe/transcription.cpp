@@ -499,7 +499,11 @@ bool Transcription::eval_blocks(ConstVectorRef w, const BlockRequest& request) {
       ok = eval_nonlinear_jacobian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_, false,
                                    terminal_jacobian_mut(), 0, local_next_state()) && ok;
   }
-  if (request.hessian) {
+  // Without multipliers (Gauss-Newton) the blocks are the quadratic cost's Hessian alone, the same
+  // at every w: kept from the last such request with the same obj_factor.
+  const bool cost_only = request.lambda == nullptr;
+  if (request.hessian && !(cost_only && cost_hessian_kept_ && request.obj_factor == kept_obj_factor_)) {
+    cost_hessian_kept_ = false;
     // The contributions in a fixed order (the cost, then the dynamics, then the path and terminal
     // rows), each into the lower triangles; mirrored at the end.
     clear_hessian_blocks();
@@ -531,6 +535,8 @@ bool Transcription::eval_blocks(ConstVectorRef w, const BlockRequest& request) {
                                    request.lambda + terminal_row_offset(), terminal_vars_, hessian_block_mut(N_)) && ok;
     }
     mirror_hessian_blocks();
+    cost_hessian_kept_ = cost_only;
+    kept_obj_factor_ = request.obj_factor;
   }
   return ok;
 }

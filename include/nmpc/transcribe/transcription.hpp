@@ -194,6 +194,11 @@ class Transcription : public StageStructuredNlp {
   /// The cost weights' diagonals where Q, R, QN are diagonal, else empty: the stage terms then
   /// skip the zero products (the same numbers: x + 0 = x).
   Vector q_diag_, r_diag_, qn_diag_;
+  /// Whether the Hessian blocks hold the cost's Hessian alone (the last Hessian request had no
+  /// multipliers), and its obj_factor: the cost is quadratic, so those blocks do not depend on w
+  /// and the next such request with the same factor keeps them.
+  bool cost_hessian_kept_ = false;
+  double kept_obj_factor_ = 0.0;
   mutable Vector roll_x_, roll_u_, roll_next_;  ///< the rollout guess's workspaces
   void rollout_guess(Vector& w0) const;
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces

@@ -13,6 +13,7 @@
 #include <memory>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace nmpc {
 namespace {
@@ -93,6 +94,61 @@ class LayoutOnly final : public StageStructuredNlp {
 void build_sqp(int nu, const std::vector<StageRow>& rows) {
   LayoutOnly problem(nu, rows);
   SqpSolver sqp(problem, {});
+}
+
+// The Gauss-Newton request (no multipliers) is the quadratic cost's Hessian alone, the same at
+// every w, so eval_blocks keeps it from the last such request: what it keeps must be what a fresh
+// evaluation writes, at another w, after an exact Hessian has overwritten the blocks, and with
+// another obj_factor.
+TEST(StageStructuredNlp, TheCostOnlyHessianIsKeptOnlyWhileItIsTheSame) {
+  const Scenario s = every_row_kind();
+  const auto both = [&] {
+    std::vector<std::unique_ptr<Transcription>> t;
+    t.push_back(std::make_unique<MultipleShooting>(s.problem, s.controller.multiple_shooting));
+    t.push_back(std::make_unique<DirectCollocation>(s.problem, s.controller.collocation));
+    return t;
+  };
+  auto kept = both();
+  const auto blocks = [](const Transcription& t) {
+    std::vector<Matrix> b;
+    for (int k = 0; k <= t.horizon(); ++k) b.emplace_back(t.hessian_block(k));
+    return b;
+  };
+  for (std::size_t m = 0; m < kept.size(); ++m) {
+    Transcription& t = *kept[m];
+    const std::string name = t.method_name();
+    Vector w1, w2;
+    t.initial_guess(InitialGuess::Reference, nullptr, w1);
+    w1.array() += 0.1;
+    w2 = w1;
+    w2.array() += 0.7;
+    const Vector lambda = Vector::Constant(t.num_constraints(), 0.5);
+    // What a transcription that never kept anything writes for each request.
+    const auto reference = [&](const Vector& w, const BlockRequest& r) {
+      auto f = both();
+      EXPECT_TRUE(f[m]->eval_blocks(w, r));
+      return blocks(*f[m]);
+    };
+    const auto gauss_newton = reference(w1, {.hessian = true});
+    const auto exact = reference(w2, {.hessian = true, .lambda = lambda.data()});
+    const auto halved = reference(w2, {.hessian = true, .obj_factor = 0.5});
+    ASSERT_NE(gauss_newton, exact) << name << ": the exact Hessian must differ for this test to mean anything";
+    ASSERT_NE(gauss_newton, halved) << name;
+
+    ASSERT_TRUE(t.eval_blocks(w1, {.hessian = true}));
+    EXPECT_EQ(blocks(t), gauss_newton) << name;
+    ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true}));  // kept: the same blocks at another w
+    EXPECT_EQ(blocks(t), reference(w2, {.hessian = true})) << name;
+    EXPECT_EQ(blocks(t), gauss_newton) << name;
+    ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true, .lambda = lambda.data()}));
+    EXPECT_EQ(blocks(t), exact) << name;
+    ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true}));  // rebuilt over the exact one
+    EXPECT_EQ(blocks(t), gauss_newton) << name;
+    ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true, .obj_factor = 0.5}));
+    EXPECT_EQ(blocks(t), halved) << name;
+    ASSERT_TRUE(t.eval_blocks(w1, {.jacobian = true}));  // a Jacobian request leaves them alone
+    EXPECT_EQ(blocks(t), halved) << name;
+  }
 }
 
 TEST(SqpSolver, ARowTheQpCannotHoldIsASetupErrorNotADroppedRow) {
