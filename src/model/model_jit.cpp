@@ -1,5 +1,6 @@
 #include "nmpc/model/model_jit.hpp"
 
+#include "nmpc/core/cpu_features.hpp"
 #include "nmpc/core/hash.hpp"
 #include "nmpc/core/subprocess.hpp"
 #include "nmpc_jit_config.hpp"
@@ -180,6 +181,12 @@ JitOptions JitOptions::from_environment() {
   JitOptions o;
   o.compiler = env("NMPC_CXX").empty() ? std::string(NMPC_JIT_CXX) : env("NMPC_CXX");
   o.flags = split_words(NMPC_JIT_FLAGS, '\n', '\n');
+  // On a CPU with AVX2 and FMA the model's Dual arithmetic is vectorized four doubles wide; with
+  // no contraction into fused multiply-adds every operation rounds as in the baseline build, so
+  // the numbers are the same bits. The flags are part of the cache key: a library built with them
+  // is never loaded where the CPU lacks them.
+  if (cpu_has_avx2_fma())
+    for (const char* f : {"-mavx2", "-mfma", "-ffp-contract=off"}) o.flags.emplace_back(f);
   for (const std::string& f : split_words(env("NMPC_CXXFLAGS"), ' ', '\t')) o.flags.push_back(f);
   if (std::string d = env("NMPC_CACHE_DIR"); !d.empty()) {
     o.cache_dir = d;

@@ -11,8 +11,10 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
+#include <random>
 #include <thread>
 
 namespace nmpc {
@@ -146,6 +148,50 @@ TEST(TextModelCache, AHitDoesNotRecompileAndAChangeDoes) {
   EXPECT_FALSE(flagged.cache_hit);
   EXPECT_NE(flagged.key, first.key);
   fs::remove_all(options.cache_dir);
+}
+
+// Where the CPU has AVX2 and FMA the jit adds -mavx2 -mfma -ffp-contract=off: the model's Dual
+// and SecondOrder arithmetic vectorized, every operation rounded as in the baseline build. The
+// cart-pole's and the quadrotor's text models built both ways give the same bits: values,
+// Jacobians and Hessians through RK4, at points from a fixed seed.
+TEST(TextModelJit, TheVectorizedBuildGivesTheBaselineBuildsBits) {
+  JitOptions vectorized = JitOptions::from_environment();
+  const std::vector<std::string> added = {"-mavx2", "-mfma", "-ffp-contract=off"};
+  const auto at = std::search(vectorized.flags.begin(), vectorized.flags.end(), added.begin(), added.end());
+  if (at == vectorized.flags.end()) GTEST_SKIP() << "no AVX2 + FMA here (or NMPC_DISABLE_AVX2): one build only";
+  JitOptions baseline = vectorized;
+  baseline.flags.erase(baseline.flags.begin() + (at - vectorized.flags.begin()),
+                       baseline.flags.begin() + (at - vectorized.flags.begin()) + 3);
+  vectorized.cache_dir = baseline.cache_dir = fresh_cache("vectorized");
+  std::mt19937 rng(20261225);
+  std::uniform_real_distribution<double> uniform(-1.0, 1.0);
+  for (const char* file : {"cartpole.toml", "quadrotor.toml"}) {
+    const Scenario s = test::load_example(file);
+    ASSERT_TRUE(s.text_model.has_value()) << file;
+    const TextModelGraph g = build_text_model_graph(*s.text_model);
+    JitLoad a, b;
+    const std::unique_ptr<Model> wide = compile_text_model(g, vectorized, &a);
+    const std::unique_ptr<Model> narrow = compile_text_model(g, baseline, &b);
+    ASSERT_NE(a.key, b.key) << file;
+    const int nx = wide->nx(), nu = wide->nu();
+    for (int trial = 0; trial < 20; ++trial) {
+      Vector x(nx), u(nu), lambda(nx);
+      for (int i = 0; i < nx; ++i) x[i] = 2.0 * uniform(rng);
+      for (int i = 0; i < nu; ++i) u[i] = 5.0 * uniform(rng);
+      for (int i = 0; i < nx; ++i) lambda[i] = uniform(rng);
+      Vector y1(nx), y2(nx);
+      Matrix J1(nx, nx + nu), J2(nx, nx + nu), H1(nx + nu, nx + nu), H2(nx + nu, nx + nu);
+      ASSERT_TRUE(wide->rk4(x, u, 0.05, 2, y1) && narrow->rk4(x, u, 0.05, 2, y2)) << file;
+      EXPECT_EQ(y1, y2) << file << ", trial " << trial;
+      ASSERT_TRUE(wide->rk4_jacobian(x, u, 0.05, 2, y1, J1) && narrow->rk4_jacobian(x, u, 0.05, 2, y2, J2)) << file;
+      EXPECT_EQ(y1, y2) << file << ", trial " << trial;
+      EXPECT_EQ(J1, J2) << file << ", trial " << trial;
+      ASSERT_TRUE(wide->rk4_hessian(x, u, 0.05, 2, lambda, H1) && narrow->rk4_hessian(x, u, 0.05, 2, lambda, H2))
+          << file;
+      EXPECT_EQ(H1, H2) << file << ", trial " << trial;
+    }
+  }
+  fs::remove_all(vectorized.cache_dir);
 }
 
 // The CLI in a new process finds the library a previous process compiled, and loads it in well

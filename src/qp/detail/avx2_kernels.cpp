@@ -1,5 +1,6 @@
 #include "qp/detail/avx2_kernels.hpp"
 
+#include "nmpc/core/cpu_features.hpp"
 #include "nmpc/core/dense_lu.hpp"
 
 #include <algorithm>
@@ -20,14 +21,7 @@ namespace nmpc::detail::avx2 {
 
 namespace {
 
-bool detect() {
-  const char* off = std::getenv("NMPC_DISABLE_AVX2");
-  if (off != nullptr && off[0] != '\0' && !(off[0] == '0' && off[1] == '\0')) return false;
-  __builtin_cpu_init();  // this runs during static initialization
-  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-}
-
-const bool kSupported = detect();
+const bool kSupported = cpu_has_avx2_fma();
 std::atomic<bool> g_enabled{kSupported};
 
 #define NMPC_AVX2 __attribute__((target("avx2,fma")))
