@@ -276,10 +276,15 @@ void Transcription::finish_setup() {
 }
 
 void Transcription::add_lower(MatrixMap block, const std::vector<Index>& vars, const Matrix& H, double scale) {
-  const Index n = static_cast<Index>(vars.size());
-  for (Index a = 0; a < n; ++a)
-    for (Index b = 0; b <= a; ++b)
-      block(vars[static_cast<std::size_t>(a)], vars[static_cast<std::size_t>(b)]) += scale * H(a, b);
+  const Index n = static_cast<Index>(vars.size()), ldb = block.outerStride(), ldh = H.outerStride();
+  const Index* v = vars.data();
+  double* out = block.data();
+  const double* h = H.data();
+  for (Index b = 0; b < n; ++b) {  // column b of H's lower triangle into column v[b] of the block
+    double* column = out + v[b] * ldb;
+    const double* hb = h + b * ldh;
+    for (Index a = b; a < n; ++a) column[v[a]] += scale * hb[a];
+  }
 }
 
 void Transcription::set_initial_state(ConstVectorRef x0, ConstVectorRef u_prev) {

@@ -158,15 +158,18 @@ class OdeModel final : public Model {
     return finite;
   }
   static bool store_hessian(const std::array<D2, NX>& out, ConstVectorRef lambda, MatrixRef H) {
+    // Finite when every entry is: s - s is 0 for a finite s and NaN for an infinite or NaN one.
+    double check = 0.0;
     for (int i = 0; i < NZ; ++i) {
       for (int j = 0; j <= i; ++j) {
         double s = 0.0;
         for (int r = 0; r < NX; ++r) s += lambda[r] * out[r].h[D2::at(i, j)];
         H(i, j) = s;
         H(j, i) = s;
+        check += s - s;
       }
     }
-    return H.allFinite();
+    return check == 0.0;
   }
 
   Functor f_;

@@ -1,10 +1,12 @@
 // SecondOrder<N> against nested duals (an independent implementation of the same derivatives)
 // and against closed-form second derivatives, over every elementary function and mixed operation.
+#include "nmpc/model/ode_model.hpp"
 #include "nmpc/model/second_order.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 namespace nmpc {
@@ -57,6 +59,52 @@ TEST(SecondOrder, MatchesClosedFormSecondDerivatives) {
   EXPECT_NEAR(q.hessian(1, 0), -1.0 / (b * b), 1e-14);
   EXPECT_EQ(q.hessian(0, 0), 0.0);
   EXPECT_EQ(value_of(q), a / b);
+}
+
+// sqrt(x1) u: its second derivative in x1 is infinite at x1 = 0.
+struct SqrtInput {
+  static constexpr int nx = 2;
+  static constexpr int nu = 1;
+  static ModelInfo info() {
+    ModelInfo i;
+    i.name = "sqrt-input";
+    i.state_names = {"x1", "x2"};
+    i.state_units = {"", ""};
+    i.control_names = {"u"};
+    i.control_units = {""};
+    i.time_unit = "s";
+    return i;
+  }
+  template <class T>
+  void operator()(const T* x, const T* u, const double* /*p*/, T* xdot) const {
+    xdot[0] = sqrt(x[0]) * u[0];
+    xdot[1] = x[1] * x[1];
+  }
+};
+
+// OdeModel's Hessians are checked entry by entry: a non-finite one makes them return false, a
+// finite one true, whichever multiplier weights it.
+TEST(OdeModel, HessiansSayWhenAnEntryIsNotFinite) {
+  const OdeModel<SqrtInput> m;
+  Matrix H(3, 3);
+  Vector x(2), u(1), lambda(2);
+  x << 0.25, 1.0;
+  u << 2.0;
+  lambda << 1.0, -0.5;
+  EXPECT_TRUE(m.hessian(x, u, lambda, H));
+  EXPECT_DOUBLE_EQ(H(0, 0), -0.25 * std::pow(0.25, -1.5) * 2.0);  // d2(sqrt(x1) u)/dx1^2
+  EXPECT_DOUBLE_EQ(H(1, 1), -1.0);                                  // -0.5 d2(x2^2)/dx2^2
+  EXPECT_TRUE(H.allFinite());
+  EXPECT_TRUE(m.rk4_hessian(x, u, 0.1, 2, lambda, H));
+  EXPECT_TRUE(H.allFinite());
+  x[0] = 0.0;
+  EXPECT_FALSE(m.hessian(x, u, lambda, H));
+  EXPECT_FALSE(m.rk4_hessian(x, u, 0.1, 2, lambda, H));
+  x[0] = 0.25;
+  lambda[1] = std::numeric_limits<double>::infinity();  // weights the finite x2 terms
+  EXPECT_FALSE(m.hessian(x, u, lambda, H));
+  lambda[1] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(m.rk4_hessian(x, u, 0.1, 2, lambda, H));
 }
 
 }  // namespace
