@@ -40,12 +40,24 @@ bool scaled_identity(const M& m, double s) {
 
 }  // namespace
 
+const double* SqpSolver::hessian_source_of_stage(int k, const double* H, Index n, Matrix& Hc, Matrix& V, Matrix& work,
+                                                 bool same_blocks) {
+  char& passed = block_passed_[static_cast<std::size_t>(k)];
+  if (same_blocks && passed && block_shift_ == 0.0) return H;  // tested, unchanged since
+  const double* source = qp_hessian_source(H, n, Hc, V, work);
+  passed = source == H;
+  return source;
+}
+
 void SqpSolver::build_qp(const Vector& w) {
   const Vector& lb = nlp_.variable_lower();
   const Vector& ub = nlp_.variable_upper();
   const Vector& glb = nlp_.constraint_lower();
   const Vector& gub = nlp_.constraint_upper();
   blocks_indefinite_ = false;
+  // The blocks the last build tested (the problem kept them: Gauss-Newton) need no new test.
+  const bool same_blocks = nlp_.hessian_generation() == passed_generation_;
+  passed_generation_ = nlp_.hessian_generation();
   qp_.x0.head(nx_) = lb.head(nx_) - w.head(nx_);  // x_0 is fixed at lb = ub = the measured state
   for (int k = 0; k < N_; ++k) {
     const Index so = nlp_.state_offset(k), co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
@@ -115,7 +127,7 @@ void SqpSolver::build_qp(const Vector& w) {
     const auto Hy = nlp_.hessian_block(k);
     const double* hz = nullptr;  // H_z, clipped, nz x nz
     if (nc_ == 0) {  // y = (x, u): T = I, t = 0: H_y itself unless clip() changes it
-      hz = qp_hessian_source(Hy.data(), nz_, Hz_, V_z_, work_z_);
+      hz = hessian_source_of_stage(k, Hy.data(), nz_, Hz_, V_z_, work_z_, same_blocks);
       const double* gy = grad_.data() + so;
       for (Index i = 0; i < nx_; ++i) qp_.q[k][i] = gy[i];
       for (Index i = 0; i < nv_; ++i) qp_.r[k][i] = gy[nx_ + i];
@@ -203,7 +215,8 @@ void SqpSolver::build_qp(const Vector& w) {
   }
   const Index soN = nlp_.state_offset(N_);
   {
-    const double* hn = qp_hessian_source(nlp_.hessian_block(N_).data(), nx_, Hn_, V_n_, work_n_);
+    const double* hn =
+        hessian_source_of_stage(N_, nlp_.hessian_block(N_).data(), nx_, Hn_, V_n_, work_n_, same_blocks);
     double* Q = qp_.Q[N_].data();
     const Index ldq = qp_.Q[N_].rows();
     for (Index j = 0; j < nx_; ++j)

@@ -243,6 +243,7 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   lu_cc_.assign(static_cast<std::size_t>(N_), DenseLu{});
   for (DenseLu& lu : lu_cc_) lu.resize(nc_);
   elimination_.assign(static_cast<std::size_t>(N_), Elimination::General);
+  block_passed_.assign(static_cast<std::size_t>(N_) + 1, 0);
   Matrix T = Matrix::Zero(ns_, nz_);
   T.topLeftCorner(nx_, nx_).setIdentity();
   T.bottomRightCorner(nv_, nv_).setIdentity();

@@ -44,6 +44,7 @@
 #include <Eigen/LU>
 
 #include <chrono>
+#include <cstdint>
 #include <limits>
 #include <string>
 #include <vector>
@@ -330,6 +331,10 @@ class SqpSolver {
   /// would change it: H is read in place where clip() would leave it as it is (the common case),
   /// else copied into Hc and clipped there.
   const double* qp_hessian_source(const double* H, Index n, Matrix& Hc, Matrix& V, Matrix& work);
+  /// qp_hessian_source for stage k's block (k = N: the terminal one), without the test where
+  /// `same_blocks` (the problem kept the blocks since the last build) and the block passed it then.
+  const double* hessian_source_of_stage(int k, const double* H, Index n, Matrix& Hc, Matrix& V, Matrix& work,
+                                        bool same_blocks);
   void expand_step();
   /// The QP's tolerances for the iterate whose KKT residuals r holds (qp_tolerance_factor);
   /// nullptr (the prepared real-time iteration), or a real-time iteration: max(qp.tol_*,
@@ -374,6 +379,11 @@ class SqpSolver {
   Vector w_first_, lambda_first_, z_first_;  ///< the first solve's point of local infeasibility
   bool regularize_blocks_ = true;   ///< clip() regularizes (off: SqpOptions::newton_near_solution's try)
   bool blocks_indefinite_ = false;  ///< the last build_qp met a block below min_eigenvalue
+  /// Multiple shooting's stage blocks that passed the positive-definiteness test, and the
+  /// Hessian generation they were tested at: blocks the problem kept (Gauss-Newton) are not
+  /// tested again.
+  std::vector<char> block_passed_;
+  std::uint64_t passed_generation_ = 0;
   double block_shift_ = 0.0;        ///< > 0: clip() adds it to every block's diagonal instead
   double last_shift_ = 0.0;         ///< the last shift whose QP was convex, in this solve
   bool prepared_ = false;       ///< prepare_feedback built qp_ (and the guess sol_ when warm)

@@ -33,6 +33,7 @@
 
 #include "nmpc/nlp/nlp_problem.hpp"
 
+#include <cstdint>
 #include <map>
 #include <utility>
 #include <vector>
@@ -136,6 +137,9 @@ class StageStructuredNlp : public NlpProblem {
   /// Whether every Jacobian (Hessian) block entry is finite.
   bool jacobian_blocks_finite() const;
   bool hessian_blocks_finite() const;
+  /// Changes whenever eval_blocks() rewrites the Hessian blocks (not when it keeps them): equal
+  /// values mean the same blocks.
+  std::uint64_t hessian_generation() const { return hessian_generation_; }
 
   // NlpProblem: the sparse Jacobian and Hessian, gathered from the blocks.
   Index num_variables() const override { return nw_; }
@@ -180,7 +184,10 @@ class StageStructuredNlp : public NlpProblem {
     return {hess_.data() + k * stage_size_ * stage_size_, n, n};
   }
   /// Zeroes every Hessian block (before a Hessian evaluation accumulates into lower triangles).
-  void clear_hessian_blocks() { hess_.setZero(); }
+  void clear_hessian_blocks() {
+    hess_.setZero();
+    ++hessian_generation_;
+  }
   /// Copies each Hessian block's lower triangle into its upper one.
   void mirror_hessian_blocks();
 
@@ -191,6 +198,7 @@ class StageStructuredNlp : public NlpProblem {
   // Block storage: the dynamics blocks, the other rows' blocks, the terminal block, then one
   // constant -1 (the implied entry of the rate rows); the Hessian blocks, stage by stage.
   Vector jac_, hess_;
+  std::uint64_t hessian_generation_ = 0;
   SparsityPattern jac_pattern_, hess_pattern_;
   std::vector<Index> jac_source_, hess_source_;  ///< per sparse entry: its place in jac_ / hess_
   std::map<std::pair<Index, Index>, Index> hess_entry_;  ///< setup only: (row, col) -> sparse entry

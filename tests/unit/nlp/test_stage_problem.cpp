@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdint>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -135,19 +136,30 @@ TEST(StageStructuredNlp, TheCostOnlyHessianIsKeptOnlyWhileItIsTheSame) {
     ASSERT_NE(gauss_newton, exact) << name << ": the exact Hessian must differ for this test to mean anything";
     ASSERT_NE(gauss_newton, halved) << name;
 
+    // hessian_generation() (the SQP skips its positive-definiteness test where it is unchanged)
+    // moves exactly when the blocks are rewritten.
     ASSERT_TRUE(t.eval_blocks(w1, {.hessian = true}));
     EXPECT_EQ(blocks(t), gauss_newton) << name;
+    std::uint64_t generation = t.hessian_generation();
     ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true}));  // kept: the same blocks at another w
     EXPECT_EQ(blocks(t), reference(w2, {.hessian = true})) << name;
     EXPECT_EQ(blocks(t), gauss_newton) << name;
+    EXPECT_EQ(t.hessian_generation(), generation) << name;
     ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true, .lambda = lambda.data()}));
     EXPECT_EQ(blocks(t), exact) << name;
+    EXPECT_NE(t.hessian_generation(), generation) << name;
+    generation = t.hessian_generation();
     ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true}));  // rebuilt over the exact one
     EXPECT_EQ(blocks(t), gauss_newton) << name;
+    EXPECT_NE(t.hessian_generation(), generation) << name;
+    generation = t.hessian_generation();
     ASSERT_TRUE(t.eval_blocks(w2, {.hessian = true, .obj_factor = 0.5}));
     EXPECT_EQ(blocks(t), halved) << name;
+    EXPECT_NE(t.hessian_generation(), generation) << name;
+    generation = t.hessian_generation();
     ASSERT_TRUE(t.eval_blocks(w1, {.jacobian = true}));  // a Jacobian request leaves them alone
     EXPECT_EQ(blocks(t), halved) << name;
+    EXPECT_EQ(t.hessian_generation(), generation) << name;
   }
 }
 
