@@ -291,13 +291,17 @@ bool SqpSolver::evaluate_derivatives(const Vector& w) {
 }
 
 bool SqpSolver::linearize(const Vector& w, double& f, bool prepared, SqpResult& r) {
-  if (!evaluate_point(w, f)) {
+  // The values and the derivatives in one pass over the model (the dynamics' values come with
+  // their Jacobians: the numbers of a separate value pass).
+  const bool objective = nlp_.eval_objective(w, f);
+  const bool gradient = nlp_.eval_gradient(w, grad_);
+  const bool blocks = nlp_.eval_blocks(w, {.jacobian = true, .constraints = g_.data()});
+  if (!objective || !std::isfinite(f) || !detail::all_finite(g_.data(), g_.size())) {
     r.status = SolveStatus::EvaluationFailed;
     r.message = prepared ? "the model is not finite at the prepared point" : "the model is not finite at the initial point";
     return false;
   }
-  g_.swap(g_trial_);
-  if (!evaluate_derivatives(w)) {
+  if (!gradient || !blocks || !detail::all_finite(grad_.data(), grad_.size()) || !nlp_.jacobian_blocks_finite()) {
     r.status = SolveStatus::EvaluationFailed;
     r.message = prepared ? "the derivatives are not finite at the prepared point"
                          : "the derivatives are not finite at the initial point";

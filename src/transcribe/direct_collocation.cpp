@@ -65,37 +65,70 @@ void DirectCollocation::dynamics_jacobian_structure(int k, std::vector<std::pair
   }
 }
 
-bool DirectCollocation::eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) {
-  const int d = scheme_.d;
+void DirectCollocation::collocation_rows(int k, int j, ConstVectorRef w, VectorRef g_block) const {
+  // h f(x_kj, u_k) - sum_r C(r, j) x_kr, entry by entry (the order of Eigen's expression).
+  double* row = g_block.data() + (j - 1) * nx_;
   const double h = problem_.Ts;
-  bool ok = true;
-  for (int j = 1; j <= d; ++j) {
-    ok = problem_.model->eval(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_), f_) && ok;
-    auto row = g_block.segment((j - 1) * nx_, nx_);
-    row = h * f_;
-    for (int r = 0; r <= d; ++r) row -= scheme_.C(r, j) * w.segment(point_offset(k, r), nx_);
+  for (int i = 0; i < nx_; ++i) row[i] = h * f_[i];
+  for (int r = 0; r <= scheme_.d; ++r) {
+    const double c = scheme_.C(r, j);
+    const double* x = w.data() + point_offset(k, r);
+    for (int i = 0; i < nx_; ++i) row[i] -= c * x[i];
   }
-  auto cont = g_block.segment(d * nx_, nx_);
-  cont = w.segment(state_offset(k + 1), nx_);
-  for (int r = 0; r <= d; ++r) cont -= scheme_.D[r] * w.segment(point_offset(k, r), nx_);
+}
+
+void DirectCollocation::continuity_rows(int k, ConstVectorRef w, VectorRef g_block) const {
+  // x_{k+1} - sum_r D_r x_kr.
+  double* cont = g_block.data() + scheme_.d * nx_;
+  const double* next = w.data() + state_offset(k + 1);
+  for (int i = 0; i < nx_; ++i) cont[i] = next[i];
+  for (int r = 0; r <= scheme_.d; ++r) {
+    const double dr = scheme_.D[r];
+    const double* x = w.data() + point_offset(k, r);
+    for (int i = 0; i < nx_; ++i) cont[i] -= dr * x[i];
+  }
+}
+
+void DirectCollocation::jacobian_rows(int j, MatrixMap J) const {
+  // The model's entries; the constant ones were written at construction.
+  const double h = problem_.Ts;
+  const int row0 = (j - 1) * nx_;
+  const Index point = local_point(j), control = local_control();
+  for (int c = 0; c < nx_; ++c)
+    for (int i = 0; i < nx_; ++i) J(row0 + i, point + c) = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
+  for (int c = 0; c < nu_; ++c)
+    for (int i = 0; i < nx_; ++i) J(row0 + i, control + c) = h * J_(i, nx_ + c);
+}
+
+bool DirectCollocation::eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) {
+  bool ok = true;
+  for (int j = 1; j <= scheme_.d; ++j) {
+    ok = problem_.model->eval(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_), f_) && ok;
+    collocation_rows(k, j, w, g_block);
+  }
+  continuity_rows(k, w, g_block);
   return ok;
 }
 
 bool DirectCollocation::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) {
-  const int d = scheme_.d;
-  const double h = problem_.Ts;
   bool ok = true;
-  for (int j = 1; j <= d; ++j) {
+  for (int j = 1; j <= scheme_.d; ++j) {
     ok = problem_.model->jacobian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
                                   f_, J_) && ok;
-    // The model's entries; the constant ones were written at construction.
-    const int row0 = (j - 1) * nx_;
-    const Index point = local_point(j), control = local_control();
-    for (int c = 0; c < nx_; ++c)
-      for (int i = 0; i < nx_; ++i) J(row0 + i, point + c) = h * J_(i, c) - (i == c ? scheme_.C(j, j) : 0.0);
-    for (int c = 0; c < nu_; ++c)
-      for (int i = 0; i < nx_; ++i) J(row0 + i, control + c) = h * J_(i, nx_ + c);
+    jacobian_rows(j, J);
   }
+  return ok;
+}
+
+bool DirectCollocation::eval_dynamics_and_jacobian(int k, ConstVectorRef w, VectorRef g_block, MatrixMap J) {
+  bool ok = true;
+  for (int j = 1; j <= scheme_.d; ++j) {
+    ok = problem_.model->jacobian(w.segment(point_offset(k, j), nx_), w.segment(control_offset(k), nu_),
+                                  f_, J_) && ok;
+    jacobian_rows(j, J);
+    collocation_rows(k, j, w, g_block);
+  }
+  continuity_rows(k, w, g_block);
   return ok;
 }
 

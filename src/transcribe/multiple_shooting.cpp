@@ -38,6 +38,12 @@ bool MultipleShooting::eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap
   return ok;
 }
 
+bool MultipleShooting::eval_dynamics_and_jacobian(int k, ConstVectorRef w, VectorRef g_block, MatrixMap J) {
+  const bool ok = eval_dynamics_jacobian(k, w, J);  // phi_ holds Phi(x_k, u_k)
+  g_block = phi_ - w.segment(state_offset(k + 1), nx_);
+  return ok;
+}
+
 bool MultipleShooting::rollout(ConstVectorRef x, ConstVectorRef u, double fraction, VectorRef x_end) const {
   return problem_.model->rk4(x, u, fraction * problem_.Ts, options_.rk4_steps, x_end) && x_end.allFinite();
 }

@@ -428,13 +428,16 @@ bool Transcription::eval_gradient(ConstVectorRef w, VectorRef grad) {
 
 bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
   bool ok = true;
+  for (int k = 0; k < N_; ++k) ok = eval_dynamics(k, w, g.segment(k * block_rows_, dyn_rows_)) && ok;
+  return eval_other_rows(w, g.data()) && ok;
+}
+
+bool Transcription::eval_other_rows(ConstVectorRef w, double* g) {
+  bool ok = true;
   for (int k = 0; k < N_; ++k) {
     const Index row0 = k * block_rows_;
-    ok = eval_dynamics(k, w, g.segment(row0, dyn_rows_)) && ok;
-    if (rate_rows_ > 0) {
-      g.segment(row0 + dyn_rows_, nu_) = w.segment(control_offset(k), nu_);
-      if (k > 0) g.segment(row0 + dyn_rows_, nu_) -= w.segment(control_offset(k - 1), nu_);
-    }
+    for (Index i = 0; i < rate_rows_; ++i)
+      g[row0 + dyn_rows_ + i] = w[control_offset(k) + i] - (k > 0 ? w[control_offset(k - 1) + i] : 0.0);
     for (std::size_t r = 0; r < soft_rows_.size(); ++r) {
       const SoftRow& row = soft_rows_[r];
       g[row0 + soft_row_offset() + static_cast<Index>(r)] =
@@ -443,11 +446,11 @@ bool Transcription::eval_constraints(ConstVectorRef w, VectorRef g) {
     for (int j = 0; j < path_points_ && !path_rows_.empty(); ++j)
       ok = eval_nonlinear_rows(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
                                w.segment(control_offset(k), nu_), w.data() + slack_offset(k),
-                               g.data() + row0 + path_row_offset(j)) && ok;
+                               g + row0 + path_row_offset(j)) && ok;
   }
   if (!terminal_rows_.empty())
     ok = eval_nonlinear_rows(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_,
-                             w.data() + slack_offset(N_ - 1), g.data() + terminal_row_offset()) && ok;
+                             w.data() + slack_offset(N_ - 1), g + terminal_row_offset()) && ok;
   return ok;
 }
 
@@ -494,7 +497,12 @@ bool Transcription::eval_blocks(ConstVectorRef w, const BlockRequest& request) {
   bool ok = true;
   if (request.jacobian) {
     for (int k = 0; k < N_; ++k) {
-      ok = eval_dynamics_jacobian(k, w, dynamics_jacobian_mut(k)) && ok;
+      if (request.constraints != nullptr) {
+        ok = eval_dynamics_and_jacobian(k, w, Eigen::Map<Vector>(request.constraints + k * block_rows_, dyn_rows_),
+                                        dynamics_jacobian_mut(k)) && ok;
+      } else {
+        ok = eval_dynamics_jacobian(k, w, dynamics_jacobian_mut(k)) && ok;
+      }
       for (int j = 0; j < path_points_ && !path_rows_.empty(); ++j)
         ok = eval_nonlinear_jacobian(problem_.path, path_rows_, w.segment(point_offset(k, j), nx_),
                                      w.segment(control_offset(k), nu_), true, row_jacobian_mut(k),
@@ -503,6 +511,7 @@ bool Transcription::eval_blocks(ConstVectorRef w, const BlockRequest& request) {
     if (!terminal_rows_.empty())
       ok = eval_nonlinear_jacobian(problem_.terminal, terminal_rows_, w.segment(state_offset(N_), nx_), u_zero_, false,
                                    terminal_jacobian_mut(), 0, local_next_state()) && ok;
+    if (request.constraints != nullptr) ok = eval_other_rows(w, request.constraints) && ok;
   }
   // Without multipliers (Gauss-Newton) the blocks are the quadratic cost's Hessian alone, the same
   // at every w: kept from the last such request with the same obj_factor.

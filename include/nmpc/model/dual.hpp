@@ -81,8 +81,10 @@ struct Dual {
     return *this;
   }
   Dual& operator/=(const Dual& o) {
+    // The value is the quotient itself, not v * (1 / o.v): a Dual's value is then the plain
+    // double computation's to the bit (the Jacobian pass gives the value pass's numbers).
     const T inv = T(1.0) / o.v;
-    v *= inv;
+    v = v / o.v;
     NMPC_DUAL_UNROLL
     for (int i = 0; i < N; ++i) d[i] = (d[i] - v * o.d[i]) * inv;
     return *this;
@@ -136,7 +138,13 @@ NMPC_AD_INLINE Dual<T, N> operator*(Dual<T, N> a, double b) {
 template <class T, int N>
 NMPC_AD_INLINE Dual<T, N> operator*(double b, const Dual<T, N>& a) { return a * b; }
 template <class T, int N>
-NMPC_AD_INLINE Dual<T, N> operator/(const Dual<T, N>& a, double b) { return a * (1.0 / b); }
+NMPC_AD_INLINE Dual<T, N> operator/(Dual<T, N> a, double b) {
+  const double inv = 1.0 / b;
+  a.v = a.v / b;  // the quotient, as the double computation's (see operator/=)
+  NMPC_DUAL_UNROLL
+  for (int i = 0; i < N; ++i) a.d[i] = a.d[i] * inv;
+  return a;
+}
 template <class T, int N>
 NMPC_AD_INLINE Dual<T, N> operator/(double b, const Dual<T, N>& a) {
   Dual<T, N> r;

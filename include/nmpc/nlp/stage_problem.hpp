@@ -63,6 +63,9 @@ struct BlockRequest {
   bool hessian = false;
   double obj_factor = 1.0;
   const double* lambda = nullptr;  ///< num_constraints() multipliers, or null
+  /// With `jacobian`: also the constraint values g(w) here (num_constraints() entries), the
+  /// numbers eval_constraints() writes, from the same model pass where the method can.
+  double* constraints = nullptr;
 };
 
 /// Sizes of the stage structure (see the file comment).

@@ -43,6 +43,8 @@ class DirectCollocation final : public Transcription {
   void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const override;
   bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) override;
   bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) override;
+  /// The model's Jacobian at each collocation point gives its value too: one pass for both.
+  bool eval_dynamics_and_jacobian(int k, ConstVectorRef w, VectorRef g_block, MatrixMap J) override;
   void dynamics_hessian_structure(int k) override;
   bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) override;
   double cost_weight(int j) const override;
@@ -54,6 +56,11 @@ class DirectCollocation final : public Transcription {
   std::vector<std::vector<Index>> hess_vars_;  ///< [j - 1]: (x_{k,j}, u_k) in the interval's columns
   Vector f_;
   Matrix J_, H_;
+  /// Collocation row block j (1..d) of interval k from f_ = f(x_kj, u_k); the continuity rows.
+  void collocation_rows(int k, int j, ConstVectorRef w, VectorRef g_block) const;
+  void continuity_rows(int k, ConstVectorRef w, VectorRef g_block) const;
+  /// The model's entries of collocation row block j from J_ = df/d(x, u) at x_kj.
+  void jacobian_rows(int j, MatrixMap J) const;
 };
 
 }  // namespace nmpc

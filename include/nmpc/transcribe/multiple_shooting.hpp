@@ -27,6 +27,8 @@ class MultipleShooting final : public Transcription {
   void dynamics_jacobian_structure(int k, std::vector<std::pair<int, Index>>& entries) const override;
   bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) override;
   bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) override;
+  /// One RK4 pass with derivatives: its values are those of eval_dynamics' pass (Dual's value).
+  bool eval_dynamics_and_jacobian(int k, ConstVectorRef w, VectorRef g_block, MatrixMap J) override;
   void dynamics_hessian_structure(int k) override;
   bool eval_dynamics_hessian(int k, ConstVectorRef w, ConstVectorRef lambda_block, MatrixMap H) override;
   /// Phi itself (rk4_steps over fraction x Ts): the rollout guess has zero defects.

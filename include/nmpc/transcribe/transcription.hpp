@@ -146,6 +146,12 @@ class Transcription : public StageStructuredNlp {
   virtual bool eval_dynamics(int k, ConstVectorRef w, VectorRef g_block) = 0;
   /// Writes the structural nonzeros of interval k's dynamics block J (dynamics_rows() x (stage_size() + nx)).
   virtual bool eval_dynamics_jacobian(int k, ConstVectorRef w, MatrixMap J) = 0;
+  /// eval_dynamics and eval_dynamics_jacobian in one call, with eval_dynamics' numbers: a method
+  /// whose derivative pass computes the values too overrides it (one model pass instead of two).
+  virtual bool eval_dynamics_and_jacobian(int k, ConstVectorRef w, VectorRef g_block, MatrixMap J) {
+    const bool values = eval_dynamics(k, w, g_block);
+    return eval_dynamics_jacobian(k, w, J) && values;
+  }
   /// Declares the Hessian blocks the dynamics of interval k touches (declare_hessian_block).
   virtual void dynamics_hessian_structure(int k) = 0;
   /// Adds the lambda-weighted dynamics Hessians of interval k into the lower triangle of H (stage_size() square).
@@ -204,6 +210,9 @@ class Transcription : public StageStructuredNlp {
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
   Matrix h_J_, h_H_;
   /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g.
+  /// The constraint rows after each interval's dynamics rows (rate, soft-bound, path) and the
+  /// terminal rows, into g (num_constraints() entries; the dynamics rows are left alone).
+  bool eval_other_rows(ConstVectorRef w, double* g);
   bool eval_nonlinear_rows(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
                            ConstVectorRef u, const double* s, double* g);
   /// Writes the rows' Jacobian in x (columns x_col..), and in u when with_u (local_control()..),

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <fstream>
 #include <memory>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -95,6 +96,42 @@ class LayoutOnly final : public StageStructuredNlp {
 void build_sqp(int nu, const std::vector<StageRow>& rows) {
   LayoutOnly problem(nu, rows);
   SqpSolver sqp(problem, {});
+}
+
+// eval_blocks with `constraints` writes what eval_constraints writes, to the bit (the dynamics'
+// values from the derivative pass: a Dual's value is the double computation's), with the Jacobian
+// blocks of a plain Jacobian request: every row kind here (VdP), the CSTR's exp and divisions and
+// the cart-pole's text model (sin, cos, divisions), at points from a fixed seed.
+TEST(StageStructuredNlp, ConstraintValuesFromTheJacobianPassAreThoseOfTheValuePass) {
+  std::vector<Scenario> scenarios;
+  scenarios.push_back(every_row_kind());
+  for (const char* file : {"cstr.toml", "cartpole.toml"}) scenarios.push_back(load_scenario(std::string(NMPC_SOURCE_DIR) + "/examples/" + file));
+  std::mt19937 rng(20261225);
+  std::uniform_real_distribution<double> uniform(-0.01, 0.01);
+  for (const Scenario& s : scenarios) {
+    std::unique_ptr<Transcription> methods[] = {
+        std::make_unique<MultipleShooting>(s.problem, s.controller.multiple_shooting),
+        std::make_unique<DirectCollocation>(s.problem, s.controller.collocation)};
+    for (auto& t : methods) {
+      const std::string name = s.name + " " + t->method_name();
+      t->set_initial_state(s.x0, s.problem.us);
+      Vector w;
+      t->initial_guess(InitialGuess::Reference, nullptr, w);
+      for (int trial = 0; trial < 5; ++trial) {
+        Vector wt = w;
+        for (Index i = 0; i < wt.size(); ++i) wt[i] += uniform(rng) * (1.0 + std::abs(wt[i]));
+        Vector g(t->num_constraints()), fused = Vector::Constant(t->num_constraints(), -7.0);
+        ASSERT_TRUE(t->eval_constraints(wt, g)) << name;
+        ASSERT_TRUE(t->eval_blocks(wt, {.jacobian = true}));
+        Vector jac(t->jacobian_pattern().nnz()), jac_fused(t->jacobian_pattern().nnz());
+        ASSERT_TRUE(t->eval_jacobian(wt, jac)) << name;
+        ASSERT_TRUE(t->eval_blocks(wt, {.jacobian = true, .constraints = fused.data()})) << name;
+        EXPECT_EQ(fused, g) << name << ", trial " << trial;
+        ASSERT_TRUE(t->eval_jacobian(wt, jac_fused)) << name;
+        EXPECT_EQ(jac_fused, jac) << name << ", trial " << trial;
+      }
+    }
+  }
 }
 
 // The Gauss-Newton request (no multipliers) is the quadratic cost's Hessian alone, the same at
