@@ -351,8 +351,17 @@ void SqpSolver::qp_guess_from(const Vector& lambda, const Vector& z) {
     const Index co = nlp_.control_offset(k), row0 = nlp_.constraint_offset(k);
     const auto J = nlp_.dynamics_jacobian(k);
     sol_.pi[k].setZero();
-    sol_.pi[k].head(nx_).noalias() = J.rightCols(nx_).transpose() * lambda.segment(row0, nd_);
-    sol_.pi[k].head(nx_) *= -1.0;  // negating the product expression would evaluate a temporary
+    // J_next is -I (multiple shooting) or [0; I] (collocation's continuity rows) where build_qp
+    // found it so: pi_k is then lambda_k's rows themselves, without a product.
+    const Elimination how = elimination_[static_cast<std::size_t>(k)];
+    if (how == Elimination::Explicit) {
+      for (Index i = 0; i < nx_; ++i) sol_.pi[k][i] = lambda[row0 + i];
+    } else if (how == Elimination::Collocation) {
+      for (Index i = 0; i < nx_; ++i) sol_.pi[k][i] = -lambda[row0 + nc_ + i];
+    } else {
+      sol_.pi[k].head(nx_).noalias() = J.rightCols(nx_).transpose() * lambda.segment(row0, nd_);
+      sol_.pi[k].head(nx_) *= -1.0;  // negating the product expression would evaluate a temporary
+    }
     for (std::size_t i = 0; i < bu_[k].size(); ++i) {
       const double m = z[co + bu_[k][i]];
       sol_.lam_ubu[k][static_cast<Index>(i)] = std::max(m, 0.0);
