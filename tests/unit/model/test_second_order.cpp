@@ -1,7 +1,8 @@
 // SecondOrder<N> against nested duals (an independent implementation of the same derivatives)
-// and against closed-form second derivatives, over every elementary function and mixed operation.
-#include "nmpc/model/ode_model.hpp"
+// and against closed-form second derivatives, over every elementary function and mixed operation;
+// OdeModel's Hessians (SecondOrder through the model and RK4) say when an entry is not finite.
 #include "nmpc/model/second_order.hpp"
+#include "nmpc/problems/van_der_pol.hpp"
 
 #include <gtest/gtest.h>
 
@@ -65,14 +66,9 @@ TEST(SecondOrder, MatchesClosedFormSecondDerivatives) {
 struct SqrtInput {
   static constexpr int nx = 2;
   static constexpr int nu = 1;
-  static ModelInfo info() {
-    ModelInfo i;
+  static ModelInfo info() {  // VdP's names: the same sizes
+    ModelInfo i = problems::VanDerPol::info();
     i.name = "sqrt-input";
-    i.state_names = {"x1", "x2"};
-    i.state_units = {"", ""};
-    i.control_names = {"u"};
-    i.control_units = {""};
-    i.time_unit = "s";
     return i;
   }
   template <class T>
