@@ -209,10 +209,10 @@ class Transcription : public StageStructuredNlp {
   void rollout_guess(Vector& w0) const;
   Vector h_, h_lambda_, u_zero_;  ///< path / terminal function workspaces
   Matrix h_J_, h_H_;
-  /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g.
   /// The constraint rows after each interval's dynamics rows (rate, soft-bound, path) and the
   /// terminal rows, into g (num_constraints() entries; the dynamics rows are left alone).
   bool eval_other_rows(ConstVectorRef w, double* g);
+  /// Evaluates the rows `rows` of `c` at (x, u) (+ slacks s) into g.
   bool eval_nonlinear_rows(const NonlinearConstraints& c, const std::vector<NonlinearRow>& rows, ConstVectorRef x,
                            ConstVectorRef u, const double* s, double* g);
   /// Writes the rows' Jacobian in x (columns x_col..), and in u when with_u (local_control()..),
