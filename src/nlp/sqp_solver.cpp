@@ -280,14 +280,22 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
     elastic_.setup(qp_.dims);
   }
 }
+bool SqpSolver::point_finite(double f, const Vector& g) {
+  return std::isfinite(f) && detail::all_finite(g.data(), g.size());
+}
+
+bool SqpSolver::derivatives_finite() const {
+  return detail::all_finite(grad_.data(), grad_.size()) && nlp_.jacobian_blocks_finite();
+}
+
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   const bool ok = nlp_.eval_objective(w, f) && nlp_.eval_constraints(w, g_trial_);
-  return ok && std::isfinite(f) && detail::all_finite(g_trial_.data(), g_trial_.size());
+  return ok && point_finite(f, g_trial_);
 }
 
 bool SqpSolver::evaluate_derivatives(const Vector& w) {
   const bool ok = nlp_.eval_gradient(w, grad_) && nlp_.eval_blocks(w, {.jacobian = true});
-  return ok && detail::all_finite(grad_.data(), grad_.size()) && nlp_.jacobian_blocks_finite();
+  return ok && derivatives_finite();
 }
 
 bool SqpSolver::linearize(const Vector& w, double& f, bool prepared, SqpResult& r) {
@@ -296,12 +304,12 @@ bool SqpSolver::linearize(const Vector& w, double& f, bool prepared, SqpResult& 
   const bool objective = nlp_.eval_objective(w, f);
   const bool gradient = nlp_.eval_gradient(w, grad_);
   const bool blocks = nlp_.eval_blocks(w, {.jacobian = true, .constraints = g_.data()});
-  if (!objective || !std::isfinite(f) || !detail::all_finite(g_.data(), g_.size())) {
+  if (!objective || !point_finite(f, g_)) {
     r.status = SolveStatus::EvaluationFailed;
     r.message = prepared ? "the model is not finite at the prepared point" : "the model is not finite at the initial point";
     return false;
   }
-  if (!gradient || !blocks || !detail::all_finite(grad_.data(), grad_.size()) || !nlp_.jacobian_blocks_finite()) {
+  if (!gradient || !blocks || !derivatives_finite()) {
     r.status = SolveStatus::EvaluationFailed;
     r.message = prepared ? "the derivatives are not finite at the prepared point"
                          : "the derivatives are not finite at the initial point";

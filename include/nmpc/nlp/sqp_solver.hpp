@@ -313,6 +313,9 @@ class SqpSolver {
   /// One SQP run from (w, lambda, z): solve() without the Gauss-Newton restart.
   SqpResult iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start);
   bool evaluate_point(const Vector& w, double& f);
+  /// f and every entry of g finite; the gradient and the Jacobian blocks finite.
+  static bool point_finite(double f, const Vector& g);
+  bool derivatives_finite() const;
   /// f, g_ and the constraint Jacobians at w (the start of a solve or of a preparation); false
   /// with r's status and message set when the model or its derivatives are not finite there.
   bool linearize(const Vector& w, double& f, bool prepared, SqpResult& r);
