@@ -492,6 +492,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
   const char* step_kind = "";  // how the last step was taken, for print_level
   bool step_elastic = false;    // ... and whether its QP was the elastic one
   int stationary_violation = 0; // elastic QPs in a row that predict no lower violation
+  bool newton_mode = false;     // the last step was Newton's (unregularized or shifted blocks), in full
   for (int it = 0;; ++it) {
     kkt_residuals(w, lambda, z, r);
     r.objective = f;
@@ -538,9 +539,12 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     // blocks as they are: where one is indefinite but the reduced Hessian is positive definite,
     // which the QP solver's unregularized Riccati factors show, its step is Newton's, and
     // regularizing the blocks would have slowed the convergence to linear.
+    // Once taken in full, Newton's steps go on (newton_stays) wherever the violation goes: a
+    // step that leaves the region and a clipped step that returns to it can cycle.
     const bool try_newton = options_.newton_near_solution > 0.0 && options_.hessian == SqpHessian::Exact &&
                             !gauss_newton_fallback_ && it > 0 && r.last_step == 1.0 &&
-                            r.violation <= options_.newton_near_solution * std::max(1.0, theta0);
+                            (r.violation <= options_.newton_near_solution * std::max(1.0, theta0) ||
+                             (options_.newton_stays && newton_mode));
     regularize_blocks_ = !try_newton;
     set_qp_tolerances(&r);
     build_qp(w);
@@ -568,9 +572,12 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     // definite), and the clipped blocks only if that fails.
     const bool inconsistent = qr.status == SolveStatus::Infeasible || qr.diverged;
     const bool unregularized = try_newton && blocks_indefinite_;
+    bool newton_taken = try_newton && !blocks_indefinite_;  // every block positive definite: Newton's
     if (unregularized && options_.print_level > 0)
       std::fprintf(stderr, "sqp %3d  unregularized blocks: QP %s after %d iterations (%s), shift at the answer %.2g\n", it,
                    to_string(qr.status), qr.iterations, qr.message, qr.final_regularization);
+    if (unregularized && !inconsistent && qr.status == SolveStatus::Solved && qr.final_regularization == 0.0)
+      newton_taken = true;
     if (unregularized && !inconsistent && !(qr.status == SolveStatus::Solved && qr.final_regularization == 0.0)) {
       // Not convex on the dynamics' null space: the blocks shifted by the smallest delta found
       // that makes it so, else the clipped blocks.
@@ -602,8 +609,10 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
         (void)limit_qp_time();
         qr = solve_step_qp();
       }
+      newton_taken = convex;
     }
     bool elastic = elastic_fallback(qr, lambda, z, r);
+    if (elastic) newton_taken = false;
     if (!elastic && qr.status != SolveStatus::Solved && unregularized && inconsistent) {
       build_qp(w);
       qr = solve_step_qp();
@@ -670,6 +679,7 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
       }
     }
     r.last_step = alpha;
+    newton_mode = newton_taken && alpha == 1.0;
     w = w_trial_;  // a copy, not a swap: the caller's vector keeps its storage
     g_.swap(g_trial_);
     f = f_trial;

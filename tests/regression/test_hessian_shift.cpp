@@ -52,5 +52,38 @@ TEST(HessianShift, TheSqpSolvesTheStepsOfAPlantOnItsSpeedBoundThatIpoptSolves) {
   for (int k = 0; k < 23; ++k) EXPECT_EQ(clipped.status[k], "ok") << "step " << k;
 }
 
+// SqpOptions::newton_stays on a plant written for none of this code
+// (tests/data/hard_closed_loops/incline_pendulum_swing_up.toml, its header says what it found):
+// the first collocation step from hanging near the short rail's end. Without it, Newton's step
+// near feasibility and the clipped step after it alternate until the iteration cap (a step IPOPT
+// solves); with it the step converges, to IPOPT's answer.
+TEST(HessianShift, NewtonStepsThatLeaveTheNearSolutionRegionGoOnInsteadOfCycling) {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/tests/data/hard_closed_loops/incline_pendulum_swing_up.toml");
+  s.steps = 3;
+  const ClosedLoopLog ipopt = test::run_closed_loop(s, Method::Collocation, SolverKind::Ipopt, InitialGuess::Shift);
+  ASSERT_TRUE(s.controller.sqp.newton_stays);  // the default
+  const ClosedLoopLog sqp = test::run_closed_loop(s, Method::Collocation, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(ipopt.steps(), s.steps);
+  ASSERT_EQ(sqp.steps(), s.steps);
+  for (int k = 0; k < s.steps; ++k) {
+    ASSERT_EQ(ipopt.status[k], "ok") << "step " << k;
+    EXPECT_EQ(sqp.status[k], "ok") << "step " << k;
+  }
+  // The same closed loop as IPOPT's; the first input on its bound (25 N).
+  const double difference = test::scaled_difference(ipopt.U, sqp.U);
+  EXPECT_LE(difference, 1e-6);
+  EXPECT_NEAR(sqp.U(0, 0), 25.0, 1e-6);
+  // The premise: without it the first step cycles to the cap (the exact Hessian's 100 SQP
+  // iterations and the Gauss-Newton restart's 100, from both guesses: 202 measured).
+  s.controller.sqp.newton_stays = false;
+  s.steps = 1;
+  const ClosedLoopLog cycling = test::run_closed_loop(s, Method::Collocation, SolverKind::Sqp, InitialGuess::Shift);
+  ASSERT_EQ(cycling.steps(), 1);
+  EXPECT_EQ(cycling.status[0], "max_iterations");
+  std::printf("[ shift   ] first collocation step: %d SQP iterations with newton_stays, %d (%s) without; IPOPT %d; "
+              "inputs within %.2e of IPOPT's\n",
+              sqp.iterations[0], cycling.iterations[0], cycling.status[0].c_str(), ipopt.iterations[0], difference);
+}
+
 }  // namespace
 }  // namespace nmpc

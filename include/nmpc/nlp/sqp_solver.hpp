@@ -120,6 +120,10 @@ struct SqpOptions {
   /// makes the convergence linear: an unseen chemostat (examples/chemostat.toml) took 50
   /// iterations (the cap) at each of its first 3 steps, at most 7 with this. 0: off.
   double newton_near_solution = 1e-2;
+  /// After a Newton step (unregularized or shifted blocks) taken in full, the next iteration
+  /// tries Newton's step again whatever its violation (until a step is not full or the blocks
+  /// need clipping).
+  bool newton_stays = true;
   /// Where that unregularized QP is not convex on the dynamics' null space, the QP is solved with
   /// every stage block shifted, H + delta I (IPOPT's inertia correction, on the QP's blocks):
   /// delta from hessian_shift_initial (or a third of the last delta that worked in this solve),
