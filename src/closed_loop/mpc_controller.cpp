@@ -189,7 +189,14 @@ class SuccessiveLinearizationController final : public detail::ControllerBase {
       ipopt_->solve(*nlp_, w0_, nlp_result_);
       out.status = nlp_result_.status;
       out.iterations = nlp_result_.iterations;
-      if (nlp_result_.status == SolveStatus::Solved && nlp_result_.w.allFinite())
+      const bool answer = nlp_result_.w.size() == nlp_->num_variables() && nlp_result_.w.allFinite() &&
+                          nlp_result_.lambda.allFinite();
+      // IPOPT's point of local infeasibility of the linearized QP (its restoration's stationary
+      // point of the violation), as the elastic QP's least-violation plan of solver qp:
+      // ControllerOptions::apply_least_violation.
+      least_violation_ = options_.apply_least_violation && nlp_result_.status == SolveStatus::Infeasible &&
+                         nlp_result_.local_infeasibility && nlp_result_.iterations > 0 && answer;
+      if ((nlp_result_.status == SolveStatus::Solved && answer) || least_violation_)
         nlp_->solution_from_nlp(nlp_result_.w, nlp_result_.lambda, solution_);
     }
   }

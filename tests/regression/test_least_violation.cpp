@@ -56,5 +56,40 @@ TEST(LeastViolation, AnInfeasibleStartIsSteeredBackInsteadOfLeftToTheFallback) {
   }
 }
 
+// Successive linearization with IPOPT applies its point of local infeasibility as ours applies
+// the elastic QP's plan (tests/data/hard_closed_loops/maglev_low_start.toml, its header says what it
+// found): the first QP, linearized at the reference input, has no feasible plan; with the fallback
+// the reference voltage is applied at every step and the ball falls away from the magnet.
+TEST(LeastViolation, SuccessiveLinearizationWithIpoptAppliesItsLeastViolationPlan) {
+  Scenario s = load_scenario(std::string(NMPC_SOURCE_DIR) + "/tests/data/hard_closed_loops/maglev_low_start.toml");
+  s.steps = 40;  // the ball is caught by step 6 (z at most 14.22 mm) and rises towards 10 mm
+  const ClosedLoopLog applied = test::run_closed_loop(s, Method::SuccessiveLinearization, SolverKind::Ipopt, InitialGuess::Shift);
+  const ClosedLoopLog qp = test::run_closed_loop(s, Method::SuccessiveLinearization, SolverKind::Qp, InitialGuess::Shift);
+  Scenario without = s;
+  without.steps = 8;  // every step fails (300 of 300 measured), each slow: a few suffice
+  without.controller.apply_least_violation = false;
+  const ClosedLoopLog fallback = test::run_closed_loop(without, Method::SuccessiveLinearization, SolverKind::Ipopt, InitialGuess::Shift);
+  ASSERT_EQ(applied.steps(), s.steps);
+  ASSERT_EQ(qp.steps(), s.steps);
+  ASSERT_EQ(fallback.steps(), without.steps);
+  // The premise: the first QP is infeasible for both solvers.
+  ASSERT_EQ(applied.status[0], "infeasible");
+  ASSERT_EQ(qp.status[0], "infeasible");
+  // The fallback holds the reference voltage (2.8014 V) and the ball leaves its 15 mm stop.
+  EXPECT_EQ(failures(fallback), without.steps);
+  EXPECT_NEAR(fallback.U(0, 0), 2.8014, 1e-12);
+  EXPECT_GT(fallback.X(without.steps, 0), 15.0);
+  // The least-violation plan ramps the voltage up its rate bound (2 V per step), as our QP's
+  // elastic plan does (measured: both 4.8014 V at step 0), and the ball is held above its stop.
+  EXPECT_NEAR(applied.U(0, 0), 4.8014, 1e-6);
+  EXPECT_NEAR(applied.U(0, 0), qp.U(0, 0), 1e-6);
+  EXPECT_LT(applied.X.col(0).maxCoeff(), 15.0);
+  EXPECT_LT(failures(applied), 4);  // measured: steps 0 and 4, as with our QP
+  EXPECT_LT(applied.X(s.steps, 0), 12.0);  // on its way to the 10 mm set point
+  std::printf("[ least   ] successive linearization with IPOPT: %d failed steps, z at most %.3f mm (fallback: %d of %d, "
+              "z %.1f mm after them)\n",
+              failures(applied), applied.X.col(0).maxCoeff(), failures(fallback), without.steps, fallback.X(without.steps, 0));
+}
+
 }  // namespace
 }  // namespace nmpc

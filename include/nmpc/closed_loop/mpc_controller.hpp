@@ -61,7 +61,9 @@ struct ControllerOptions {
   /// previous plan's next input, or the reference input), as every failed step does. Measured
   /// (session 13; docs/methods.md): the short-track cart-pole with multiple shooting and our SQP,
   /// 20 failed steps, closed-loop cost 7470.6, never upright -> 9, 2187.5, upright (IPOPT there:
-  /// 8 -> 26 failed steps).
+  /// 8 -> 26 failed steps). Successive linearization: our QP's elastic plan (qp_elastic_fallback)
+  /// and, with IPOPT, its point of local infeasibility of the linearized QP (since session 20:
+  /// tests/data/hard_closed_loops/maglev_low_start.toml, 300 -> 2 failed steps).
   bool apply_least_violation = true;
   MultipleShootingOptions multiple_shooting;
   DirectCollocationOptions collocation;
