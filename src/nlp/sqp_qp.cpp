@@ -184,8 +184,15 @@ void SqpSolver::build_qp(const Vector& w) {
       for_each_general_block(k, [&](const auto& Jg, int first) {
         auto G = G_.middleRows(first, Jg.rows());
         auto c = gconst_.segment(first, Jg.rows());
+        const Index rows = Jg.rows(), ldj = Jg.outerStride();
+        const double* Jr = Jg.data();
         if (nc_ == 0) {  // y = (x, u): T = I, t = 0
-          G = Jg.leftCols(ns_);
+          // Raw loops: Eigen's run-time-size block copies cost about 15 K instructions per
+          // interval at the chain of masses' size (4 rows x 28 columns).
+          double* Gd = G.data();
+          const Index ldg = G.outerStride();
+          for (Index j = 0; j < ns_; ++j)
+            for (Index i = 0; i < rows; ++i) Gd[i + j * ldg] = Jr[i + j * ldj];
           c.setZero();
         } else if (ns_ >= kWideStage && detail::avx2::available()) {
           detail::avx2::gemm_set(Jg.rows(), nz_, ns_, Jg.data(), Jg.outerStride(), T_[k].data(), 1, ns_,
@@ -196,18 +203,29 @@ void SqpSolver::build_qp(const Vector& w) {
           c.noalias() = Jg.leftCols(ns_) * t_[k];
         }
         // Rows on y_k alone (soft bounds on x_k, path rows) have no x_{k+1} part.
-        if (!Jg.rightCols(nx_).isZero(0.0)) {
-          G.noalias() += Jg.rightCols(nx_).lazyProduct(E_.block(nc_, 0, nx_, nz_));
+        bool on_next = false;
+        for (Index j = Jg.cols() - nx_; j < Jg.cols() && !on_next; ++j)
+          for (Index i = 0; i < rows; ++i) on_next = on_next || Jr[i + j * ldj] != 0.0;
+        if (on_next) {
+          if (nx_ >= 8 && detail::avx2::available()) {  // the chain's soft wall on x_{k+1}
+            detail::avx2::gemm(rows, nz_, nx_, 1.0, Jr + (Jg.cols() - nx_) * ldj, ldj, E_.data() + nc_, 1, E_.rows(),
+                               G.data(), G.outerStride(), false);
+          } else {
+            G.noalias() += Jg.rightCols(nx_).lazyProduct(E_.block(nc_, 0, nx_, nz_));
+          }
           c.noalias() += Jg.rightCols(nx_) * E_.col(nz_).segment(nc_, nx_);
         }
       });
-      const auto G = G_.topRows(ngk);
       const auto c = gconst_.head(ngk);
       const Index gen0 = nr_ + static_cast<Index>(bc_[k].size());
+      double* C = qp_.C[k].data();
+      double* D = qp_.D[k].data();
+      const Index ldc = qp_.C[k].rows(), ldd = qp_.D[k].rows(), ldg = G_.rows();
+      const double* Gd = G_.data();
       for (int i = 0; i < ngk; ++i) {
         const Index row = gen0 + i, g = general_row(k, i);
-        qp_.C[k].row(row).head(nx_) = G.row(i).head(nx_);
-        qp_.D[k].row(row) = G.row(i).tail(nv_);
+        for (Index j = 0; j < nx_; ++j) C[row + j * ldc] = Gd[i + j * ldg];
+        for (Index j = 0; j < nv_; ++j) D[row + j * ldd] = Gd[i + (nx_ + j) * ldg];
         qp_.lg[k][row] = glb[g] - g_[g] - c[i];
         qp_.ug[k][row] = gub[g] - g_[g] - c[i];
       }

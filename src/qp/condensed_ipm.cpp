@@ -107,7 +107,7 @@ void gemm_set(Index m, Index n, Index k, const double* A, Index lda, const doubl
     (void)m;
     (void)k;
     sd::gemm_nn_set<M, K>(n, A, lda, B, ldb, C, ldc);
-  } else if (m >= 8 && k >= 8 && detail::avx2::available()) {  // past the small sizes
+  } else if (m >= 4 && k >= 8 && detail::avx2::available()) {  // past the small sizes (K Gamma_k: m = nu)
     detail::avx2::gemm_set(m, n, k, A, lda, B, 1, ldb, C, ldc);
   } else {
     for (Index j = 0; j < n; ++j) std::fill(C + j * ldc, C + j * ldc + m, 0.0);
@@ -193,7 +193,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   og_.assign(n1, 0);
   ob_.assign(n1, 0);
   orow_.assign(n1, 0);
-  nx_max_ = nu_max_ = 0;
+  nx_max_ = nu_max_ = ng_max_ = 0;
   for (Index k = 0; k <= N; ++k) {
     // Stage 0's state boxes are constants with x_0 fixed (ocp_qp.hpp): they are not rows.
     const Index rows = (k > 0 ? dims.nbx[k] : 0) + dims.ng[k];
@@ -204,6 +204,7 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
     orow_[k + 1] = orow_[k] + rows;
     nx_max_ = std::max(nx_max_, dims.nx[k]);
     nu_max_ = std::max(nu_max_, dims.nu[k]);
+    ng_max_ = std::max(ng_max_, dims.ng[k]);
   }
   n_ = ou_[N + 1];
   size_kind_ = condense_kind(dims);
@@ -233,7 +234,9 @@ void CondensedIpm::setup(const OcpQpDims& dims) {
   grad_.setZero(std::max<Index>(1, n_));
   g_rows_t_.setZero(std::max<Index>(1, nr_ * n_));
   for (Vector* v : {&w_next_, &w_now_, &wa_}) v->setZero(std::max<Index>(1, nx2));
-  for (Vector* v : {&wb_, &kmat_}) v->setZero(std::max<Index>(1, nx_max_ * nu_max_));
+  for (Vector* v : {&wb_, &kmat_, &b_t_}) v->setZero(std::max<Index>(1, nx_max_ * nu_max_));
+  a_t_.setZero(std::max<Index>(1, nx2));
+  c_gamma_.setZero(std::max<Index>(1, ng_max_ * n_));
   for (Vector* v : {&adj_, &adj_next_}) v->setZero(std::max<Index>(1, nx_max_));
   for (Vector* v : {&u_, &du_, &sdu_, &res_u_, &rho_, &rhs_, &hu_, &dinv_}) v->setZero(std::max<Index>(1, n_));
   for (Vector* v : {&lam_, &t_, &tinv_, &dlam_, &dt_, &sdlam_, &sdt_, &mask_, &d_, &res_t_, &res_c_}) {
@@ -396,20 +399,45 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
       double* WB = wb_.data();
       gemm_set<Sizes::nx, Sizes::nx>(nx1, nx, nx1, Wn, nx1, A, nx1, WA, nx1);
       gemm_set<Sizes::nx, Sizes::nx>(nx1, nu, nx1, Wn, nx1, B, nx1, WB, nx1);
-      // H_kk += B' W B (lower), K += B' W A.
-      for (Index j = 0; j < nu; ++j) {
-        for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] += dot(nx1, B + i * nx1, WB + j * nx1);
-      }
-      for (Index j = 0; j < nx; ++j) {
-        for (Index i = 0; i < nu; ++i) K[i + j * nu] += dot(nx1, B + i * nx1, WA + j * nx1);
-      }
-      if (k > 0) {
-        // W_k = sym(Q_k) + A' W A, for the next stage down.
+      if (Sizes::nx <= 0 && nx1 >= 8 && detail::avx2::available()) {
+        // Past the small sizes the dot products below as three products with A' and B' (copied
+        // once): at the chain of masses' nx 21 they took 16% of its condensing.
+        double* At = a_t_.data();  // nx x nx1
+        double* Bt = b_t_.data();  // nu x nx1
+        for (Index j = 0; j < nx; ++j)
+          for (Index i = 0; i < nx1; ++i) At[j + i * nx] = A[i + j * nx1];
+        for (Index j = 0; j < nu; ++j)
+          for (Index i = 0; i < nx1; ++i) Bt[j + i * nu] = B[i + j * nx1];
+        if (nu > 0) {
+          detail::avx2::gemm(nu, nu, nx1, 1.0, Bt, nu, WB, 1, nx1, H + o + o * n, n, /*lower=*/true);
+          detail::avx2::gemm(nu, nx, nx1, 1.0, Bt, nu, WA, 1, nx1, K, nu, false);
+        }
+        if (k > 0) {
+          detail::avx2::gemm_set(nx, nx, nx1, At, nx, WA, 1, nx1, Wk, nx);
+          for (Index j = 0; j < nx; ++j) {
+            for (Index i = j; i < nx; ++i) {  // reads the lower triangle, writes the upper
+              const double v = 0.5 * (Q(i, j) + Q(j, i)) + Wk[i + j * nx];
+              Wk[i + j * nx] = v;
+              Wk[j + i * nx] = v;
+            }
+          }
+        }
+      } else {
+        // H_kk += B' W B (lower), K += B' W A.
+        for (Index j = 0; j < nu; ++j) {
+          for (Index i = j; i < nu; ++i) H[o + i + (o + j) * n] += dot(nx1, B + i * nx1, WB + j * nx1);
+        }
         for (Index j = 0; j < nx; ++j) {
-          for (Index i = j; i < nx; ++i) {
-            const double v = 0.5 * (Q(i, j) + Q(j, i)) + dot(nx1, A + i * nx1, WA + j * nx1);
-            Wk[i + j * nx] = v;
-            Wk[j + i * nx] = v;
+          for (Index i = 0; i < nu; ++i) K[i + j * nu] += dot(nx1, B + i * nx1, WA + j * nx1);
+        }
+        if (k > 0) {
+          // W_k = sym(Q_k) + A' W A, for the next stage down.
+          for (Index j = 0; j < nx; ++j) {
+            for (Index i = j; i < nx; ++i) {
+              const double v = 0.5 * (Q(i, j) + Q(j, i)) + dot(nx1, A + i * nx1, WA + j * nx1);
+              Wk[i + j * nx] = v;
+              Wk[j + i * nx] = v;
+            }
           }
         }
       }
@@ -444,7 +472,11 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
     }
     const Matrix& Cm = qp.C[k];
     const Matrix& Dm = qp.D[k];
-    for (Index i = 0; i < dims_.ng[k]; ++i) {
+    const Index ng = dims_.ng[k];
+    // Past the small sizes C Gamma_k as one product (ng x o), its rows then copied into G'.
+    const bool product = Sizes::nx <= 0 && nx >= 8 && o > 0 && ng > 0 && detail::avx2::available();
+    if (product) detail::avx2::gemm_set(ng, o, nx, Cm.data(), ng, Gk, 1, nx, c_gamma_.data(), ng);
+    for (Index i = 0; i < ng; ++i) {
       double* row = GT + (orow_[k] + nbx + i) * n;
       if constexpr (Sizes::nx > 0) {
         // C's row in registers: the stores to row could alias C's storage, and the compiler would
@@ -452,6 +484,9 @@ void CondensedIpm::condense_matrices_sized(const OcpQp& qp) {
         double c[Sizes::nx];
         for (int l = 0; l < Sizes::nx; ++l) c[l] = Cm(i, l);
         for (Index j = 0; j < o; ++j) row[j] = dot(Sizes::nx, c, Gk + j * nx);
+      } else if (product) {
+        const double* cg = c_gamma_.data();
+        for (Index j = 0; j < o; ++j) row[j] = cg[i + j * ng];
       } else {
         for (Index j = 0; j < o; ++j) {
           double s = 0.0;

@@ -152,7 +152,7 @@ class CondensedIpm {
   Index nb_ = 0;  // box rows on U
   Index nr_ = 0;  // general rows of the dense QP
   Index ni_ = 0;  // nb_ + nr_
-  Index nx_max_ = 0, nu_max_ = 0;
+  Index nx_max_ = 0, nu_max_ = 0, ng_max_ = 0;
   int size_kind_ = 0;  // 0: stage sizes at run time; else the compile-time (nx, nu) of uniform dims
   // Per stage: offset of u_k in U (N + 2 entries, the last is n_), of x_k in the state arrays,
   // of Gamma_k in gamma_, of stage k's box rows and of its general rows (state boxes first).
@@ -166,6 +166,8 @@ class CondensedIpm {
   Vector gamma_, free_, hess_, grad_, g_rows_t_;
   // Recursion scratch: W_{k+1}, W_k, W A, W B, K = S + B'W A, the adjoint of the free response.
   Vector w_next_, w_now_, wa_, wb_, kmat_, adj_, adj_next_;
+  // Past the small sizes (AVX2): A' and B' (for A' W A, B' W A, B' W B as products) and C Gamma_k.
+  Vector a_t_, b_t_, c_gamma_;
   Vector factor_, dinv_;  // the Cholesky factor of H + G'WG (lower, n x n), 1 / its diagonal
   // IPM arrays as in RiccatiIpm. Primal (n): iterate, step, saved step, stationarity residual,
   // refinement residual, right-hand side, scratch. Sides (2 ni: [lower; upper]): lam, t, 1/t,

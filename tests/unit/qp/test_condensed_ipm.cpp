@@ -4,6 +4,7 @@
 // heap allocation in solve() / solve_warm() / prepare() + solve_prepared().
 #include "nmpc/qp/condensed_ipm.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
+#include "qp/detail/avx2_kernels.hpp"
 #include "support/no_alloc_guard.hpp"
 #include "unit/qp/qp_test_problems.hpp"
 
@@ -210,6 +211,43 @@ TEST_P(CondensedBothMethods, AgreesWithRiccatiOnRandomFamilies) {
     EXPECT_EQ(by_active_set, 0);
     EXPECT_LT(it_condensed, 2 * it_riccati);  // the same method: comparable iteration counts
   }
+}
+
+// Past the small sizes (nx >= 8, with AVX2) the condensing forms A' W A, B' W A, B' W B and the
+// general rows' C Gamma_k as products: random QPs with nx 8..16 (stage-varying in one of two),
+// general rows at every stage, against RiccatiIpm and against the condensing's portable loops.
+TEST(CondensedIpm, PastTheSmallSizesTheCondensingAgreesWithRiccatiAndThePortableLoops) {
+  struct KernelsOn {
+    ~KernelsOn() { detail::avx2::set_enabled(true); }
+  } restore;
+  std::mt19937 rng(2026);
+  int compared = 0, with_kernels = 0;
+  for (int n = 0; n < 40; ++n) {
+    RandomQpSpec sp;
+    sp.N = test::uniform_index(rng, 2, 15);
+    sp.nx_min = test::uniform_index(rng, 8, 16);
+    sp.nx_max = sp.nx_min + (n % 2 == 0 ? test::uniform_index(rng, 1, 4) : 0);
+    sp.nu_min = test::uniform_index(rng, 1, 4);
+    sp.nu_max = sp.nu_min + test::uniform_index(rng, 0, 3);
+    sp.ng_max = test::uniform_index(rng, 1, 4);
+    sp.terminal_input = n % 5 == 0;
+    const OcpQp qp = test::random_feasible_qp(rng, sp);
+    SCOPED_TRACE("instance " + std::to_string(n));
+    detail::avx2::set_enabled(true);
+    with_kernels += detail::avx2::available() ? 1 : 0;
+    const Pair p = solve_both(qp, tight(), tight());
+    if (p.riccati.status != SolveStatus::Solved) continue;
+    ASSERT_EQ(p.condensed.status, SolveStatus::Solved) << p.condensed.message;
+    expect_same_answer(p);
+    expect_kkt(qp, p.sol);
+    detail::avx2::set_enabled(false);
+    const Pair q = solve_both(qp, tight(), tight());
+    ASSERT_EQ(q.condensed.status, SolveStatus::Solved) << q.condensed.message;
+    expect_same_answer({p.condensed, q.condensed, p.sol, q.sol}, 1e-7);
+    ++compared;
+  }
+  std::printf("[ cond    ] nx 8..20: %d compared, %d with the AVX2 kernels\n", compared, with_kernels);
+  EXPECT_GE(compared, 35);
 }
 
 // At the default tolerances (what a caller uses) the answer satisfies KKT and the statuses agree.
