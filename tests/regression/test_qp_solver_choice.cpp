@@ -149,5 +149,53 @@ TEST(QpSolverChoice, AutoPicksBySizeAndWordsAreChecked) {
   EXPECT_THROW(condensed.setup(OcpQpDims::uniform(10, 2, 1, false)), SetupError);
 }
 
+// Past the small stages (nx > kAutoSmallStates) Auto also condenses where estimate_qp_work counts
+// fewer operations for the condensed QP, measured in closed loop (docs/qp_kernels.md, "Auto by
+// operation count"); at nx <= 6 the size rule alone decides, as it was measured there.
+TEST(QpSolverChoice, PastTheSmallStagesAutoCondensesWhereTheOperationCountSaysSo) {
+  auto stages = [](Index N, Index nx, Index nu, Index nbx, Index ng) {
+    OcpQpDims dims = OcpQpDims::uniform(N, nx, nu, true);
+    for (Index k = 1; k <= N; ++k) {
+      dims.nbx[k] = nbx;
+      dims.ng[k] = ng;
+    }
+    return dims;
+  };
+  auto chosen = [](const OcpQpDims& dims) {
+    OcpQpSolver solver(QpSolverKind::Auto);
+    solver.setup(dims);
+    EXPECT_EQ(solver.riccati_fallback(), solver.kind() == QpSolverKind::Condensed);
+    return solver.kind();
+  };
+  auto cheaper_condensed = [](const OcpQpDims& dims) {
+    const QpWorkEstimate w = estimate_qp_work(dims);
+    return w.condensed < w.riccati;
+  };
+  // The chain of masses with its soft wall: nx 21, 3 inputs and 4 slacks, 4 rows per stage; 105
+  // and 210 dense variables, both faster condensed in closed loop.
+  EXPECT_EQ(chosen(stages(15, 21, 7, 0, 4)), QpSolverKind::Condensed);
+  EXPECT_EQ(chosen(stages(30, 21, 7, 0, 4)), QpSolverKind::Condensed);
+  // Four carts on springs (nx 8, nu 2, one state bound): 30 and 60 dense variables.
+  EXPECT_EQ(chosen(stages(15, 8, 2, 1, 0)), QpSolverKind::Condensed);
+  EXPECT_EQ(chosen(stages(30, 8, 2, 1, 0)), QpSolverKind::Condensed);
+  // A 3D quadrotor (nx 12, nu 4, three state bounds) at N 40: 160 dense variables, Riccati.
+  EXPECT_EQ(chosen(stages(40, 12, 4, 3, 0)), QpSolverKind::Riccati);
+  EXPECT_FALSE(cheaper_condensed(stages(40, 12, 4, 3, 0)));
+  // Long horizons go to Riccati at any nx: the condensed work grows as N^3 nu^3, Riccati's as N.
+  EXPECT_EQ(chosen(stages(200, 21, 3, 0, 0)), QpSolverKind::Riccati);
+  const QpWorkEstimate n10 = estimate_qp_work(stages(10, 12, 2, 0, 0));
+  const QpWorkEstimate n20 = estimate_qp_work(stages(20, 12, 2, 0, 0));
+  EXPECT_NEAR(n20.riccati / n10.riccati, 21.0 / 11.0, 0.05);  // stages 0..N, the last without inputs
+  EXPECT_GT(n20.condensed / n10.condensed, 2.5);
+  // At nx <= 6 the size rule decides even where the count favours condensing (the planar
+  // quadrotor: nx 6, 60 dense variables, a state bound).
+  EXPECT_TRUE(cheaper_condensed(stages(30, 6, 2, 1, 0)));
+  EXPECT_EQ(chosen(stages(30, 6, 2, 1, 0)), QpSolverKind::Riccati);
+  // x_0 free: never condensed.
+  OcpQpDims free_start = stages(15, 21, 7, 0, 4);
+  free_start.x0_fixed = false;
+  EXPECT_EQ(chosen(free_start), QpSolverKind::Riccati);
+}
+
 }  // namespace
 }  // namespace nmpc

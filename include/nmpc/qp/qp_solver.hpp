@@ -23,13 +23,14 @@ enum class QpSolverKind {
   Condensed,  ///< CondensedIpm: the states eliminated, a dense interior point (x_0 fixed only)
   /// Chosen at setup from the sizes: Condensed when x_0 is fixed and the dense QP has at most
   /// kAutoCondensedVariables variables (sum of nu), or at most kAutoActiveSetVariables when its
-  /// only rows are input boxes and the active set is on, else Riccati (docs/qp_kernels.md).
+  /// only rows are input boxes and the active set is on, or, past kAutoSmallStates states, where
+  /// estimate_qp_work counts fewer operations condensed; else Riccati (docs/qp_kernels.md).
   /// Where it condenses, a solve that ends without an answer or a certificate (MaxIterations,
   /// NumericalFailure, Failed: a dense QP made ill-conditioned by condensing an unstable
   /// linearization) is solved again, cold, by the Riccati recursion, set up beside it; and above
-  /// kAutoCondensedVariables, while the active set rests (CondensedIpm::active_set_resting: many
-  /// active bounds), the solves go to the Riccati recursion instead of the dense interior point,
-  /// which is slower than Riccati's there.
+  /// kAutoCondensedVariables by the size rule, while the active set rests (CondensedIpm::
+  /// active_set_resting: many active bounds), the solves go to the Riccati recursion instead of
+  /// the dense interior point, which is slower than Riccati's there (not where the count chose).
   Auto,
 };
 /// Auto's bound on the condensed QP's variables: measured in closed loop, condensing was faster
@@ -48,6 +49,28 @@ constexpr Index kAutoCondensedVariables = 30;
 /// linearization 0.83x. With state bounds or general rows the same bound lost on 6 of 10 plants
 /// (the cart-pendulum on its speed bound 2.9x, Van de Vusse at 80 1.2-1.6x): those keep 30.
 constexpr Index kAutoActiveSetVariables = 80;
+/// Auto's rule above was measured on stages of at most kAutoSmallStates states (the compile-time
+/// kernels' sizes); past them it also condenses where the operation count below says the
+/// condensed QP costs less than the Riccati recursion (docs/qp_kernels.md, "Auto by operation
+/// count").
+constexpr Index kAutoSmallStates = 6;
+
+/// Floating-point operations of one QP solve in the SQP, estimated from the sizes alone (the
+/// crossover of docs/qp_kernels.md, "Auto by operation count"): the Riccati recursion's
+/// kAutoRiccatiIterations interior-point iterations, each 2 nx^2 (nx + nu) + 2 nx (nx + nu)^2 +
+/// nu^3 / 3 + ng (nx + nu)^2 per stage, against the condensing (per stage 4 nx^3 + 4 nx^2 nu + 2
+/// (nx + nu + ng) nx o_k, o_k the inputs before stage k) and kAutoCondensedFactors dense factors
+/// (n^3 / 3 + m n^2, n = sum of nu, m the rows that become dense: state boxes past x_0 and general rows).
+struct QpWorkEstimate {
+  double riccati = 0.0;
+  double condensed = 0.0;
+};
+/// Interior-point iterations of a warm-started Riccati solve, and dense factors of a warm-started
+/// condensed one (its active set: one factor and updates), as counted in the SQP's closed loops.
+constexpr double kAutoRiccatiIterations = 8.0;
+constexpr double kAutoCondensedFactors = 1.0;
+QpWorkEstimate estimate_qp_work(const OcpQpDims& dims);
+
 /// "riccati" / "condensed" / "auto"; throws SetupError naming the word otherwise.
 QpSolverKind parse_qp_solver(const std::string& word);
 const char* to_string(QpSolverKind kind);
