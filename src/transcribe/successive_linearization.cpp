@@ -40,6 +40,7 @@ SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
       zoh_(problem_.nx(), problem_.nu()) {
   const Index nxa = nx_ + (augmented_ ? nu_ : 0);
   if (problem_.soft_state_bounds) soft_states_ = problem_.bounded_states();
+  else boxed_states_ = problem_.bounded_states();
   ns_ = static_cast<int>(soft_states_.size());
   path_rows_ = problem_.path.rows(0);
   terminal_rows_ = problem_.terminal.rows(0);
@@ -50,7 +51,9 @@ SuccessiveLinearization::SuccessiveLinearization(const OcpProblem& problem,
     // of the soft path rows (k < N) or of the soft terminal rows (k = N).
     const int slacks = k >= 1 ? ns_ : 0;
     dims_.nu[k] = (k < N_ ? nu_ : 0) + slacks + nonlinear_slacks(k);
-    dims_.nbx[k] = k == 0 || ns_ > 0 ? 0 : nx_;  // x_0 is data; the augmented part is never bounded
+    // x_0 is data; of the others only the states with a finite bound are boxes (an infinite one
+    // would still be a row of the condensed QP and of the elastic QP); the augmented part never is.
+    dims_.nbx[k] = k == 0 ? 0 : static_cast<Index>(boxed_states_.size());
     dims_.nbu[k] = dims_.nu[k];
     dims_.ng[k] = (augmented_ && k < N_ ? nu_ : 0) + 2 * slacks + nonlinear_rows(k);
   }
@@ -157,10 +160,13 @@ bool SuccessiveLinearization::prepare(ConstVectorRef x0, ConstVectorRef u_prev, 
       qp.ubu[k].head(nu_) = problem_.u_max;
       fill_stage_dynamics(k, qp);
     }
-    if (k > 0 && ns_ == 0) {
-      for (int i = 0; i < nx_; ++i) qp.idxbx[k][i] = i;
-      qp.lbx[k] = problem_.x_min;
-      qp.ubx[k] = problem_.x_max;
+    if (k > 0) {
+      for (std::size_t j = 0; j < boxed_states_.size(); ++j) {
+        const int i = boxed_states_[j];
+        qp.idxbx[k][j] = i;
+        qp.lbx[k][static_cast<Index>(j)] = problem_.x_min[i];
+        qp.ubx[k][static_cast<Index>(j)] = problem_.x_max[i];
+      }
     }
     qp.C[k].setZero();
     qp.D[k].setZero();

@@ -97,6 +97,7 @@ class SuccessiveLinearization {
   int nx_, nu_, N_;
   bool augmented_;
   std::vector<int> soft_states_;  ///< states whose bounds are soft
+  std::vector<int> boxed_states_;  ///< states with a finite bound, hard: the QP's state boxes (none when soft)
   int ns_ = 0;
   OcpQpDims dims_;
   ZohDiscretization zoh_;

@@ -51,6 +51,31 @@ TEST(SuccessiveLinearization, FirstQpLinearizesEveryStageAtTheInitialStateAndRef
   EXPECT_EQ(qp.x0, x0);
 }
 
+// Only the states with a finite bound are the QP's state boxes: an infinite one would still be a
+// dense row of the condensed QP and an elastic row with its slacks. The closed loops are the same
+// bits where the dropped boxes were infinite (the IPM masks them; docs/qp_kernels.md, session 21).
+TEST(SuccessiveLinearization, OnlyStatesWithAFiniteBoundAreBoxes) {
+  OcpProblem p = vdp(4);
+  p.x_min << -kInf, -0.4;
+  p.x_max << kInf, kInf;
+  SuccessiveLinearization sl(p, {});
+  OcpQp qp(sl.dims());
+  EXPECT_EQ(sl.dims().nbx[0], 0);  // x_0 is data
+  for (int k = 1; k <= 4; ++k) EXPECT_EQ(sl.dims().nbx[k], 1) << k;
+  Vector x0(2);
+  x0 << 0.3, 0.8;
+  ASSERT_TRUE(sl.prepare(x0, p.us, qp));
+  for (int k = 1; k <= 4; ++k) {
+    ASSERT_EQ(qp.idxbx[k].size(), 1u);
+    EXPECT_EQ(qp.idxbx[k][0], 1);
+    EXPECT_EQ(qp.lbx[k][0], -0.4);
+    EXPECT_EQ(qp.ubx[k][0], kInf);
+  }
+  p.x_min.setConstant(-kInf);
+  SuccessiveLinearization unbounded(p, {});
+  for (int k = 0; k <= 4; ++k) EXPECT_EQ(unbounded.dims().nbx[k], 0) << k;
+}
+
 // An affine model: its linearization is itself, so the QP's dynamics are the exact sampled model
 // wherever they are linearized.
 struct AffineOscillator {
