@@ -52,8 +52,8 @@ TEST(SuccessiveLinearization, FirstQpLinearizesEveryStageAtTheInitialStateAndRef
 }
 
 // Only the states with a finite bound are the QP's state boxes: an infinite one would still be a
-// dense row of the condensed QP and an elastic row with its slacks. The closed loops are the same
-// bits where the dropped boxes were infinite (the IPM masks them; docs/qp_kernels.md, session 21).
+// dense row of the condensed QP and an elastic row with its slacks, though the answers never
+// depended on it (the interior points mask an infinite side; docs/qp_kernels.md, session 21).
 TEST(SuccessiveLinearization, OnlyStatesWithAFiniteBoundAreBoxes) {
   OcpProblem p = vdp(4);
   p.x_min << -kInf, -0.4;
