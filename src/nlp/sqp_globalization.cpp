@@ -41,6 +41,9 @@ void SqpSolver::save_watchdog_point(const Vector& w, const Vector& lambda, const
 }
 
 void SqpSolver::restore_watchdog_point(Vector& w, Vector& lambda, Vector& z, double& f) {
+  // The Jacobian blocks are not the saved point's: the next full step is evaluated alone, so
+  // that a refusal does not rewrite them (SqpOptions::trial_derivatives).
+  last_step_full_ = false;
   w = w_wd_;
   lambda = lambda_wd_;
   z = z_wd_;
@@ -198,7 +201,11 @@ SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_
   for (;;) {
     w_trial_ = w + alpha * p_;
     bool f_type = false;
-    const bool finite = evaluate_point(w_trial_, f_trial);
+    // SqpOptions::trial_derivatives: the full step's derivatives with its values, where the last
+    // step was full (near a solution nearly every full step is accepted).
+    const bool with_derivatives = alpha == 1.0 && options_.trial_derivatives && last_step_full_;
+    const bool finite = with_derivatives ? evaluate_point_with_derivatives(w_trial_, f_trial)
+                                         : evaluate_point(w_trial_, f_trial);
     const double theta_trial = finite ? violation_l1(w_trial_, g_trial_) : kInf;
     if (finite && filter_accepts(theta_trial, f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
       // A theta-type point: the current point (with margins) joins the filter.
@@ -206,6 +213,8 @@ SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_
         filter_.push_back({(1.0 - options_.filter_gamma_theta) * theta, f - options_.filter_gamma_f * theta});
       return Search::Accepted;
     }
+    // Refused: the corrections and the shorter steps build on w's Jacobian blocks.
+    if (trial_derivatives_) (void)drop_trial_derivatives(w);
     if (alpha == 1.0 && finite && theta_trial >= theta && options_.max_soc > 0 &&
         second_order_correction(w, f, theta, gp, theta_trial, f_trial, r)) {
       alpha = 1.0;

@@ -269,6 +269,7 @@ SqpSolver::SqpSolver(StageStructuredNlp& problem, const SqpOptions& options)
   stat_.setZero(nw_);
   w_trial_.setZero(nw_);
   g_trial_.setZero(ng_);
+  grad_trial_.setZero(nw_);
   filter_.reserve(static_cast<std::size_t>(options_.max_iterations) + 1);
   for (Vector* v : {&w_wd_, &z_wd_, &grad_wd_, &p_wd_, &z_qp_wd_, &p_save_, &z_qp_save_, &w_start_, &z_start_,
                     &w_first_, &z_first_})
@@ -291,6 +292,21 @@ bool SqpSolver::derivatives_finite() const {
 bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   const bool ok = nlp_.eval_objective(w, f) && nlp_.eval_constraints(w, g_trial_);
   return ok && point_finite(f, g_trial_);
+}
+
+bool SqpSolver::evaluate_point_with_derivatives(const Vector& w, double& f) {
+  const bool objective = nlp_.eval_objective(w, f);
+  const bool gradient = nlp_.eval_gradient(w, grad_trial_);
+  const bool blocks = nlp_.eval_blocks(w, {.jacobian = true, .constraints = g_trial_.data()});
+  trial_derivatives_ = gradient && blocks;
+  // Where the derivative pass stopped short the values may be incomplete: the value pass alone.
+  if (!trial_derivatives_) return evaluate_point(w, f);
+  return objective && point_finite(f, g_trial_);
+}
+
+bool SqpSolver::drop_trial_derivatives(const Vector& w) {
+  trial_derivatives_ = false;
+  return nlp_.eval_blocks(w, {.jacobian = true});
 }
 
 bool SqpSolver::evaluate_derivatives(const Vector& w) {
@@ -484,6 +500,8 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
   theta_min_ = options_.filter_theta_min * std::max(1.0, theta0);
   filter_.clear();
   last_shift_ = 0.0;
+  trial_derivatives_ = false;
+  last_step_full_ = true;
   last_elastic_rho_ = 0.0;
   // Watchdog: consecutive refused full steps (negative after a failed watchdog), full steps left.
   int refused = 0, watchdog_left = 0;
@@ -685,7 +703,16 @@ SqpResult SqpSolver::iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::
     f = f_trial;
     lambda += alpha * (lambda_qp_ - lambda);
     z += alpha * (z_qp_ - z);
-    if (!evaluate_derivatives(w)) {
+    last_step_full_ = alpha == 1.0;
+    bool derivatives = false;
+    if (trial_derivatives_) {  // the line search's full step brought them (w is that point)
+      trial_derivatives_ = false;
+      grad_.swap(grad_trial_);
+      derivatives = derivatives_finite();
+    } else {
+      derivatives = evaluate_derivatives(w);
+    }
+    if (!derivatives) {
       r.status = SolveStatus::EvaluationFailed;
       r.message = "the derivatives are not finite at an iterate";
       return r;

@@ -59,7 +59,7 @@ const std::map<std::string, std::vector<std::string>>& schema() {
               "relaxed_feasibility"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "real_time_qp_tolerance", "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
-               "newton_near_solution", "newton_stays", "hessian_shift_initial", "hessian_shift_trials", "print_level", "qp"}},
+               "newton_near_solution", "newton_stays", "trial_derivatives", "hessian_shift_initial", "hessian_shift_trials", "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max", "solver",
                   "active_set", "active_set_warm_rounds", "warm_start_restart_after"}},
   };
@@ -949,6 +949,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.gauss_newton_restart = in.boolean("sqp.gauss_newton_restart", false, sq.gauss_newton_restart);
   sq.newton_near_solution = in.real("sqp.newton_near_solution", false, sq.newton_near_solution);
   sq.newton_stays = in.boolean("sqp.newton_stays", false, sq.newton_stays);
+  sq.trial_derivatives = in.boolean("sqp.trial_derivatives", false, sq.trial_derivatives);
   sq.hessian_shift_initial = in.real("sqp.hessian_shift_initial", false, sq.hessian_shift_initial);
   {
     const long long trials = in.integer("sqp.hessian_shift_trials", false, sq.hessian_shift_trials);

@@ -124,6 +124,11 @@ struct SqpOptions {
   /// tries Newton's step again whatever its violation (until a step is not full or the blocks
   /// need clipping).
   bool newton_stays = true;
+  /// The filter line search's full step evaluates the derivatives with the values (one model pass,
+  /// the numbers of a separate value pass) when the last step was full: accepted, the next
+  /// iteration starts from them; refused, the derivatives at the current point are evaluated
+  /// again (one pass more). The iterates are the same either way.
+  bool trial_derivatives = true;
   /// Where that unregularized QP is not convex on the dynamics' null space, the QP is solved with
   /// every stage block shifted, H + delta I (IPOPT's inertia correction, on the QP's blocks):
   /// delta from hessian_shift_initial (or a third of the last delta that worked in this solve),
@@ -317,6 +322,12 @@ class SqpSolver {
   /// One SQP run from (w, lambda, z): solve() without the Gauss-Newton restart.
   SqpResult iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start);
   bool evaluate_point(const Vector& w, double& f);
+  /// evaluate_point and, in the same pass, the gradient (into grad_trial_) and the Jacobian blocks
+  /// at w; trial_derivatives_ says whether they are there (false: the derivatives are still the
+  /// current point's, and the values were evaluated alone).
+  bool evaluate_point_with_derivatives(const Vector& w, double& f);
+  /// Back from a refused trial with derivatives: the Jacobian blocks at w again.
+  bool drop_trial_derivatives(const Vector& w);
   /// f and every entry of g finite; the gradient and the Jacobian blocks finite.
   static bool point_finite(double f, const Vector& g);
   bool derivatives_finite() const;
@@ -429,7 +440,9 @@ class SqpSolver {
   bool last_elastic_progress_ = false;  // ... and whether it left at most a tenth of the violation
 
   // Step, new multipliers, KKT and line-search workspaces.
-  Vector p_, lambda_qp_, z_qp_, dy_, rc_, stat_, w_trial_, g_trial_;
+  Vector p_, lambda_qp_, z_qp_, dy_, rc_, stat_, w_trial_, g_trial_, grad_trial_;
+  bool trial_derivatives_ = false;  // grad_trial_ and the Jacobian blocks are w_trial_'s
+  bool last_step_full_ = true;      // the last accepted step of this solve was full (or none yet)
 
   // The filter: (theta, f) pairs, capacity max_iterations + 1 (at most one entry per iteration).
   struct FilterEntry {
