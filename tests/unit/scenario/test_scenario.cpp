@@ -96,17 +96,20 @@ TEST(Scenario, ElasticScalingAndShiftKeysAreRead) {
   const Scenario d = parse_scenario(kValid, "mini.toml");
   EXPECT_TRUE(d.controller.sqp.elastic_mode);
   EXPECT_TRUE(d.controller.sqp.newton_stays);
+  EXPECT_TRUE(d.controller.sqp.trial_derivatives);
   EXPECT_EQ(d.controller.scaling.mode, ScalingMode::None);
   EXPECT_TRUE(d.controller.qp_warm_start_shift);
   EXPECT_EQ(d.controller.qp.warm_start_restart_after, RiccatiIpmOptions{}.warm_start_restart_after);
   EXPECT_EQ(d.controller.sqp.qp.warm_start_restart_after, RiccatiIpmOptions{}.warm_start_restart_after);
   const Scenario s = parse_scenario(kValid + std::string("[sqp]\nelastic_mode = false\nelastic_penalty = 5e3\nnewton_stays = false\n"
+                                                         "trial_derivatives = false\n"
                                                          "[sqp.qp]\nwarm_start_restart_after = 0\n"
                                                          "[qp]\nwarm_start_shift = false\nwarm_start_restart_after = 7\n"
                                                          "[scaling]\nmode = \"auto\"\n"),
                                     "keys.toml");
   EXPECT_FALSE(s.controller.sqp.elastic_mode);
   EXPECT_FALSE(s.controller.sqp.newton_stays);
+  EXPECT_FALSE(s.controller.sqp.trial_derivatives);
   EXPECT_EQ(s.controller.sqp.elastic_penalty, 5e3);
   EXPECT_FALSE(s.controller.qp_warm_start_shift);
   EXPECT_EQ(s.controller.qp.warm_start_restart_after, 7);
