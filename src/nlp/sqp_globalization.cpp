@@ -204,7 +204,7 @@ SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_
     // SqpOptions::trial_derivatives: the full step's derivatives with its values, where the last
     // step was full (near a solution nearly every full step is accepted).
     const bool with_derivatives = alpha == 1.0 && options_.trial_derivatives && last_step_full_;
-    const bool finite = with_derivatives ? evaluate_point_with_derivatives(w_trial_, f_trial)
+    const bool finite = with_derivatives ? evaluate_point_with_derivatives(w_trial_, w, f_trial)
                                          : evaluate_point(w_trial_, f_trial);
     const double theta_trial = finite ? violation_l1(w_trial_, g_trial_) : kInf;
     if (finite && filter_accepts(theta_trial, f_trial, theta, f, gp, alpha, noise_f, noise_theta, f_type)) {
@@ -214,7 +214,7 @@ SqpSolver::Search SqpSolver::filter_search(const Vector& w, double f, bool full_
       return Search::Accepted;
     }
     // Refused: the corrections and the shorter steps build on w's Jacobian blocks.
-    if (trial_derivatives_) (void)drop_trial_derivatives(w);
+    if (trial_derivatives_) drop_trial_derivatives(w);
     if (alpha == 1.0 && finite && theta_trial >= theta && options_.max_soc > 0 &&
         second_order_correction(w, f, theta, gp, theta_trial, f_trial, r)) {
       alpha = 1.0;

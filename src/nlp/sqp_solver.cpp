@@ -294,19 +294,23 @@ bool SqpSolver::evaluate_point(const Vector& w, double& f) {
   return ok && point_finite(f, g_trial_);
 }
 
-bool SqpSolver::evaluate_point_with_derivatives(const Vector& w, double& f) {
+bool SqpSolver::evaluate_point_with_derivatives(const Vector& w, const Vector& from, double& f) {
   const bool objective = nlp_.eval_objective(w, f);
   const bool gradient = nlp_.eval_gradient(w, grad_trial_);
   const bool blocks = nlp_.eval_blocks(w, {.jacobian = true, .constraints = g_trial_.data()});
   trial_derivatives_ = gradient && blocks;
-  // Where the derivative pass stopped short the values may be incomplete: the value pass alone.
-  if (!trial_derivatives_) return evaluate_point(w, f);
+  if (!trial_derivatives_) {
+    // The derivative pass stopped short: its values may be incomplete and its blocks are neither
+    // point's. from's blocks again, and the value pass alone.
+    drop_trial_derivatives(from);
+    return evaluate_point(w, f);
+  }
   return objective && point_finite(f, g_trial_);
 }
 
-bool SqpSolver::drop_trial_derivatives(const Vector& w) {
+void SqpSolver::drop_trial_derivatives(const Vector& w) {
   trial_derivatives_ = false;
-  return nlp_.eval_blocks(w, {.jacobian = true});
+  (void)nlp_.eval_blocks(w, {.jacobian = true});  // they were evaluated there before
 }
 
 bool SqpSolver::evaluate_derivatives(const Vector& w) {

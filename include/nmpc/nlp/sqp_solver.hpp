@@ -323,11 +323,11 @@ class SqpSolver {
   SqpResult iterate(Vector& w, Vector& lambda, Vector& z, std::chrono::steady_clock::time_point start);
   bool evaluate_point(const Vector& w, double& f);
   /// evaluate_point and, in the same pass, the gradient (into grad_trial_) and the Jacobian blocks
-  /// at w; trial_derivatives_ says whether they are there (false: the derivatives are still the
-  /// current point's, and the values were evaluated alone).
-  bool evaluate_point_with_derivatives(const Vector& w, double& f);
-  /// Back from a refused trial with derivatives: the Jacobian blocks at w again.
-  bool drop_trial_derivatives(const Vector& w);
+  /// at w; trial_derivatives_ says whether they are there (false: the blocks are from's again,
+  /// the current point's, and the values were evaluated alone).
+  bool evaluate_point_with_derivatives(const Vector& w, const Vector& from, double& f);
+  /// Back from a trial with derivatives: the Jacobian blocks at w (the current point) again.
+  void drop_trial_derivatives(const Vector& w);
   /// f and every entry of g finite; the gradient and the Jacobian blocks finite.
   static bool point_finite(double f, const Vector& g);
   bool derivatives_finite() const;
