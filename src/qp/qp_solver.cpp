@@ -38,7 +38,7 @@ QpWorkEstimate estimate_qp_work(const OcpQpDims& dims) {
 }
 
 OcpQpSolver::OcpQpSolver(QpSolverKind kind, const RiccatiIpmOptions& options)
-    : kind_(kind), riccati_(options), condensed_(options) {}
+    : kind_(kind), riccati_(options), condensed_(options), stage_active_set_(options) {}
 
 void OcpQpSolver::setup(const OcpQpDims& dims) {
   if (kind_ == QpSolverKind::Auto) {
@@ -68,6 +68,7 @@ void OcpQpSolver::setup(const OcpQpDims& dims) {
   }
   if (kind_ == QpSolverKind::Riccati || fallback_) riccati_.setup(dims);
   if (kind_ == QpSolverKind::Condensed) condensed_.setup(dims);
+  if (riccati_.options().stage_active_set) stage_active_set_.setup(dims);
 }
 
 }  // namespace nmpc

@@ -55,13 +55,13 @@ const std::map<std::string, std::vector<std::string>>& schema() {
       {"sweep", {"samples", "grid", "seed", "x0_min", "x0_max", "pairs", "tolerance", "plant_parameters"}},
       {"plant", {"rtol", "atol", "max_steps", "parameters", "noise_std", "disturbance_std", "seed"}},
       {"qp", {"tolerance", "max_iterations", "warm_start", "warm_start_shift", "solver", "active_set", "active_set_warm_rounds",
-              "warm_start_restart_after", "elastic_fallback", "elastic_penalty", "elastic_penalty_max",
+              "stage_active_set", "warm_start_restart_after", "elastic_fallback", "elastic_penalty", "elastic_penalty_max",
               "relaxed_feasibility"}},
       {"sqp", {"tolerance", "max_iterations", "hessian", "globalization", "min_eigenvalue", "real_time_iteration",
                "real_time_qp_tolerance", "min_eigenvalue_relative", "watchdog_trigger", "max_soc", "elastic_mode", "elastic_penalty", "gauss_newton_restart",
                "newton_near_solution", "newton_stays", "trial_derivatives", "hessian_shift_initial", "hessian_shift_trials", "print_level", "qp"}},
       {"sqp.qp", {"tolerance", "max_iterations", "warm_start", "tolerance_factor", "tolerance_max", "solver",
-                  "active_set", "active_set_warm_rounds", "warm_start_restart_after"}},
+                  "active_set", "active_set_warm_rounds", "stage_active_set", "warm_start_restart_after"}},
   };
   return s;
 }
@@ -908,6 +908,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
     return static_cast<int>(v);
   };
   qpo.active_set_warm_rounds = warm_rounds("qp.active_set_warm_rounds", qpo.active_set_warm_rounds);
+  qpo.stage_active_set = in.boolean("qp.stage_active_set", false, qpo.stage_active_set);
   qpo.warm_start_restart_after = warm_rounds("qp.warm_start_restart_after", qpo.warm_start_restart_after);
   if (std::string err = qpo.validate(); !err.empty()) in.fail("qp", err, in.node("qp"));
   // Successive linearization's elastic fallback (ControllerOptions::qp_elastic_fallback).
@@ -966,6 +967,7 @@ Scenario parse_scenario(const std::string& content, const std::string& source, c
   sq.qp_solver = word("sqp.qp.solver", to_string(sq.qp_solver), parse_qp_solver);
   sq.qp.condensed_active_set = in.boolean("sqp.qp.active_set", false, sq.qp.condensed_active_set);
   sq.qp.active_set_warm_rounds = warm_rounds("sqp.qp.active_set_warm_rounds", sq.qp.active_set_warm_rounds);
+  sq.qp.stage_active_set = in.boolean("sqp.qp.stage_active_set", false, sq.qp.stage_active_set);
   sq.qp.warm_start_restart_after = warm_rounds("sqp.qp.warm_start_restart_after", sq.qp.warm_start_restart_after);
   sq.qp_tolerance_factor = in.real("sqp.qp.tolerance_factor", false, sq.qp_tolerance_factor);
   sq.qp_tolerance_max = in.real("sqp.qp.tolerance_max", false, sq.qp_tolerance_max);

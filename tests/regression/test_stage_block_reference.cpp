@@ -126,6 +126,7 @@ std::string iterates_text(const IterateCase& c) {
   options.qp_tolerance_factor = 0.0;  // and every QP to its tolerance (the inexact QPs came later)
   options.qp_solver = QpSolverKind::Riccati;  // by the Riccati recursion (condensing came later)
   options.qp.warm_start_restart_after = 0;    // warm QPs run to the end (the cold restart came later)
+  options.qp.stage_active_set = false;        // by the interior point (the stage active set came later)
   auto nlp = transcription(s, c.collocation);
   SqpSolver sqp(*nlp, options);
   CvodesIntegrator plant(s.plant_or_model(), s.plant);

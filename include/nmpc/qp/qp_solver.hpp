@@ -13,6 +13,7 @@
 #include "nmpc/qp/condensed_ipm.hpp"
 #include "nmpc/qp/ocp_qp.hpp"
 #include "nmpc/qp/riccati_ipm.hpp"
+#include "nmpc/qp/stage_active_set.hpp"
 
 #include <string>
 
@@ -87,7 +88,11 @@ class OcpQpSolver {
     if (kind_ == QpSolverKind::Riccati || riccati_while_resting()) return riccati_.solve(qp, solution);
     return or_riccati(condensed_.solve(qp, solution), qp, solution);
   }
+  /// Warm solves try the guess's active set on the stage QP first (RiccatiIpmOptions::
+  /// stage_active_set).
   RiccatiIpmResult solve_warm(const OcpQp& qp, OcpQpSolution& solution) {
+    RiccatiIpmResult shortcut;
+    if (stage_active_set(qp, solution, shortcut)) return shortcut;
     if (kind_ == QpSolverKind::Riccati || riccati_while_resting()) return riccati_.solve_warm(qp, solution);
     return or_riccati(condensed_.solve_warm(qp, solution), qp, solution);
   }
@@ -104,13 +109,18 @@ class OcpQpSolver {
   RiccatiIpmResult solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
     if (kind_ == QpSolverKind::Condensed && !riccati_while_resting())
       return or_riccati(condensed_.solve_prepared(qp, solution, warm), qp, solution);
-    return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
+    if (!warm) return riccati_.solve(qp, solution);
+    RiccatiIpmResult shortcut;
+    if (stage_active_set(qp, solution, shortcut)) return shortcut;
+    return riccati_.solve_warm(qp, solution);
   }
   /// A warm solve (solve_prepared(qp, solution, true) when `prepared`, else solve_warm) and, when
   /// it ends without an answer or the time limit (a warm start far from the new QP's central path
   /// can stall), a cold one; where Auto condenses, its Riccati fallback comes once, after both.
   /// The iterations of every solve add up.
   RiccatiIpmResult solve_warm_then_cold(const OcpQp& qp, OcpQpSolution& solution, bool prepared) {
+    RiccatiIpmResult shortcut;
+    if (!(prepared && kind_ == QpSolverKind::Condensed) && stage_active_set(qp, solution, shortcut)) return shortcut;
     const bool condensed = kind_ == QpSolverKind::Condensed && !riccati_while_resting();
     const auto run = [&](bool warm) {
       if (!condensed) return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
@@ -132,6 +142,7 @@ class OcpQpSolver {
   void set_tolerances(double stationarity, double equality, double inequality, double complementarity) {
     riccati_.set_tolerances(stationarity, equality, inequality, complementarity);
     condensed_.set_tolerances(stationarity, equality, inequality, complementarity);
+    stage_active_set_.set_tolerances(stationarity, equality, inequality, complementarity);
   }
   /// The solver in use (Auto before setup()).
   QpSolverKind kind() const { return kind_; }
@@ -140,8 +151,14 @@ class OcpQpSolver {
   /// Whether Auto condensed with the Riccati recursion as its fallback.
   bool riccati_fallback() const { return fallback_; }
   const RiccatiIpmOptions& options() const { return riccati_.options(); }
+  /// The stage active set's record: warm solves it tried, and answered.
+  long stage_active_set_tried() const { return stage_active_set_.tried(); }
+  long stage_active_set_answered() const { return stage_active_set_.answered(); }
 
  private:
+  bool stage_active_set(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result) {
+    return stage_active_set_.is_setup() && stage_active_set_.solve(qp, solution, result);
+  }
   /// Auto's fallback: the Riccati recursion's cold solve where the condensed one ended short of
   /// an answer, a certificate or the time limit; its iterations are added to the condensed ones.
   RiccatiIpmResult or_riccati(const RiccatiIpmResult& condensed, const OcpQp& qp, OcpQpSolution& solution) {
@@ -165,6 +182,7 @@ class OcpQpSolver {
   bool routed_ = false;
   RiccatiIpm riccati_;
   CondensedIpm condensed_;
+  StageActiveSet stage_active_set_;
 };
 
 }  // namespace nmpc

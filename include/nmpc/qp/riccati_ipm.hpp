@@ -115,8 +115,17 @@ struct RiccatiIpmOptions {
   /// the cold active set. Each round costs about one interior-point iteration. In an SQP or a
   /// closed loop the last QP's active set is mostly right (measured: one round for 142 of 144
   /// warm QPs of the CSTR's converged SQP, 394 of 398 of the cart-pole's, condensed).
-  /// 0: no warm start (the active set always starts from the unconstrained minimum).
+  /// 0: no warm start (the active set always starts from the unconstrained minimum). Also the
+  /// rounds of the stage active set below (0: it is off too).
   int active_set_warm_rounds = 5;
+  /// OcpQpSolver's warm solves (both kinds; not a real-time iteration's prepared condensed QP):
+  /// first the guess's active set on the stage QP (StageActiveSet), where the guess holds only
+  /// input bounds active: the fixed inputs eliminated, one Riccati recursion on the rest, linear in
+  /// N, with up to active_set_warm_rounds rounds of exchanging the input sides in the wrong state;
+  /// kept when every side holds, every multiplier is >= 0 and the stationarity is within the
+  /// tolerance, else the solver's own path from the same guess (docs/qp_kernels.md, "The stage
+  /// active set").
+  bool stage_active_set = true;
 
   /// Empty when the options are usable, otherwise a message naming the bad field.
   std::string validate() const;
