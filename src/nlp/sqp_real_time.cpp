@@ -29,9 +29,10 @@ SqpResult SqpSolver::prepare_feedback(const Vector& w, const Vector& lambda, con
   // (SqpOptions::real_time_qp_tolerance).
   set_qp_tolerances(nullptr);
   build_qp(w);
-  ipm_.prepare(qp_);  // full condensing: H and G do not depend on the state measured next
   prepared_warm_ = options_.qp_warm_start && (lambda.any() || z.any());
   if (prepared_warm_) qp_guess_from(lambda, z);
+  // The stage active set's factor, or full condensing: neither depends on the state measured next.
+  ipm_.prepare(qp_, prepared_warm_ ? &sol_ : nullptr);
   prepared_ = true;
   r.status = SolveStatus::Solved;
   r.message = "prepared";

@@ -1,5 +1,7 @@
 #include "nmpc/qp/stage_active_set.hpp"
 
+#include "qp/detail/avx2_kernels.hpp"
+
 #include <Eigen/Core>
 
 #include <algorithm>
@@ -24,6 +26,8 @@ bool within(double v, double lb, double ub, double tol) { return v >= lb - tol &
 // The specialized sizes: every stage nx in {2, ..., 6} and nu in {1, 2, 3} (RiccatiIpm's), the
 // last stage without inputs; every other QP takes the general recursion (kind 0).
 constexpr int kMinNx = 2, kMaxNx = 6, kMaxNu = 3;
+// From this next-stage state size on the general recursion's products take the AVX2 kernels.
+constexpr Index kWideStates = 8;
 
 int kind_of(const OcpQpDims& d) {
   const Index nx = d.nx[0], nu = d.nu[0];
@@ -55,6 +59,21 @@ static_assert((kMaxNx - kMinNx + 1) * kMaxNu == 15, "one case per kind");
 
 constexpr int eigen_size(int n) { return n < 0 ? Eigen::Dynamic : n; }
 
+// out = -(L L')^{-1} rhs for the n x n lower-triangular factor L (column-major).
+void solve_factored(const double* L, Index n, const double* rhs, double* out) {
+  for (Index i = 0; i < n; ++i) {
+    double v = rhs[i];
+    for (Index l = 0; l < i; ++l) v -= L[i + l * n] * out[l];
+    out[i] = v / L[i + i * n];
+  }
+  for (Index i = n - 1; i >= 0; --i) {
+    double v = out[i];
+    for (Index l = i + 1; l < n; ++l) v -= L[l + i * n] * out[l];
+    out[i] = v / L[i + i * n];
+  }
+  for (Index i = 0; i < n; ++i) out[i] = -out[i];
+}
+
 }  // namespace
 
 StageActiveSet::StageActiveSet(const RiccatiIpmOptions& options) : options_(options) {}
@@ -72,26 +91,29 @@ void StageActiveSet::setup(const OcpQpDims& dims) {
   op_.assign(n, 0);
   oK_.assign(n, 0);
   ok_.assign(n, 0);
-  Index offset = 0, mx = 0, mu = 0;
+  oL_.assign(n, 0);
+  oS_.assign(n, 0);
+  Index offset = 0;
+  mx_ = mu_ = 0;
   for (Index k = 0; k <= dims.N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
     const Index nx = dims.nx[ku], nu = dims.nu[ku];
     fixed_[ku].assign(static_cast<std::size_t>(dims.nbu[ku]), 0);
     fixed_lam_[ku] = Vector::Zero(dims.nbu[ku]);
-    oP_[ku] = offset;
-    offset += nx * nx;
-    op_[ku] = offset;
-    offset += nx;
-    oK_[ku] = offset;
-    offset += nu * nx;
-    ok_[ku] = offset;
-    offset += nu;
-    mx = std::max(mx, nx);
-    mu = std::max(mu, nu);
+    for (auto [o, size] : {std::pair{&oP_, nx * nx}, {&op_, nx}, {&oK_, nu * nx}, {&ok_, nu}, {&oL_, nu * nu},
+                           {&oS_, nu * nx}}) {
+      (*o)[ku] = offset;
+      offset += size;
+    }
+    mx_ = std::max(mx_, nx);
+    mu_ = std::max(mu_, nu);
   }
   o_scratch_ = offset;
-  // Rm, Sm, Bm, rm, qm, bm, PA, PB, pb, Ru, Sk, ru: one stage's.
-  offset += mu * mu + mu * mx + mx * mu + mu + mx + mx + mx * mx + mx * mu + mx + mu * mu + mu * mx + mu;
+  // One stage's scratch: factor's Rm, Sm, Bm, PA, PB (and the AVX2 path's B', A', Sk');
+  // substitute's rm, qm, bm, pb, ru; the check's
+  // two state and two input vectors (the largest of the three).
+  offset += std::max({mu_ * mu_ + 2 * mu_ * mx_ + mx_ * mx_ + mx_ * mu_ + (mu_ * mx_ + mx_ * mx_ + mx_ * mu_), 2 * mu_ + 3 * mx_,
+                      2 * mx_ + 2 * mu_});
   mem_ = Vector::Zero(offset);
   answer_ = OcpQpSolution(dims);
   Index boxes = 0;
@@ -144,60 +166,156 @@ bool StageActiveSet::guess_active_set(const OcpQp& qp, const OcpQpSolution& gues
   return true;
 }
 
+// The stage's fixed inputs: true when it has one.
+bool any_fixed(const std::vector<signed char>& fixed) {
+  return std::any_of(fixed.begin(), fixed.end(), [](signed char f) { return f != 0; });
+}
+
 template <int NX, int NU>
-bool StageActiveSet::recursion(const OcpQp& qp) {
+bool StageActiveSet::factor(const OcpQp& qp) {
   constexpr int X = eigen_size(NX), U = eigen_size(NU);
   using MXX = Eigen::Matrix<double, X, X>;
   using MXU = Eigen::Matrix<double, X, U>;
   using MUX = Eigen::Matrix<double, U, X>;
   using MUU = Eigen::Matrix<double, U, U>;
+  const Index N = dims_.N;
+  double* mem = mem_.data();
+  auto nx_of = [&](Index k) { return NX >= 0 ? Index{NX} : dims_.nx[k]; };
+  auto nu_of = [&](Index k) { return NU >= 0 ? Index{NU} : dims_.nu[k]; };
+  Eigen::Map<MXX>(mem + oP_[N], nx_of(N), nx_of(N)) = qp.Q[N];
+  double* w = mem + o_scratch_;
+  double *sRm = w, *sSm = sRm + mu_ * mu_, *sBm = sSm + mu_ * mx_, *sPA = sBm + mx_ * mu_, *sPB = sPA + mx_ * mx_;
+  for (Index k = N - 1; k >= 0; --k) {
+    const auto ku = static_cast<std::size_t>(k);
+    const Index nx = nx_of(k), nu = nu_of(k), nx1 = nx_of(k + 1);
+    Eigen::Map<const MXX> A(qp.A[ku].data(), nx1, nx);
+    const auto& fixed = fixed_[ku];
+    const bool modified = any_fixed(fixed);
+    // A stage without fixed inputs reads its matrices where they are; one with them, a copy with
+    // each fixed input alone in its row and column of R (u_i - v = 0) and out of S and B.
+    const double* Rd = modified ? sRm : qp.R[ku].data();
+    const double* Sd = modified ? sSm : qp.S[ku].data();
+    const double* Bd = modified ? sBm : qp.B[ku].data();
+    if (modified) {
+      Eigen::Map<MUU> Rm(sRm, nu, nu);
+      Eigen::Map<MUX> Sm(sSm, nu, nx);
+      Eigen::Map<MXU> Bm(sBm, nx1, nu);
+      Rm = qp.R[ku];
+      Sm = qp.S[ku];
+      Bm = qp.B[ku];
+      for (Index j = 0; j < dims_.nbu[k]; ++j) {
+        if (fixed[static_cast<std::size_t>(j)] == 0) continue;
+        const Index i = qp.idxbu[ku][static_cast<std::size_t>(j)];
+        Rm.row(i).setZero();
+        Rm.col(i).setZero();
+        Rm(i, i) = 1.0;
+        Sm.row(i).setZero();
+        Bm.col(i).setZero();
+      }
+    }
+    Eigen::Map<const MUU> Rm(Rd, nu, nu);
+    Eigen::Map<const MUX> Sm(Sd, nu, nx);
+    Eigen::Map<const MXU> Bm(Bd, nx1, nu);
+    Eigen::Map<const MXX> P1(mem + oP_[k + 1], nx1, nx1);
+    Eigen::Map<MXX> PA(sPA, nx1, nx);
+    Eigen::Map<MXU> PB(sPB, nx1, nu);
+    Eigen::Map<MUU> L(mem + oL_[ku], nu, nu);
+    Eigen::Map<MUX> Sk(mem + oS_[ku], nu, nx);
+    // Past the small sizes the products go to the AVX2 kernels (RiccatiIpm's, there from nx 8 on:
+    // the chain of masses' stage factor 1.65 M -> see docs/qp_kernels.md), whose left operands are
+    // column-major: B', A' and Sk' are transposed into the scratch for them.
+    const bool wide = NX < 0 && nx1 >= kWideStates && detail::avx2::available();
+    L = Rm;
+    Sk = Sm;
+    if (wide) {
+      double* Bt = sPB + mx_ * mu_;
+      for (Index j = 0; j < nu; ++j)
+        for (Index i = 0; i < nx1; ++i) Bt[j + i * nu] = Bm(i, j);
+      detail::avx2::gemm_set(nx1, nx, nx1, P1.data(), nx1, A.data(), 1, nx1, PA.data(), nx1);
+      detail::avx2::gemm_set(nx1, nu, nx1, P1.data(), nx1, Bm.data(), 1, nx1, PB.data(), nx1);
+      detail::avx2::gemm(nu, nu, nx1, 1.0, Bt, nu, PB.data(), 1, nx1, L.data(), nu, false);
+      detail::avx2::gemm(nu, nx, nx1, 1.0, Bt, nu, PA.data(), 1, nx1, Sk.data(), nu, false);
+    } else {
+      PA.noalias() = P1 * A;
+      PB.noalias() = P1 * Bm;
+      L.noalias() += Bm.transpose() * PB;
+      Sk.noalias() += Bm.transpose() * PA;
+    }
+    // Ru = L L' in place (lower triangle); a pivot that is not positive (to 1e-14 of the largest
+    // diagonal entry): not convex on this active set, the caller's solver decides.
+    double dmax = 0.0;
+    for (Index j = 0; j < nu; ++j) dmax = std::max(dmax, std::abs(L(j, j)));
+    for (Index j = 0; j < nu; ++j) {
+      double d = L(j, j);
+      for (Index l = 0; l < j; ++l) d -= L(j, l) * L(j, l);
+      if (!(d > 1e-14 * dmax)) return false;
+      const double ljj = std::sqrt(d);
+      L(j, j) = ljj;
+      for (Index i = j + 1; i < nu; ++i) {
+        double v = L(i, j);
+        for (Index l = 0; l < j; ++l) v -= L(i, l) * L(j, l);
+        L(i, j) = v / ljj;
+      }
+    }
+    Eigen::Map<MUX> K(mem + oK_[ku], nu, nx);
+    for (Index c = 0; c < nx; ++c) solve_factored(L.data(), nu, Sk.data() + c * nu, K.data() + c * nu);
+    Eigen::Map<MXX> P(mem + oP_[ku], nx, nx);
+    P = Eigen::Map<const MXX>(qp.Q[ku].data(), nx, nx);
+    if (wide) {
+      // P's lower triangle += A' PA + Sk' K, then mirrored.
+      double* At = sPB + mx_ * mu_ + mu_ * mx_;
+      double* Skt = At + mx_ * mx_;
+      for (Index j = 0; j < nx; ++j)
+        for (Index i = 0; i < nx1; ++i) At[j + i * nx] = A(i, j);
+      for (Index j = 0; j < nx; ++j)
+        for (Index i = 0; i < nu; ++i) Skt[j + i * nx] = Sk(i, j);
+      detail::avx2::gemm(nx, nx, nx1, 1.0, At, nx, PA.data(), 1, nx1, P.data(), nx, true);
+      detail::avx2::gemm(nx, nx, nu, 1.0, Skt, nx, K.data(), 1, nu, P.data(), nx, true);
+      for (Index j = 0; j < nx; ++j)
+        for (Index i = j + 1; i < nx; ++i) P(j, i) = P(i, j);
+    } else {
+      P.noalias() += A.transpose() * PA;
+      P.noalias() += Sk.transpose() * K;
+      for (Index j = 0; j < nx; ++j)  // symmetric again (the two products round apart)
+        for (Index i = j + 1; i < nx; ++i) P(i, j) = P(j, i) = 0.5 * (P(i, j) + P(j, i));
+    }
+  }
+  return true;
+}
+
+template <int NX, int NU>
+void StageActiveSet::substitute(const OcpQp& qp) {
+  constexpr int X = eigen_size(NX), U = eigen_size(NU);
+  using MXX = Eigen::Matrix<double, X, X>;
+  using MXU = Eigen::Matrix<double, X, U>;
+  using MUX = Eigen::Matrix<double, U, X>;
   using VX = Eigen::Matrix<double, X, 1>;
   using VU = Eigen::Matrix<double, U, 1>;
   const Index N = dims_.N;
   double* mem = mem_.data();
   auto nx_of = [&](Index k) { return NX >= 0 ? Index{NX} : dims_.nx[k]; };
   auto nu_of = [&](Index k) { return NU >= 0 ? Index{NU} : dims_.nu[k]; };
-  {
-    const Index nx = nx_of(N);
-    Eigen::Map<MXX>(mem + oP_[N], nx, nx) = qp.Q[N];
-    Eigen::Map<VX>(mem + op_[N], nx) = qp.q[N];
-  }
-  Index mx = 0, mu = 0;
-  for (Index k = 0; k <= N; ++k) {
-    mx = std::max(mx, dims_.nx[k]);
-    mu = std::max(mu, dims_.nu[k]);
-  }
+  Eigen::Map<VX>(mem + op_[N], nx_of(N)) = qp.q[N];
   double* w = mem + o_scratch_;
-  double *sRm = w, *sSm = sRm + mu * mu, *sBm = sSm + mu * mx, *srm = sBm + mx * mu, *sqm = srm + mu,
-         *sbm = sqm + mx, *sPA = sbm + mx, *sPB = sPA + mx * mx, *spb = sPB + mx * mu, *sRu = spb + mx,
-         *sSk = sRu + mu * mu, *sru = sSk + mu * mx;
+  double *srm = w, *sqm = srm + mu_, *sbm = sqm + mx_, *spb = sbm + mx_, *sru = spb + mx_;
   for (Index k = N - 1; k >= 0; --k) {
     const auto ku = static_cast<std::size_t>(k);
     const Index nx = nx_of(k), nu = nu_of(k), nx1 = nx_of(k + 1);
-    Eigen::Map<const MXX> A(qp.A[ku].data(), nx1, nx);
     const auto& fixed = fixed_[ku];
-    const bool any_fixed = std::any_of(fixed.begin(), fixed.end(), [](signed char f) { return f != 0; });
-    // A stage without fixed inputs reads its data where it is; one with them, a modified copy.
-    const double* Rd = any_fixed ? sRm : qp.R[ku].data();
-    const double* Sd = any_fixed ? sSm : qp.S[ku].data();
-    const double* Bd = any_fixed ? sBm : qp.B[ku].data();
-    const double* rd = any_fixed ? srm : qp.r[ku].data();
-    const double* qd = any_fixed ? sqm : qp.q[ku].data();
-    const double* bd = any_fixed ? sbm : qp.b[ku].data();
-    if (any_fixed) {
-      Eigen::Map<MUU> Rm(sRm, nu, nu);
-      Eigen::Map<MUX> Sm(sSm, nu, nx);
-      Eigen::Map<MXU> Bm(sBm, nx1, nu);
+    const bool modified = any_fixed(fixed);
+    // The fixed values move into the other inputs' and the states' linear terms and into the
+    // dynamics' constant (from the original columns).
+    const double* rd = modified ? srm : qp.r[ku].data();
+    const double* qd = modified ? sqm : qp.q[ku].data();
+    const double* bd = modified ? sbm : qp.b[ku].data();
+    if (modified) {
       Eigen::Map<VU> rm(srm, nu);
       Eigen::Map<VX> qm(sqm, nx);
       Eigen::Map<VX> bm(sbm, nx1);
-      Rm = qp.R[ku];
-      Sm = qp.S[ku];
-      Bm = qp.B[ku];
       rm = qp.r[ku];
       qm = qp.q[ku];
       bm = qp.b[ku];
-      for (Index j = 0; j < dims_.nbu[k]; ++j) {  // the fixed values into the linear terms ...
+      for (Index j = 0; j < dims_.nbu[k]; ++j) {
         const signed char side = fixed[static_cast<std::size_t>(j)];
         if (side == 0) continue;
         const Index i = qp.idxbu[ku][static_cast<std::size_t>(j)];
@@ -206,86 +324,30 @@ bool StageActiveSet::recursion(const OcpQp& qp) {
         qm += qp.S[ku].row(i).transpose() * v;
         bm += qp.B[ku].col(i) * v;
       }
-      for (Index j = 0; j < dims_.nbu[k]; ++j) {  // ... and each fixed input alone: u_i - v = 0
-        const signed char side = fixed[static_cast<std::size_t>(j)];
-        if (side == 0) continue;
-        const Index i = qp.idxbu[ku][static_cast<std::size_t>(j)];
-        Rm.row(i).setZero();
-        Rm.col(i).setZero();
-        Rm(i, i) = 1.0;
-        Sm.row(i).setZero();
-        Bm.col(i).setZero();
-        rm[i] = -(side < 0 ? qp.lbu[ku][j] : qp.ubu[ku][j]);
-      }
     }
-    Eigen::Map<const MUU> Rm(Rd, nu, nu);
-    Eigen::Map<const MUX> Sm(Sd, nu, nx);
-    Eigen::Map<const MXU> Bm(Bd, nx1, nu);
     Eigen::Map<const VU> rm(rd, nu);
     Eigen::Map<const VX> qm(qd, nx);
     Eigen::Map<const VX> bm(bd, nx1);
+    Eigen::Map<const MXX> A(qp.A[ku].data(), nx1, nx);
+    Eigen::Map<const MXU> B(qp.B[ku].data(), nx1, nu);
     Eigen::Map<const MXX> P1(mem + oP_[k + 1], nx1, nx1);
     Eigen::Map<const VX> p1(mem + op_[k + 1], nx1);
-    Eigen::Map<MXX> PA(sPA, nx1, nx);
-    Eigen::Map<MXU> PB(sPB, nx1, nu);
     Eigen::Map<VX> pb(spb, nx1);
-    Eigen::Map<MUU> Ru(sRu, nu, nu);
-    Eigen::Map<MUX> Sk(sSk, nu, nx);
     Eigen::Map<VU> ru(sru, nu);
-    PA.noalias() = P1 * A;
-    PB.noalias() = P1 * Bm;
     pb = p1;
     pb.noalias() += P1 * bm;
-    Ru = Rm;
-    Ru.noalias() += Bm.transpose() * PB;
-    Sk = Sm;
-    Sk.noalias() += Bm.transpose() * PA;
     ru = rm;
-    ru.noalias() += Bm.transpose() * pb;
-    // Ru = L L' in place (lower triangle); a pivot that is not positive (to 1e-14 of the largest
-    // diagonal entry): not convex on this active set, the caller's solver decides.
-    double dmax = 0.0;
-    for (Index j = 0; j < nu; ++j) dmax = std::max(dmax, std::abs(Ru(j, j)));
-    for (Index j = 0; j < nu; ++j) {
-      double d = Ru(j, j);
-      for (Index l = 0; l < j; ++l) d -= Ru(j, l) * Ru(j, l);
-      if (!(d > 1e-14 * dmax)) return false;
-      const double ljj = std::sqrt(d);
-      Ru(j, j) = ljj;
-      for (Index i = j + 1; i < nu; ++i) {
-        double v = Ru(i, j);
-        for (Index l = 0; l < j; ++l) v -= Ru(i, l) * Ru(j, l);
-        Ru(i, j) = v / ljj;
-      }
+    ru.noalias() += B.transpose() * pb;
+    for (Index j = 0; j < dims_.nbu[k]; ++j) {  // a fixed input's row: u_i - v = 0
+      const signed char side = fixed[static_cast<std::size_t>(j)];
+      if (side != 0) ru[qp.idxbu[ku][static_cast<std::size_t>(j)]] = -(side < 0 ? qp.lbu[ku][j] : qp.ubu[ku][j]);
     }
-    // [K kff] = -Ru^{-1} [Sk ru]: two triangular solves per column.
-    Eigen::Map<MUX> K(mem + oK_[ku], nu, nx);
     Eigen::Map<VU> kff(mem + ok_[ku], nu);
-    auto solve_column = [&](const double* rhs, double* out) {
-      for (Index i = 0; i < nu; ++i) {
-        double v = rhs[i];
-        for (Index l = 0; l < i; ++l) v -= Ru(i, l) * out[l];
-        out[i] = v / Ru(i, i);
-      }
-      for (Index i = nu - 1; i >= 0; --i) {
-        double v = out[i];
-        for (Index l = i + 1; l < nu; ++l) v -= Ru(l, i) * out[l];
-        out[i] = v / Ru(i, i);
-      }
-      for (Index i = 0; i < nu; ++i) out[i] = -out[i];
-    };
-    for (Index c = 0; c < nx; ++c) solve_column(Sk.data() + c * nu, K.data() + c * nu);
-    solve_column(ru.data(), kff.data());
-    Eigen::Map<MXX> P(mem + oP_[ku], nx, nx);
+    solve_factored(mem + oL_[ku], nu, ru.data(), kff.data());
     Eigen::Map<VX> p(mem + op_[ku], nx);
-    P = Eigen::Map<const MXX>(qp.Q[ku].data(), nx, nx);
-    P.noalias() += A.transpose() * PA;
-    P.noalias() += Sk.transpose() * K;
-    for (Index j = 0; j < nx; ++j)  // symmetric again (the two products round apart)
-      for (Index i = j + 1; i < nx; ++i) P(i, j) = P(j, i) = 0.5 * (P(i, j) + P(j, i));
     p = qm;
     p.noalias() += A.transpose() * pb;
-    p.noalias() += Sk.transpose() * kff;
+    p.noalias() += Eigen::Map<const MUX>(mem + oS_[ku], nu, nx).transpose() * kff;
   }
   // Forward, on the original data (the fixed inputs come out at their values).
   answer_.x[0] = qp.x0;
@@ -315,7 +377,6 @@ bool StageActiveSet::recursion(const OcpQp& qp) {
     pi = p1;
     pi.noalias() += P1 * x1;
   }
-  return true;
 }
 
 template <int NX, int NU>
@@ -351,11 +412,7 @@ StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, RiccatiIpm
     viol = std::max({viol, lb - v, v - ub});
     return true;
   };
-  Index mx = 0, mu = 0;
-  for (Index k = 0; k <= N; ++k) {
-    mx = std::max(mx, dims_.nx[k]);
-    mu = std::max(mu, dims_.nu[k]);
-  }
+  const Index mx = mx_, mu = mu_;
   double* w = mem_.data() + o_scratch_;
   for (Index k = 0; k <= N; ++k) {
     const auto ku = static_cast<std::size_t>(k);
@@ -439,9 +496,30 @@ StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, RiccatiIpm
 }
 
 bool StageActiveSet::solve(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result) {
+  prepared_ = false;
   if (!is_setup_ || !(qp.dims == dims_) || !solution.matches(dims_)) return false;
   ++tried_;
   if (!guess_active_set(qp, solution)) return false;
+  return rounds(qp, solution, result, /*factored=*/false);
+}
+
+bool StageActiveSet::prepare(const OcpQp& qp, const OcpQpSolution& guess) {
+  prepared_ = false;
+  if (!is_setup_ || !(qp.dims == dims_) || !guess.matches(dims_) || options_.active_set_warm_rounds < 1) return false;
+  if (!guess_active_set(qp, guess)) return false;
+  prepared_ = dispatch(kind_, [&]<int NX, int NU>() { return factor<NX, NU>(qp); });
+  return prepared_;
+}
+
+bool StageActiveSet::solve_prepared(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result) {
+  if (!prepared_) return false;
+  prepared_ = false;
+  if (!(qp.dims == dims_) || !solution.matches(dims_)) return false;
+  ++tried_;
+  return rounds(qp, solution, result, /*factored=*/true);
+}
+
+bool StageActiveSet::rounds(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result, bool factored) {
   // Rounds of block principal pivoting on the input sides (CondensedIpm's warm start, there on the
   // dense QP): every side in the wrong state changes state while their number falls, else only
   // the last one (Murty's rule).
@@ -453,7 +531,9 @@ bool StageActiveSet::solve(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmR
     exchanges_.clear();
     Verdict verdict = Verdict::Fails;
     dispatch(kind_, [&]<int NX, int NU>() {
-      verdict = recursion<NX, NU>(qp) ? answer_holds<NX, NU>(qp, result) : Verdict::Fails;
+      if (!(round == 0 && factored) && !factor<NX, NU>(qp)) return false;
+      substitute<NX, NU>(qp);
+      verdict = answer_holds<NX, NU>(qp, result);
       return true;
     });
     if (verdict == Verdict::Fails) return false;

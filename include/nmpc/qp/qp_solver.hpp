@@ -16,6 +16,7 @@
 #include "nmpc/qp/stage_active_set.hpp"
 
 #include <string>
+#include <utility>
 
 namespace nmpc {
 
@@ -96,22 +97,29 @@ class OcpQpSolver {
     if (kind_ == QpSolverKind::Riccati || riccati_while_resting()) return riccati_.solve_warm(qp, solution);
     return or_riccati(condensed_.solve_warm(qp, solution), qp, solution);
   }
-  /// The real-time iteration's preparation: condenses what does not depend on x0 (CondensedIpm::
-  /// prepare); nothing for Riccati, whose factors depend on the interior point's iterates (nor
-  /// while the feedback will go to Riccati: Auto above kAutoCondensedVariables, the active set
-  /// resting).
-  void prepare(const OcpQp& qp) {
-    if (kind_ == QpSolverKind::Condensed && !(resting_to_riccati_ && condensed_.active_set_resting()))
-      (void)condensed_.prepare(qp);
+  /// The real-time iteration's preparation, with the guess the feedback will start from (nullptr:
+  /// a cold feedback): the stage active set's factor where the guess allows it
+  /// (StageActiveSet::prepare), else the condensing of what does not depend on x0
+  /// (CondensedIpm::prepare; nothing for Riccati, whose factors depend on the interior point's
+  /// iterates, nor while the feedback will go to Riccati: Auto above kAutoCondensedVariables,
+  /// the active set resting).
+  void prepare(const OcpQp& qp, const OcpQpSolution* guess = nullptr) {
+    stage_prepared_ = guess != nullptr && stage_active_set_.is_setup() && stage_active_set_.prepare(qp, *guess);
+    condensed_prepared_ = false;
+    if (!stage_prepared_ && kind_ == QpSolverKind::Condensed && !(resting_to_riccati_ && condensed_.active_set_resting()))
+      condensed_prepared_ = condensed_.prepare(qp);
   }
   /// The feedback: solve (warm or cold) the QP whose matrices prepare() saw, for its current
-  /// x0 and vectors. Riccati: solve() / solve_warm().
+  /// x0 and vectors: the stage active set's prepared answer, else the solver's (condensed: its
+  /// prepared matrices, or all of them condensed now where prepare() left them; Riccati:
+  /// solve() / solve_warm()).
   RiccatiIpmResult solve_prepared(const OcpQp& qp, OcpQpSolution& solution, bool warm) {
-    if (kind_ == QpSolverKind::Condensed && !riccati_while_resting())
-      return or_riccati(condensed_.solve_prepared(qp, solution, warm), qp, solution);
+    RiccatiIpmResult r;
+    const bool stage = std::exchange(stage_prepared_, false);
+    if (stage && warm && stage_active_set_.solve_prepared(qp, solution, r)) return r;
+    if (kind_ == QpSolverKind::Condensed && !riccati_while_resting()) return or_riccati(run_condensed(qp, solution, warm, true), qp, solution);
     if (!warm) return riccati_.solve(qp, solution);
-    RiccatiIpmResult shortcut;
-    if (stage_active_set(qp, solution, shortcut)) return shortcut;
+    if (!stage && stage_active_set(qp, solution, r)) return r;
     return riccati_.solve_warm(qp, solution);
   }
   /// A warm solve (solve_prepared(qp, solution, true) when `prepared`, else solve_warm) and, when
@@ -120,12 +128,13 @@ class OcpQpSolver {
   /// The iterations of every solve add up.
   RiccatiIpmResult solve_warm_then_cold(const OcpQp& qp, OcpQpSolution& solution, bool prepared) {
     RiccatiIpmResult shortcut;
-    if (!(prepared && kind_ == QpSolverKind::Condensed) && stage_active_set(qp, solution, shortcut)) return shortcut;
+    const bool stage = prepared && std::exchange(stage_prepared_, false);
+    if (stage ? stage_active_set_.solve_prepared(qp, solution, shortcut) : stage_active_set(qp, solution, shortcut))
+      return shortcut;
     const bool condensed = kind_ == QpSolverKind::Condensed && !riccati_while_resting();
     const auto run = [&](bool warm) {
       if (!condensed) return warm ? riccati_.solve_warm(qp, solution) : riccati_.solve(qp, solution);
-      if (prepared) return condensed_.solve_prepared(qp, solution, warm);
-      return warm ? condensed_.solve_warm(qp, solution) : condensed_.solve(qp, solution);
+      return run_condensed(qp, solution, warm, prepared);
     };
     RiccatiIpmResult r = run(true);
     if (r.status != SolveStatus::Solved && r.status != SolveStatus::TimeLimit) {
@@ -159,6 +168,12 @@ class OcpQpSolver {
   bool stage_active_set(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result) {
     return stage_active_set_.is_setup() && stage_active_set_.solve(qp, solution, result);
   }
+  /// The condensed solve of a feedback (`prepared`: on the matrices prepare() condensed, where it
+  /// did) or of an unprepared QP.
+  RiccatiIpmResult run_condensed(const OcpQp& qp, OcpQpSolution& solution, bool warm, bool prepared) {
+    if (prepared && condensed_prepared_) return condensed_.solve_prepared(qp, solution, warm);
+    return warm ? condensed_.solve_warm(qp, solution) : condensed_.solve(qp, solution);
+  }
   /// Auto's fallback: the Riccati recursion's cold solve where the condensed one ended short of
   /// an answer, a certificate or the time limit; its iterations are added to the condensed ones.
   RiccatiIpmResult or_riccati(const RiccatiIpmResult& condensed, const OcpQp& qp, OcpQpSolution& solution) {
@@ -180,6 +195,8 @@ class OcpQpSolver {
   bool fallback_ = false;
   bool resting_to_riccati_ = false;
   bool routed_ = false;
+  bool stage_prepared_ = false;      // prepare() factored the stage active set
+  bool condensed_prepared_ = false;  // prepare() condensed
   RiccatiIpm riccati_;
   CondensedIpm condensed_;
   StageActiveSet stage_active_set_;

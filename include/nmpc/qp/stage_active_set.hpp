@@ -46,6 +46,15 @@ class StageActiveSet {
   /// `result` are it (Solved); false leaves `solution` as it was. Allocates nothing.
   bool solve(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result);
 
+  /// The real-time iteration's split: prepare() takes the guess's active set and factors what
+  /// does not depend on x_0 or the QP's vectors (true when the set holds only input bounds and
+  /// the factor's pivots are positive); solve_prepared() is solve() for the QP whose matrices
+  /// prepare() saw (its x_0 and vectors read now), once: a second call, or one without
+  /// prepare(), answers nothing. A solve() in between drops the preparation.
+  bool prepare(const OcpQp& qp, const OcpQpSolution& guess);
+  bool solve_prepared(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result);
+  bool prepared() const { return prepared_; }
+
   void set_tolerances(double stationarity, double equality, double inequality, double complementarity) {
     options_.tol_stationarity = stationarity;
     options_.tol_equality = equality;
@@ -61,10 +70,17 @@ class StageActiveSet {
  private:
   /// The guess's active input sides in fixed_; false when it holds another side active.
   bool guess_active_set(const OcpQp& qp, const OcpQpSolution& guess);
-  /// The backward recursion and the forward pass into answer_ (sizes NX, NU at compile time, or
-  /// -1: the stage's own); false on a pivot that is not positive.
+  /// The recursion's matrices (P_k, K_k and Ru's factor per stage: what does not depend on x_0 or
+  /// the QP's vectors), sizes NX, NU at compile time or -1 (the stage's own); false on a pivot
+  /// that is not positive.
   template <int NX, int NU>
-  bool recursion(const OcpQp& qp);
+  bool factor(const OcpQp& qp);
+  /// Its vectors (p_k, kff_k) and the forward pass from x_0 into answer_.
+  template <int NX, int NU>
+  void substitute(const OcpQp& qp);
+  /// The rounds from fixed_ (the first one's factor done when `factored`); true with `solution`
+  /// and `result` the answer.
+  bool rounds(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result, bool factored);
   /// answer_'s stationarity residual within the tolerance and its state bounds and general rows
   /// held (else Fails); its input sides in the wrong state (a free input past a bound, a fixed
   /// one with a negative multiplier) into exchanges_ (Exchange); else Holds, the fixed inputs'
@@ -91,8 +107,10 @@ class StageActiveSet {
   // The recursion's memory: per stage the cost-to-go P_k (nx x nx), p_k, the feedback K_k
   // (nu x nx) and kff_k, at the offsets below; then the scratch of one stage.
   Vector mem_;
-  std::vector<Index> oP_, op_, oK_, ok_;
+  std::vector<Index> oP_, op_, oK_, ok_, oL_, oS_;  // ... and Ru's factor L_k (nu x nu), Sk_k (nu x nx)
   Index o_scratch_ = 0;
+  Index mx_ = 0, mu_ = 0;  // the largest stage sizes (the scratch's)
+  bool prepared_ = false;
   long tried_ = 0, answered_ = 0;
 };
 

@@ -295,3 +295,90 @@ TEST(StageActiveSet, OcpQpSolversWarmSolvesTakeItAndAllocateNothing) {
 
 }  // namespace
 }  // namespace nmpc
+
+namespace nmpc {
+namespace {
+
+// The real-time iteration's split: prepare() on the matrices, then x_0 and the vectors change
+// (the measured state, a new linearization's constants); solve_prepared() answers that QP as
+// solve() does, once, without allocating. Through OcpQpSolver too, both kinds.
+TEST(StageActiveSet, PreparedSolveIsTheSolveForTheNewStateAndVectors) {
+  std::mt19937 rng(409);
+  int answered = 0;
+  for (int n = 0; n < 20; ++n) {
+    SCOPED_TRACE("instance " + std::to_string(n));
+    const bool specialized = n % 2 == 0;
+    OcpQp qp = input_boxed_qp(rng, 15, specialized ? 4 : 8, specialized ? 4 : 8, 1, 2);
+    RiccatiIpm ipm(tight());
+    ipm.setup(qp.dims);
+    OcpQpSolution guess(qp.dims);
+    ASSERT_EQ(ipm.solve(qp, guess).status, SolveStatus::Solved);
+    StageActiveSet prepared(tight()), direct(tight());
+    prepared.setup(qp.dims);
+    direct.setup(qp.dims);
+    ASSERT_TRUE(prepared.prepare(qp, guess));
+    // A small change of the state and the vectors: mostly the same active set.
+    qp.x0 += 1e-3 * test::random_vector(rng, qp.x0.size());
+    for (Index k = 0; k <= qp.dims.N; ++k) {
+      qp.q[k] += 1e-3 * test::random_vector(rng, qp.q[k].size());
+      qp.r[k] += 1e-3 * test::random_vector(rng, qp.r[k].size());
+      if (k < qp.dims.N) qp.b[k] += 1e-3 * test::random_vector(rng, qp.b[k].size());
+    }
+    OcpQpSolution a = guess, b = guess;
+    RiccatiIpmResult ra, rb;
+    bool ok_prepared = false;
+    std::int64_t allocations = 0;
+    {
+      test::NoAllocGuard guard;
+      ok_prepared = prepared.solve_prepared(qp, a, ra);
+      allocations = guard.allocations();
+    }
+    EXPECT_EQ(allocations, 0);
+    const bool ok_direct = direct.solve(qp, b, rb);
+    ASSERT_EQ(ok_prepared, ok_direct);
+    if (!ok_direct) continue;
+    ++answered;
+    EXPECT_LE(max_difference(a.u, b.u), 1e-12 * test::data_scale(qp));
+    EXPECT_LE(max_difference(a.pi, b.pi), 1e-11 * test::data_scale(qp));
+    EXPECT_LE(test::kkt_errors(qp, a).stationarity, 1e-9 * test::data_scale(qp));
+    OcpQpSolution c = guess;
+    EXPECT_FALSE(prepared.solve_prepared(qp, c, ra));  // once per prepare()
+    EXPECT_TRUE(same_bits(c, guess));
+  }
+  EXPECT_GE(answered, 15);
+}
+
+TEST(StageActiveSet, OcpQpSolversPreparedFeedbackTakesIt) {
+  std::mt19937 rng(410);
+  for (const QpSolverKind kind : {QpSolverKind::Riccati, QpSolverKind::Condensed}) {
+    SCOPED_TRACE(to_string(kind));
+    OcpQp qp = input_boxed_qp(rng, 20, 4, 4, 1, 1);
+    OcpQpSolver solver(kind, tight());
+    solver.setup(qp.dims);
+    OcpQpSolution sol(qp.dims);
+    ASSERT_EQ(solver.solve(qp, sol).status, SolveStatus::Solved);
+    solver.prepare(qp, &sol);
+    qp.x0 += 1e-3 * test::random_vector(rng, qp.x0.size());
+    const long answered = solver.stage_active_set_answered();
+    RiccatiIpmResult r;
+    std::int64_t allocations = 0;
+    {
+      test::NoAllocGuard guard;
+      r = solver.solve_warm_then_cold(qp, sol, /*prepared=*/true);
+      allocations = guard.allocations();
+    }
+    EXPECT_EQ(allocations, 0);
+    ASSERT_EQ(r.status, SolveStatus::Solved);
+    EXPECT_EQ(solver.stage_active_set_answered(), answered + 1);
+    EXPECT_LE(test::kkt_errors(qp, sol).stationarity, 1e-9 * test::data_scale(qp));
+    // Without the guess the preparation is the solver's own (condensed: its condensing), and the
+    // cold feedback its cold solve: the same answer.
+    OcpQpSolution cold(qp.dims);
+    solver.prepare(qp, nullptr);
+    ASSERT_EQ(solver.solve_prepared(qp, cold, false).status, SolveStatus::Solved);
+    EXPECT_LE(max_difference(cold.u, sol.u), 1e-7 * test::data_scale(qp));
+  }
+}
+
+}  // namespace
+}  // namespace nmpc
