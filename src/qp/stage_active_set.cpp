@@ -59,8 +59,28 @@ static_assert((kMaxNx - kMinNx + 1) * kMaxNu == 15, "one case per kind");
 
 constexpr int eigen_size(int n) { return n < 0 ? Eigen::Dynamic : n; }
 
-// out = -(L L')^{-1} rhs for the n x n lower-triangular factor L (column-major).
-void solve_factored(const double* L, Index n, const double* rhs, double* out) {
+// dst (+)= l r: at compile-time sizes the coefficient loops inline (Eigen's product there is an
+// out-of-line call), else Eigen's product.
+template <bool Fixed, class Dst, class Lhs, class Rhs>
+inline void add_product(Dst& dst, const Lhs& l, const Rhs& r) {
+  if constexpr (Fixed)
+    dst.noalias() += l.lazyProduct(r);
+  else
+    dst.noalias() += l * r;
+}
+template <bool Fixed, class Dst, class Lhs, class Rhs>
+inline void set_product(Dst& dst, const Lhs& l, const Rhs& r) {
+  if constexpr (Fixed)
+    dst.noalias() = l.lazyProduct(r);
+  else
+    dst.noalias() = l * r;
+}
+
+// out = -(L L')^{-1} rhs for the n x n lower-triangular factor L (column-major); n = NU when
+// that is a compile-time size.
+template <int NU>
+inline void solve_factored(const double* L, Index nu, const double* rhs, double* out) {
+  const Index n = NU > 0 ? Index{NU} : nu;
   for (Index i = 0; i < n; ++i) {
     double v = rhs[i];
     for (Index l = 0; l < i; ++l) v -= L[i + l * n] * out[l];
@@ -221,8 +241,8 @@ bool StageActiveSet::factor(const OcpQp& qp) {
     Eigen::Map<MXU> PB(sPB, nx1, nu);
     Eigen::Map<MUU> L(mem + oL_[ku], nu, nu);
     Eigen::Map<MUX> Sk(mem + oS_[ku], nu, nx);
-    // Past the small sizes the products go to the AVX2 kernels (RiccatiIpm's, there from nx 8 on:
-    // the chain of masses' stage factor 1.65 M -> see docs/qp_kernels.md), whose left operands are
+    // Past the small sizes the products go to the AVX2 kernels (RiccatiIpm's, there from nx 8 on;
+    // the chain of masses' factor, nx 21: 1.65 -> 0.75 M instructions), whose left operands are
     // column-major: B', A' and Sk' are transposed into the scratch for them.
     const bool wide = NX < 0 && nx1 >= kWideStates && detail::avx2::available();
     L = Rm;
@@ -236,10 +256,10 @@ bool StageActiveSet::factor(const OcpQp& qp) {
       detail::avx2::gemm(nu, nu, nx1, 1.0, Bt, nu, PB.data(), 1, nx1, L.data(), nu, false);
       detail::avx2::gemm(nu, nx, nx1, 1.0, Bt, nu, PA.data(), 1, nx1, Sk.data(), nu, false);
     } else {
-      PA.noalias() = P1 * A;
-      PB.noalias() = P1 * Bm;
-      L.noalias() += Bm.transpose() * PB;
-      Sk.noalias() += Bm.transpose() * PA;
+      set_product<NX >= 0>(PA, P1, A);
+      set_product<NX >= 0>(PB, P1, Bm);
+      add_product<NX >= 0>(L, Bm.transpose(), PB);
+      add_product<NX >= 0>(Sk, Bm.transpose(), PA);
     }
     // Ru = L L' in place (lower triangle); a pivot that is not positive (to 1e-14 of the largest
     // diagonal entry): not convex on this active set, the caller's solver decides.
@@ -258,7 +278,7 @@ bool StageActiveSet::factor(const OcpQp& qp) {
       }
     }
     Eigen::Map<MUX> K(mem + oK_[ku], nu, nx);
-    for (Index c = 0; c < nx; ++c) solve_factored(L.data(), nu, Sk.data() + c * nu, K.data() + c * nu);
+    for (Index c = 0; c < nx; ++c) solve_factored<NU>(L.data(), nu, Sk.data() + c * nu, K.data() + c * nu);
     Eigen::Map<MXX> P(mem + oP_[ku], nx, nx);
     P = Eigen::Map<const MXX>(qp.Q[ku].data(), nx, nx);
     if (wide) {
@@ -274,8 +294,8 @@ bool StageActiveSet::factor(const OcpQp& qp) {
       for (Index j = 0; j < nx; ++j)
         for (Index i = j + 1; i < nx; ++i) P(j, i) = P(i, j);
     } else {
-      P.noalias() += A.transpose() * PA;
-      P.noalias() += Sk.transpose() * K;
+      add_product<NX >= 0>(P, A.transpose(), PA);
+      add_product<NX >= 0>(P, Sk.transpose(), K);
       for (Index j = 0; j < nx; ++j)  // symmetric again (the two products round apart)
         for (Index i = j + 1; i < nx; ++i) P(i, j) = P(j, i) = 0.5 * (P(i, j) + P(j, i));
     }
@@ -343,7 +363,7 @@ void StageActiveSet::substitute(const OcpQp& qp) {
       if (side != 0) ru[qp.idxbu[ku][static_cast<std::size_t>(j)]] = -(side < 0 ? qp.lbu[ku][j] : qp.ubu[ku][j]);
     }
     Eigen::Map<VU> kff(mem + ok_[ku], nu);
-    solve_factored(mem + oL_[ku], nu, ru.data(), kff.data());
+    solve_factored<NU>(mem + oL_[ku], nu, ru.data(), kff.data());
     Eigen::Map<VX> p(mem + op_[ku], nx);
     p = qm;
     p.noalias() += A.transpose() * pb;
