@@ -58,6 +58,14 @@ OcpQp input_boxed_qp(std::mt19937& rng, Index N, Index nx_min, Index nx_max, Ind
   return qp;
 }
 
+// RiccatiIpm's answer (tight tolerances): the reference and the guess.
+bool interior_point_answer(const OcpQp& qp, OcpQpSolution& answer) {
+  RiccatiIpm ipm(tight());
+  ipm.setup(qp.dims);
+  answer = OcpQpSolution(qp.dims);
+  return ipm.solve(qp, answer).status == SolveStatus::Solved;
+}
+
 double max_difference(const std::vector<Vector>& a, const std::vector<Vector>& b) {
   double d = 0.0;
   for (std::size_t k = 0; k < a.size(); ++k)
@@ -90,10 +98,8 @@ TEST_P(StageActiveSetSizes, TheInteriorPointsActiveSetGivesItsAnswer) {
   for (int n = 0; n < 40; ++n) {
     SCOPED_TRACE("instance " + std::to_string(n));
     const OcpQp qp = input_boxed_qp(rng, test::uniform_index(rng, 1, 25), z.nx_min, z.nx_max, z.nu_min, z.nu_max);
-    RiccatiIpm ipm(tight());
-    ipm.setup(qp.dims);
-    OcpQpSolution ref(qp.dims);
-    ASSERT_EQ(ipm.solve(qp, ref).status, SolveStatus::Solved);
+    OcpQpSolution ref;
+    ASSERT_TRUE(interior_point_answer(qp, ref));
     StageActiveSet shortcut(tight());
     shortcut.setup(qp.dims);
     OcpQpSolution sol = ref;
@@ -149,10 +155,8 @@ TEST(StageActiveSet, AWrongGuessIsExchangedOrLeftToTheSolverUntouched) {
   for (int n = 0; n < 40; ++n) {
     SCOPED_TRACE("instance " + std::to_string(n));
     const OcpQp qp = input_boxed_qp(rng, 15, 4, 4, 1, 1);
-    RiccatiIpm ipm(tight());
-    ipm.setup(qp.dims);
-    OcpQpSolution ref(qp.dims);
-    ASSERT_EQ(ipm.solve(qp, ref).status, SolveStatus::Solved);
+    OcpQpSolution ref;
+    ASSERT_TRUE(interior_point_answer(qp, ref));
     StageActiveSet shortcut(tight());
     shortcut.setup(qp.dims);
     RiccatiIpmOptions one_round = tight();
@@ -201,10 +205,8 @@ TEST(StageActiveSet, AStateBoundOrAGeneralRowActiveIsLeftToTheSolver) {
   int seen = 0;
   for (int n = 0; n < 20; ++n) {
     const OcpQp qp = test::random_feasible_qp(rng, sp);
-    RiccatiIpm ipm(tight());
-    ipm.setup(qp.dims);
-    OcpQpSolution ref(qp.dims);
-    ASSERT_EQ(ipm.solve(qp, ref).status, SolveStatus::Solved);
+    OcpQpSolution ref;
+    ASSERT_TRUE(interior_point_answer(qp, ref));
     bool state_or_row = false;
     for (Index k = 1; k <= qp.dims.N; ++k) {
       if (qp.dims.nbx[k] > 0) state_or_row |= std::max(ref.lam_lbx[k].maxCoeff(), ref.lam_ubx[k].maxCoeff()) > 1e-3;
@@ -309,10 +311,8 @@ TEST(StageActiveSet, PreparedSolveIsTheSolveForTheNewStateAndVectors) {
     SCOPED_TRACE("instance " + std::to_string(n));
     const bool specialized = n % 2 == 0;
     OcpQp qp = input_boxed_qp(rng, 15, specialized ? 4 : 8, specialized ? 4 : 8, 1, 2);
-    RiccatiIpm ipm(tight());
-    ipm.setup(qp.dims);
-    OcpQpSolution guess(qp.dims);
-    ASSERT_EQ(ipm.solve(qp, guess).status, SolveStatus::Solved);
+    OcpQpSolution guess;
+    ASSERT_TRUE(interior_point_answer(qp, guess));
     StageActiveSet prepared(tight()), direct(tight());
     prepared.setup(qp.dims);
     direct.setup(qp.dims);
