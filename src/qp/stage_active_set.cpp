@@ -59,6 +59,11 @@ static_assert((kMaxNx - kMinNx + 1) * kMaxNu == 15, "one case per kind");
 
 constexpr int eigen_size(int n) { return n < 0 ? Eigen::Dynamic : n; }
 
+// Whether a stage has a fixed input.
+bool any_fixed(const std::vector<signed char>& fixed) {
+  return std::any_of(fixed.begin(), fixed.end(), [](signed char f) { return f != 0; });
+}
+
 // dst (+)= l r: at compile-time sizes the coefficient loops inline (Eigen's product there is an
 // out-of-line call), else Eigen's product.
 template <bool Fixed, class Dst, class Lhs, class Rhs>
@@ -129,11 +134,10 @@ void StageActiveSet::setup(const OcpQpDims& dims) {
     mu_ = std::max(mu_, nu);
   }
   o_scratch_ = offset;
-  // One stage's scratch: factor's Rm, Sm, Bm, PA, PB (and the AVX2 path's B', A', Sk');
-  // substitute's rm, qm, bm, pb, ru; the check's
-  // two state and two input vectors (the largest of the three).
-  offset += std::max({mu_ * mu_ + 2 * mu_ * mx_ + mx_ * mx_ + mx_ * mu_ + (mu_ * mx_ + mx_ * mx_ + mx_ * mu_), 2 * mu_ + 3 * mx_,
-                      2 * mx_ + 2 * mu_});
+  // One stage's scratch, the largest of: factor's Rm, Sm, Bm, PA, PB (and the AVX2 path's B', A',
+  // Sk'); substitute's rm, qm, bm, pb, ru; answer_holds' two state and two input vectors.
+  const Index factor_scratch = mu_ * mu_ + 2 * mu_ * mx_ + mx_ * mx_ + mx_ * mu_ + (mu_ * mx_ + mx_ * mx_ + mx_ * mu_);
+  offset += std::max({factor_scratch, 2 * mu_ + 3 * mx_, 2 * mx_ + 2 * mu_});
   mem_ = Vector::Zero(offset);
   answer_ = OcpQpSolution(dims);
   Index boxes = 0;
@@ -184,11 +188,6 @@ bool StageActiveSet::guess_active_set(const OcpQp& qp, const OcpQpSolution& gues
     }
   }
   return true;
-}
-
-// The stage's fixed inputs: true when it has one.
-bool any_fixed(const std::vector<signed char>& fixed) {
-  return std::any_of(fixed.begin(), fixed.end(), [](signed char f) { return f != 0; });
 }
 
 template <int NX, int NU>
@@ -434,38 +433,42 @@ StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, RiccatiIpm
   };
   const Index mx = mx_, mu = mu_;
   double* w = mem_.data() + o_scratch_;
-  for (Index k = 0; k <= N; ++k) {
+  // A violated state bound or general row is not an input to fix: the caller's solver.
+  auto state_sides_hold = [&](Index k) {
     const auto ku = static_cast<std::size_t>(k);
-    const Index nx = nx_of(k), nu = nu_of(k);
+    if (k > 0)
+      for (Index j = 0; j < dims_.nbx[k]; ++j)
+        if (!side(answer_.x[ku][qp.idxbx[ku][static_cast<std::size_t>(j)]], qp.lbx[ku][j], qp.ubx[ku][j])) return false;
+    for (Index j = 0; j < dims_.ng[k]; ++j)
+      if (!side(qp.C[ku].row(j).dot(answer_.x[ku]) + qp.D[ku].row(j).dot(answer_.u[ku]), qp.lg[ku][j], qp.ug[ku][j]))
+        return false;
+    return true;
+  };
+  for (Index k = 0; k < N; ++k) {
+    const auto ku = static_cast<std::size_t>(k);
+    const Index nx = nx_of(k), nu = nu_of(k), nx1 = nx_of(k + 1);
     Eigen::Map<const VX> x(answer_.x[ku].data(), nx);
     Eigen::Map<const VU> u(answer_.u[ku].data(), nu);
-    Eigen::Map<VX> gx(w, nx);            // Q x + S'u + q (+ A' pi_k - pi_{k-1})
+    Eigen::Map<const VX> pi(answer_.pi[ku].data(), nx1);
+    Eigen::Map<VX> gx(w, nx);            // Q x + S'u + q + A' pi_k - pi_{k-1}
     Eigen::Map<VX> qx(w + mx, nx);       // Q x
-    Eigen::Map<VU> gu(w + 2 * mx, nu);   // R u + S x + r (+ B' pi_k)
+    Eigen::Map<VU> gu(w + 2 * mx, nu);   // R u + S x + r + B' pi_k
     Eigen::Map<VU> sx(w + 2 * mx + mu, nu);
     Eigen::Map<const MXX> Q(qp.Q[ku].data(), nx, nx);
     Eigen::Map<const VX> q(qp.q[ku].data(), nx);
+    Eigen::Map<const MUU> R(qp.R[ku].data(), nu, nu);
+    Eigen::Map<const MUX> S(qp.S[ku].data(), nu, nx);
+    Eigen::Map<const VU> r(qp.r[ku].data(), nu);
     qx.noalias() = Q * x;
     gx = qx + q;
-    f += x.dot(0.5 * qx + q);
-    if (nu > 0) {
-      Eigen::Map<const MUU> R(qp.R[ku].data(), nu, nu);
-      Eigen::Map<const MUX> S(qp.S[ku].data(), nu, nx);
-      Eigen::Map<const VU> r(qp.r[ku].data(), nu);
-      sx.noalias() = S * x;
-      gu.noalias() = R * u;
-      f += u.dot(0.5 * gu + sx + r);
-      gu += sx + r;
-      gx.noalias() += S.transpose() * u;
-    }
-    if (k < N) {
-      const Index nx1 = nx_of(k + 1);
-      Eigen::Map<const VX> pi(answer_.pi[ku].data(), nx1);
-      gx.noalias() += Eigen::Map<const MXX>(qp.A[ku].data(), nx1, nx).transpose() * pi;
-      if (nu > 0) gu.noalias() += Eigen::Map<const MXU>(qp.B[ku].data(), nx1, nu).transpose() * pi;
-    }
-    // x_0 is data: its row is no condition.
-    if (k > 0) {
+    sx.noalias() = S * x;
+    gu.noalias() = R * u;
+    f += x.dot(0.5 * qx + q) + u.dot(0.5 * gu + sx + r);
+    gu += sx + r;
+    gx.noalias() += S.transpose() * u;
+    gx.noalias() += Eigen::Map<const MXX>(qp.A[ku].data(), nx1, nx).transpose() * pi;
+    gu.noalias() += Eigen::Map<const MXU>(qp.B[ku].data(), nx1, nu).transpose() * pi;
+    if (k > 0) {  // x_0 is data: its row is no condition
       gx -= Eigen::Map<const VX>(answer_.pi[ku - 1].data(), nx);
       const double g = gx.cwiseAbs().maxCoeff();
       if (!(g <= stat_tol)) return Verdict::Fails;
@@ -479,7 +482,8 @@ StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, RiccatiIpm
       const Index i = qp.idxbu[ku][static_cast<std::size_t>(j)];
       if (at == 0) {
         if (u[i] != u[i]) return Verdict::Fails;
-        if (!side(u[i], qp.lbu[ku][j], qp.ubu[ku][j])) exchanges_.push_back({k, j, static_cast<signed char>(u[i] < qp.lbu[ku][j] ? -1 : 1)});
+        if (!side(u[i], qp.lbu[ku][j], qp.ubu[ku][j]))
+          exchanges_.push_back({k, j, static_cast<signed char>(u[i] < qp.lbu[ku][j] ? -1 : 1)});
         continue;
       }
       const double lam = at < 0 ? gu[i] : -gu[i];
@@ -494,13 +498,20 @@ StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, RiccatiIpm
       if (!(g <= stat_tol)) return Verdict::Fails;
       stat = std::max(stat, g);
     }
-    // A violated state bound or general row is not an input to fix: the caller's solver.
-    if (k > 0)
-      for (Index j = 0; j < dims_.nbx[k]; ++j)
-        if (!side(x[qp.idxbx[ku][static_cast<std::size_t>(j)]], qp.lbx[ku][j], qp.ubx[ku][j])) return Verdict::Fails;
-    for (Index j = 0; j < dims_.ng[k]; ++j)
-      if (!side(qp.C[ku].row(j).dot(answer_.x[ku]) + qp.D[ku].row(j).dot(answer_.u[ku]), qp.lg[ku][j], qp.ug[ku][j]))
-        return Verdict::Fails;
+    if (!state_sides_hold(k)) return Verdict::Fails;
+  }
+  {  // The last stage: no inputs (setup), no dynamics; Q x + q - pi_{N-1}.
+    const auto kN = static_cast<std::size_t>(N);
+    const Index nx = nx_of(N);
+    Eigen::Map<const VX> x(answer_.x[kN].data(), nx);
+    Eigen::Map<VX> qx(w + mx, nx);
+    Eigen::Map<const VX> q(qp.q[kN].data(), nx);
+    qx.noalias() = Eigen::Map<const MXX>(qp.Q[kN].data(), nx, nx) * x;
+    f += x.dot(0.5 * qx + q);
+    const double g = (qx + q - Eigen::Map<const VX>(answer_.pi[kN - 1].data(), nx)).cwiseAbs().maxCoeff();
+    if (!(g <= stat_tol)) return Verdict::Fails;
+    stat = std::max(stat, g);
+    if (!state_sides_hold(N)) return Verdict::Fails;
   }
   if (!exchanges_.empty()) return Verdict::Exchange;
   result = RiccatiIpmResult{};
@@ -565,7 +576,9 @@ bool StageActiveSet::rounds(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpm
     } else {
       ++stalled_rounds;
     }
-    auto apply = [&](const Exchange& e) { fixed_[static_cast<std::size_t>(e.k)][static_cast<std::size_t>(e.j)] = e.to; };
+    auto apply = [&](const Exchange& e) {
+      fixed_[static_cast<std::size_t>(e.k)][static_cast<std::size_t>(e.j)] = e.to;
+    };
     if (stalled_rounds >= 2)
       apply(exchanges_.back());
     else

@@ -106,7 +106,8 @@ class OcpQpSolver {
   void prepare(const OcpQp& qp, const OcpQpSolution* guess = nullptr) {
     stage_prepared_ = guess != nullptr && stage_active_set_.is_setup() && stage_active_set_.prepare(qp, *guess);
     condensed_prepared_ = false;
-    if (!stage_prepared_ && kind_ == QpSolverKind::Condensed && !(resting_to_riccati_ && condensed_.active_set_resting()))
+    const bool resting = resting_to_riccati_ && condensed_.active_set_resting();
+    if (!stage_prepared_ && kind_ == QpSolverKind::Condensed && !resting)
       condensed_prepared_ = condensed_.prepare(qp);
   }
   /// The feedback: solve (warm or cold) the QP whose matrices prepare() saw, for its current
@@ -117,7 +118,8 @@ class OcpQpSolver {
     RiccatiIpmResult r;
     const bool stage = std::exchange(stage_prepared_, false);
     if (stage && warm && stage_active_set_.solve_prepared(qp, solution, r)) return r;
-    if (kind_ == QpSolverKind::Condensed && !riccati_while_resting()) return or_riccati(run_condensed(qp, solution, warm, true), qp, solution);
+    if (kind_ == QpSolverKind::Condensed && !riccati_while_resting())
+      return or_riccati(run_condensed(qp, solution, warm, true), qp, solution);
     if (!warm) return riccati_.solve(qp, solution);
     if (!stage && stage_active_set(qp, solution, r)) return r;
     return riccati_.solve_warm(qp, solution);

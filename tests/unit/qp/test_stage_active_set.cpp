@@ -113,7 +113,8 @@ TEST_P(StageActiveSetSizes, TheInteriorPointsActiveSetGivesItsAnswer) {
     EXPECT_TRUE(r.active_set);
     bool active = false;
     for (Index k = 0; k <= qp.dims.N; ++k)
-      active = active || (ref.lam_lbu[k].size() > 0 && (ref.lam_lbu[k].maxCoeff() > 1e-3 || ref.lam_ubu[k].maxCoeff() > 1e-3));
+      active = active ||
+               (ref.lam_lbu[k].size() > 0 && (ref.lam_lbu[k].maxCoeff() > 1e-3 || ref.lam_ubu[k].maxCoeff() > 1e-3));
     with_active_inputs += active ? 1 : 0;
     const double scale = test::data_scale(qp);
     EXPECT_LE(max_difference(sol.x, ref.x), 1e-6 * scale);
