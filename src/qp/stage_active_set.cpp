@@ -59,6 +59,20 @@ static_assert((kMaxNx - kMinNx + 1) * kMaxNu == 15, "one case per kind");
 
 constexpr int eigen_size(int n) { return n < 0 ? Eigen::Dynamic : n; }
 
+// The recursion's matrix and vector types at sizes NX, NU (-1: run-time sizes), and a stage's sizes.
+template <int NX, int NU>
+struct StageTypes {
+  static constexpr int X = eigen_size(NX), U = eigen_size(NU);
+  using MXX = Eigen::Matrix<double, X, X>;
+  using MXU = Eigen::Matrix<double, X, U>;
+  using MUX = Eigen::Matrix<double, U, X>;
+  using MUU = Eigen::Matrix<double, U, U>;
+  using VX = Eigen::Matrix<double, X, 1>;
+  using VU = Eigen::Matrix<double, U, 1>;
+  static Index nx(const OcpQpDims& d, Index k) { return NX >= 0 ? Index{NX} : d.nx[k]; }
+  static Index nu(const OcpQpDims& d, Index k) { return NU >= 0 ? Index{NU} : d.nu[k]; }
+};
+
 // Whether a stage has a fixed input.
 bool any_fixed(const std::vector<signed char>& fixed) {
   return std::any_of(fixed.begin(), fixed.end(), [](signed char f) { return f != 0; });
@@ -192,15 +206,15 @@ bool StageActiveSet::guess_active_set(const OcpQp& qp, const OcpQpSolution& gues
 
 template <int NX, int NU>
 bool StageActiveSet::factor(const OcpQp& qp) {
-  constexpr int X = eigen_size(NX), U = eigen_size(NU);
-  using MXX = Eigen::Matrix<double, X, X>;
-  using MXU = Eigen::Matrix<double, X, U>;
-  using MUX = Eigen::Matrix<double, U, X>;
-  using MUU = Eigen::Matrix<double, U, U>;
+  using T = StageTypes<NX, NU>;
+  using MXX = typename T::MXX;
+  using MXU = typename T::MXU;
+  using MUX = typename T::MUX;
+  using MUU = typename T::MUU;
   const Index N = dims_.N;
   double* mem = mem_.data();
-  auto nx_of = [&](Index k) { return NX >= 0 ? Index{NX} : dims_.nx[k]; };
-  auto nu_of = [&](Index k) { return NU >= 0 ? Index{NU} : dims_.nu[k]; };
+  auto nx_of = [&](Index k) { return T::nx(dims_, k); };
+  auto nu_of = [&](Index k) { return T::nu(dims_, k); };
   Eigen::Map<MXX>(mem + oP_[N], nx_of(N), nx_of(N)) = qp.Q[N];
   double* w = mem + o_scratch_;
   double *sRm = w, *sSm = sRm + mu_ * mu_, *sBm = sSm + mu_ * mx_, *sPA = sBm + mx_ * mu_, *sPB = sPA + mx_ * mx_;
@@ -304,16 +318,16 @@ bool StageActiveSet::factor(const OcpQp& qp) {
 
 template <int NX, int NU>
 void StageActiveSet::substitute(const OcpQp& qp) {
-  constexpr int X = eigen_size(NX), U = eigen_size(NU);
-  using MXX = Eigen::Matrix<double, X, X>;
-  using MXU = Eigen::Matrix<double, X, U>;
-  using MUX = Eigen::Matrix<double, U, X>;
-  using VX = Eigen::Matrix<double, X, 1>;
-  using VU = Eigen::Matrix<double, U, 1>;
+  using T = StageTypes<NX, NU>;
+  using MXX = typename T::MXX;
+  using MXU = typename T::MXU;
+  using MUX = typename T::MUX;
+  using VX = typename T::VX;
+  using VU = typename T::VU;
   const Index N = dims_.N;
   double* mem = mem_.data();
-  auto nx_of = [&](Index k) { return NX >= 0 ? Index{NX} : dims_.nx[k]; };
-  auto nu_of = [&](Index k) { return NU >= 0 ? Index{NU} : dims_.nu[k]; };
+  auto nx_of = [&](Index k) { return T::nx(dims_, k); };
+  auto nu_of = [&](Index k) { return T::nu(dims_, k); };
   Eigen::Map<VX>(mem + op_[N], nx_of(N)) = qp.q[N];
   double* w = mem + o_scratch_;
   double *srm = w, *sqm = srm + mu_, *sbm = sqm + mx_, *spb = sbm + mx_, *sru = spb + mx_;
@@ -399,29 +413,17 @@ void StageActiveSet::substitute(const OcpQp& qp) {
 }
 
 template <int NX, int NU>
-StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, RiccatiIpmResult& result) {
-  constexpr int X = eigen_size(NX), U = eigen_size(NU);
-  using MXX = Eigen::Matrix<double, X, X>;
-  using MXU = Eigen::Matrix<double, X, U>;
-  using MUX = Eigen::Matrix<double, U, X>;
-  using MUU = Eigen::Matrix<double, U, U>;
-  using VX = Eigen::Matrix<double, X, 1>;
-  using VU = Eigen::Matrix<double, U, 1>;
+StageActiveSet::Verdict StageActiveSet::answer_holds(const OcpQp& qp, double scale, RiccatiIpmResult& result) {
+  using T = StageTypes<NX, NU>;
+  using MXX = typename T::MXX;
+  using MXU = typename T::MXU;
+  using MUX = typename T::MUX;
+  using MUU = typename T::MUU;
+  using VX = typename T::VX;
+  using VU = typename T::VU;
   const Index N = dims_.N;
-  auto nx_of = [&](Index k) { return NX >= 0 ? Index{NX} : dims_.nx[k]; };
-  auto nu_of = [&](Index k) { return k == N ? Index{0} : NU >= 0 ? Index{NU} : dims_.nu[k]; };
-  // The stationarity tolerance is relative to the cost's scale (RiccatiIpmOptions, cost_scale).
-  double scale = 1.0;
-  for (Index k = 0; k <= N; ++k) {
-    const auto ku = static_cast<std::size_t>(k);
-    const Index nx = nx_of(k), nu = nu_of(k);
-    scale = std::max({scale, Eigen::Map<const MXX>(qp.Q[ku].data(), nx, nx).cwiseAbs().maxCoeff(),
-                      Eigen::Map<const VX>(qp.q[ku].data(), nx).cwiseAbs().maxCoeff()});
-    if (nu > 0)
-      scale = std::max({scale, Eigen::Map<const MUU>(qp.R[ku].data(), nu, nu).cwiseAbs().maxCoeff(),
-                        Eigen::Map<const MUX>(qp.S[ku].data(), nu, nx).cwiseAbs().maxCoeff(),
-                        Eigen::Map<const VU>(qp.r[ku].data(), nu).cwiseAbs().maxCoeff()});
-  }
+  auto nx_of = [&](Index k) { return T::nx(dims_, k); };
+  auto nu_of = [&](Index k) { return k == N ? Index{0} : T::nu(dims_, k); };
   const double stat_tol = options_.tol_stationarity * scale;
   const double neg_tol = 0.5 * stat_tol;
   const double viol_tol = 0.5 * options_.tol_inequality;
@@ -555,6 +557,7 @@ bool StageActiveSet::rounds(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpm
   // dense QP): every side in the wrong state changes state while their number falls, else only
   // the last one (Murty's rule).
   const int rounds = options_.active_set_warm_rounds;
+  const double scale = cost_scale(qp);  // the stationarity tolerance's, as the interior point's
   std::size_t fewest_wrong = static_cast<std::size_t>(-1);
   int stalled_rounds = 0;
   bool holds = false;
@@ -564,7 +567,7 @@ bool StageActiveSet::rounds(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpm
     dispatch(kind_, [&]<int NX, int NU>() {
       if (!(round == 0 && factored) && !factor<NX, NU>(qp)) return false;
       substitute<NX, NU>(qp);
-      verdict = answer_holds<NX, NU>(qp, result);
+      verdict = answer_holds<NX, NU>(qp, scale, result);
       return true;
     });
     if (verdict == Verdict::Fails) return false;

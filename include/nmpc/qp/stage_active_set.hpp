@@ -81,13 +81,14 @@ class StageActiveSet {
   /// The rounds from fixed_ (the first one's factor done when `factored`); true with `solution`
   /// and `result` the answer.
   bool rounds(const OcpQp& qp, OcpQpSolution& solution, RiccatiIpmResult& result, bool factored);
-  /// answer_'s stationarity residual within the tolerance and its state bounds and general rows
-  /// held (else Fails); its input sides in the wrong state (a free input past a bound, a fixed
-  /// one with a negative multiplier) into exchanges_ (Exchange); else Holds, the fixed inputs'
-  /// multipliers in fixed_lam_ and `result` the answer's, with its objective.
+  /// answer_'s stationarity residual within the tolerance (relative to `scale`: cost_scale(qp))
+  /// and its state bounds and general rows held (else Fails); its input sides in the wrong state (a
+  /// free input past a bound, a fixed one with a negative multiplier) into exchanges_ (Exchange);
+  /// else Holds, the fixed inputs' multipliers in fixed_lam_ and `result` the answer's, with its
+  /// objective.
   enum class Verdict { Holds, Exchange, Fails };
   template <int NX, int NU>
-  Verdict answer_holds(const OcpQp& qp, RiccatiIpmResult& result);
+  Verdict answer_holds(const OcpQp& qp, double scale, RiccatiIpmResult& result);
 
   RiccatiIpmOptions options_;
   OcpQpDims dims_;
